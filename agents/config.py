@@ -1,0 +1,176 @@
+"""Frozen, validated configuration of the vehicles, sensors, filters and planners.
+
+Each struct is one table of the scenario TOML; ``eval.scenario`` composes them.  Angles are degrees only
+where the key says ``_deg``; everything else is metres, seconds and radians.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
+Name = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")]
+Point = tuple[Finite, Finite]
+
+_STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
+
+
+class MissionConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[mission]``: N acoustic cycles of ``dt`` seconds.
+
+    Attributes:
+        steps: Number of acoustic cycles N (nodes 1..N are evaluated).
+        dt: Cycle length Δt, seconds.
+    """
+
+    steps: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = 100
+    dt: Positive = 10.0
+
+
+class StraightPath(msgspec.Struct, tag_field="kind", tag="straight", **_STRUCT):  # type: ignore[call-arg]
+    """A straight line on the vehicle's ``heading_deg``."""
+
+
+class SinusoidPath(msgspec.Struct, tag_field="kind", tag="sinusoid", **_STRUCT):  # type: ignore[call-arg]
+    """Heading ψ(t) = ψ0 + amplitude·sin(2πt / period).
+
+    Attributes:
+        amplitude_deg: Heading swing about the base course, degrees.
+        period_s: Period of the swing, seconds.
+    """
+
+    amplitude_deg: Annotated[float, msgspec.Meta(ge=0.0, le=180.0)] = 30.0
+    period_s: Positive = 250.0
+
+
+class LawnmowerPath(msgspec.Struct, tag_field="kind", tag="lawnmower", **_STRUCT):  # type: ignore[call-arg]
+    """Boustrophedon survey: legs of ``leg_m`` along the heading, joined by ``spacing_m`` cross legs.
+
+    Attributes:
+        leg_m: Length of each survey leg, metres.
+        spacing_m: Distance between adjacent legs, metres.
+        turn: Side of the first cross leg, ``"left"`` or ``"right"``.
+    """
+
+    leg_m: Positive = 500.0
+    spacing_m: Positive = 100.0
+    turn: Literal["left", "right"] = "left"
+
+
+class WaypointsPath(msgspec.Struct, tag_field="kind", tag="waypoints", **_STRUCT):  # type: ignore[call-arg]
+    """Straight segments from the start through ``points``; the last heading is held afterwards.
+
+    Attributes:
+        points: Waypoints ``[[x, y], ...]``, metres.
+    """
+
+    points: Annotated[list[Point], msgspec.Meta(min_length=1)]
+
+
+PathConfig = StraightPath | SinusoidPath | LawnmowerPath | WaypointsPath
+
+
+class SlaveConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[[slaves]]``: a slave AUV on a pre-planned path.
+
+    Attributes:
+        name: Unique agent name (letters, digits, ``_``, ``-``).
+        start: Launch position ``[x, y]``, metres.
+        heading_deg: Base course, degrees counter-clockwise from east.
+        speed: Speed through the water, m/s.
+        path: The planned path.
+    """
+
+    name: Name
+    start: Point
+    heading_deg: Finite = 0.0
+    speed: Positive = 3.0
+    path: PathConfig = msgspec.field(default_factory=StraightPath)
+
+
+class MasterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[[masters]]``: a master AUV that steers by turn rate.
+
+    Attributes:
+        name: Unique agent name.
+        start: Launch position ``[x, y]``, metres.
+        heading_deg: Initial heading, degrees counter-clockwise from east.
+        speed: Speed, m/s.
+    """
+
+    name: Name
+    start: Point
+    heading_deg: Finite = 90.0
+    speed: Positive = 3.0
+
+
+class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[noise]``: sensor noise of Table 1 (white, Gaussian, standard deviations).
+
+    Attributes:
+        slave_distance_std_m: Slave DVL travelled-distance noise per cycle, metres.
+        slave_heading_std_rad: Slave heading measurement noise, radians.
+        range_std_m: Acoustic range noise, metres.
+        master_distance_std_m: Master distance noise per cycle (used when masters dead-reckon), metres.
+        master_heading_std_rad: Master heading noise (used when masters dead-reckon), radians.
+        masters_dead_reckon: Masters broadcast their own dead-reckoned position instead of the truth.
+    """
+
+    slave_distance_std_m: NonNegative = 15.0
+    slave_heading_std_rad: NonNegative = 0.5
+    range_std_m: NonNegative = 8.0
+    master_distance_std_m: NonNegative = 0.5
+    master_heading_std_rad: NonNegative = 0.1
+    masters_dead_reckon: bool = False
+
+
+class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[filter]``: the slave's on-board estimator.
+
+    Attributes:
+        kind: Filter name in the registry (``"ekf"``, ``"dr"``, or ``"module:attr"`` of a user filter).
+        delay_aware: Account for the acoustic travel time and processing delay of each range.
+        initial_std_m: Standard deviation of the known launch position, metres.
+    """
+
+    kind: str = "ekf"
+    delay_aware: bool = True
+    initial_std_m: Positive = 1.0
+
+
+class MdpConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[mdp]``: actions and state discretisation of Table 2 and eq. (28).
+
+    Attributes:
+        actions_rps: Turn rates a master may hold for one cycle, rad/s.
+        heading_bins: Number of equal heading bins over 360°.
+        range_edges_m: Inner edges of the master–slave range bins, metres.
+        angle_edges_deg: Inner edges of the subtended-angle bins over [0°, 90°], degrees.
+    """
+
+    actions_rps: Annotated[list[Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]], msgspec.Meta(min_length=1)] = (
+        msgspec.field(default_factory=lambda: [-0.08, -0.05, -0.03, 0.0, 0.03, 0.05, 0.08])
+    )
+    heading_bins: Annotated[int, msgspec.Meta(ge=1, le=360)] = 12
+    range_edges_m: list[Positive] = msgspec.field(default_factory=lambda: [100.0, 700.0])
+    angle_edges_deg: list[Annotated[float, msgspec.Meta(gt=0.0, lt=90.0)]] = msgspec.field(
+        default_factory=lambda: [30.0, 60.0]
+    )
+
+
+class BaselineConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[baselines]``: parameters of the hand-made master planners.
+
+    Attributes:
+        zigzag_course_deg: Centre course of the zigzag, degrees.
+        zigzag_amplitude_deg: Swing of each leg about the centre course, degrees.
+        zigzag_leg_steps: Cycles per zigzag leg.
+    """
+
+    zigzag_course_deg: Finite = 45.0
+    zigzag_amplitude_deg: Annotated[float, msgspec.Meta(ge=0.0, le=180.0)] = 45.0
+    zigzag_leg_steps: Annotated[int, msgspec.Meta(ge=1)] = 10

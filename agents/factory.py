@@ -1,0 +1,135 @@
+"""Build agent cores from a scenario's component configs and the root seed.
+
+Every noise source draws from its own child generator (``channel.seeding``), fixed before the run, so
+all methods of one comparison see the same noise and a distributed agent builds the very core an
+in-process run builds.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from agents.config import FilterConfig, MasterConfig, MissionConfig, NoiseConfig, SlaveConfig
+from agents.core import AgentCore
+from agents.master import MasterCore, MasterMotion, MasterNavigation
+from agents.noise import gaussian
+from agents.paths import build_trajectory
+from agents.planners import Planner, PlanningProblem
+from agents.registry import resolve_filter
+from agents.slave import SlaveCore, SlaveNoise, SlaveSensors
+from channel.config import ChannelConfig, transmit_offset_s
+from channel.seeding import child_rng
+
+
+def slave_noise(
+    seed: int, slave: str, master_names: Sequence[str], steps: int, noise: NoiseConfig, draw: bool = True
+) -> SlaveNoise:
+    """Draw every noise sample of ``slave`` from its child generators (zeros with ``draw=False``)."""
+    odo_rng = child_rng(seed, "slave", slave, "odometry")
+    odometry = np.column_stack(
+        [
+            gaussian(draw, noise.slave_distance_std_m, (steps,), odo_rng),
+            gaussian(draw, noise.slave_heading_std_rad, (steps,), odo_rng),
+        ]
+    )
+    ranges = {
+        m: gaussian(draw, noise.range_std_m, (steps + 1,), child_rng(seed, "slave", slave, "range", m))
+        for m in master_names
+    }
+    return SlaveNoise(odometry=odometry, ranges_m=ranges)
+
+
+def build_slave(
+    slave: SlaveConfig,
+    *,
+    mission: MissionConfig,
+    noise: NoiseConfig,
+    filter_config: FilterConfig,
+    channel: ChannelConfig,
+    master_names: Sequence[str],
+    seed: int,
+    draw_noise: bool = True,
+) -> SlaveCore:
+    """Build one slave core with its path, filter, sensors and noise."""
+    trajectory = build_trajectory(slave, mission.steps * mission.dt)
+    p0 = np.eye(2) * filter_config.initial_std_m**2
+    filt = resolve_filter(filter_config.kind)(trajectory.position_at(0.0), p0)
+    sensors = SlaveSensors(
+        distance_std_m=noise.slave_distance_std_m,
+        heading_std_rad=noise.slave_heading_std_rad,
+        range_std_m=noise.range_std_m,
+        sound_speed_mps=channel.sound_speed_mps,
+        processing_delay_s=channel.processing_delay_s,
+        delay_aware=filter_config.delay_aware,
+    )
+    draws = slave_noise(seed, slave.name, master_names, mission.steps, noise, draw_noise)
+    return SlaveCore(slave.name, trajectory, mission.dt, filt, sensors, draws)
+
+
+def build_master(
+    index: int,
+    master: MasterConfig,
+    *,
+    mission: MissionConfig,
+    noise: NoiseConfig,
+    channel: ChannelConfig,
+    plan: np.ndarray,
+    actions_rps: np.ndarray,
+    seed: int,
+) -> MasterCore:
+    """Build master ``index`` executing column ``index`` of the joint ``plan``."""
+    column = np.asarray(plan[:, index], dtype=np.int64)
+    motion = MasterMotion(
+        start_m=(float(master.start[0]), float(master.start[1])),
+        heading_rad=math.radians(master.heading_deg),
+        speed_mps=master.speed,
+        actions=column,
+        turn_rates_rps=np.asarray(actions_rps, dtype=float)[column],
+    )
+    rng = child_rng(seed, "master", master.name, "odometry")
+    odo = np.column_stack(
+        [
+            gaussian(True, noise.master_distance_std_m, (mission.steps,), rng),
+            gaussian(True, noise.master_heading_std_rad, (mission.steps,), rng),
+        ]
+    )
+    navigation = MasterNavigation(dead_reckon=noise.masters_dead_reckon, odometry_noise=odo)
+    return MasterCore(master.name, motion, mission.dt, transmit_offset_s(channel, index), navigation)
+
+
+def compute_plan(planner: Planner, problem: PlanningProblem, seed: int) -> np.ndarray:
+    """Run ``planner`` on ``problem`` with the run's planner generator; check the plan's shape."""
+    plan = np.asarray(planner.plan(problem, child_rng(seed, "planner")), dtype=np.int64)
+    expected = (problem.steps, len(problem.master_names))
+    if plan.shape != expected or plan.min(initial=0) < 0 or plan.max(initial=0) >= len(problem.actions_rps):
+        raise ValueError(f"planner returned a plan of shape {plan.shape} (expected {expected}) or bad indices")
+    return plan
+
+
+def build_cores(
+    *,
+    mission: MissionConfig,
+    masters: Sequence[MasterConfig],
+    slaves: Sequence[SlaveConfig],
+    noise: NoiseConfig,
+    filter_config: FilterConfig,
+    channel: ChannelConfig,
+    plan: np.ndarray,
+    actions_rps: np.ndarray,
+    seed: int,
+) -> dict[str, AgentCore]:
+    """Build every core of a mission, keyed by agent name."""
+    names = [m.name for m in masters]
+    cores: dict[str, AgentCore] = {}
+    for i, m in enumerate(masters):
+        cores[m.name] = build_master(
+            i, m, mission=mission, noise=noise, channel=channel, plan=plan, actions_rps=actions_rps, seed=seed
+        )
+    for s in slaves:
+        cores[s.name] = build_slave(
+            s, mission=mission, noise=noise, filter_config=filter_config, channel=channel, master_names=names, seed=seed
+        )
+    return cores

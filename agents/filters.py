@@ -1,0 +1,120 @@
+"""Slave position estimators: the on-board EKF (filterpy, Joseph form) and pure dead reckoning.
+
+State is the slave's position (x, y) in metres; its heading is measured directly.  Prediction adds the
+dead-reckoning increment with the linearised odometry covariance Q; each range to a master updates
+the estimate with R = σ_r².
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+
+from agents.kinematics import range_jacobian, range_m
+from agents.registry import register_filter
+
+
+class SlaveFilter(Protocol):
+    """What a slave core needs of its estimator."""
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """Current position estimate, shape (2,), metres."""
+        ...
+
+    @property
+    def covariance_m2(self) -> np.ndarray:
+        """Current covariance, shape (2, 2), m²."""
+        ...
+
+    def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
+        """Move the estimate by a dead-reckoning increment with process noise Q."""
+        ...
+
+    def update_range(
+        self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
+    ) -> None:
+        """Correct with a measured range to ``beacon_m``.
+
+        ``offset_m`` is the displacement from the filtered position to where the slave was when the
+        range was taken (a delay-aware filter's motion compensation); ``None`` means zero.
+        """
+        ...
+
+
+class DeadReckoningFilter:
+    """Dead reckoning only: ranges are ignored."""
+
+    def __init__(self, start_m: np.ndarray, initial_covariance_m2: np.ndarray) -> None:
+        self._x = np.asarray(start_m, dtype=float).copy()
+        self._p = np.asarray(initial_covariance_m2, dtype=float).copy()
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """Dead-reckoned position, metres."""
+        return self._x
+
+    @property
+    def covariance_m2(self) -> np.ndarray:
+        """Accumulated odometry covariance, m²."""
+        return self._p
+
+    def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
+        """Add the increment; grow the covariance by Q."""
+        self._x = self._x + increment_m
+        self._p = self._p + process_covariance_m2
+
+    def update_range(
+        self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
+    ) -> None:
+        """Ignore the range."""
+
+
+class RangeEkf:
+    """EKF on (x, y) with range updates, on filterpy's ``ExtendedKalmanFilter`` (Joseph-form update)."""
+
+    def __init__(self, start_m: np.ndarray, initial_covariance_m2: np.ndarray) -> None:
+        self._ekf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
+        self._ekf.x = np.asarray(start_m, dtype=float).reshape(2, 1).copy()
+        self._ekf.P = np.asarray(initial_covariance_m2, dtype=float).copy()
+        self._ekf.F = np.eye(2)
+        self._ekf.B = np.eye(2)
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """Filtered position, metres."""
+        return self._ekf.x.reshape(2)
+
+    @property
+    def covariance_m2(self) -> np.ndarray:
+        """Filter covariance, m²."""
+        return np.asarray(self._ekf.P)
+
+    def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
+        """x ← x + u, P ← P + Q."""
+        self._ekf.Q = process_covariance_m2
+        self._ekf.predict(u=np.asarray(increment_m, dtype=float).reshape(2, 1))
+
+    def update_range(
+        self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
+    ) -> None:
+        """Joseph-form EKF update with h(x) = ‖x + offset − beacon‖."""
+        shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
+        beacon = np.asarray(beacon_m, dtype=float) - shift
+        self._ekf.update(
+            np.array([[range_m]]),
+            HJacobian=lambda x: range_jacobian(x.reshape(2), beacon),
+            Hx=lambda x: np.array([[range_m_of(x, beacon)]]),
+            R=np.array([[variance_m2]]),
+        )
+
+
+def range_m_of(state: np.ndarray, beacon_m: np.ndarray) -> float:
+    """Range from a filter state column to the beacon, metres."""
+    return range_m(state.reshape(2), beacon_m)
+
+
+register_filter("ekf")(RangeEkf)
+register_filter("dr")(DeadReckoningFilter)

@@ -1,0 +1,62 @@
+"""Vehicle and sensor equations as pure functions (units in every name).
+
+``xp`` is the array module (``numpy`` by default, ``torch`` in the batched trainer), so the single-agent
+step and the batched rollout share these equations instead of re-deriving them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+def wrap_angle_rad(angle_rad: Any, xp: Any = np) -> Any:
+    """Wrap an angle (or array of angles) to [-π, π)."""
+    return xp.remainder(angle_rad + math.pi, 2.0 * math.pi) - math.pi
+
+
+def advance_pose(
+    x_m: Any, y_m: Any, heading_rad: Any, speed_mps: Any, turn_rate_rps: Any, dt_s: float, xp: Any = np
+) -> tuple[Any, Any, Any]:
+    """Move a vehicle holding ``turn_rate_rps`` for ``dt_s`` seconds along the mid-point heading.
+
+    Heading ψ' = ψ + ω·Δt; position p' = p + v·Δt·(cos ψ_mid, sin ψ_mid) with ψ_mid = ψ + ω·Δt/2.
+    Also valid for a fraction of a cycle (``dt_s`` < Δt), e.g. the position at a transmit slot.
+
+    Returns:
+        ``(x_m, y_m, heading_rad)`` after the move; the heading is not wrapped.
+    """
+    mid_rad = heading_rad + 0.5 * turn_rate_rps * dt_s
+    step_m = speed_mps * dt_s
+    return x_m + step_m * xp.cos(mid_rad), y_m + step_m * xp.sin(mid_rad), heading_rad + turn_rate_rps * dt_s
+
+
+def dead_reckoning_increment_m(distance_m: Any, heading_rad: Any, xp: Any = np) -> tuple[Any, Any]:
+    """Displacement ``d·(cos ψ, sin ψ)`` dead reckoning adds for a measured distance and heading, metres."""
+    return distance_m * xp.cos(heading_rad), distance_m * xp.sin(heading_rad)
+
+
+def odometry_covariance_m2(
+    distance_m: float, heading_rad: float, distance_std_m: float, heading_std_rad: float
+) -> np.ndarray:
+    """Covariance of the dead-reckoning increment, linearised about the measured distance and heading, m².
+
+    Q = J·diag(σ_d², σ_ψ²)·Jᵀ with J = ∂(d cos ψ, d sin ψ)/∂(d, ψ).
+    """
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    jac = np.array([[c, -distance_m * s], [s, distance_m * c]])
+    return jac @ np.diag([distance_std_m**2, heading_std_rad**2]) @ jac.T
+
+
+def range_m(position_m: np.ndarray, beacon_m: np.ndarray) -> float:
+    """Euclidean range from ``position_m`` to ``beacon_m``, metres."""
+    return float(math.hypot(position_m[0] - beacon_m[0], position_m[1] - beacon_m[1]))
+
+
+def range_jacobian(position_m: np.ndarray, beacon_m: np.ndarray) -> np.ndarray:
+    """Row Jacobian ∂r/∂(x, y) of the range to ``beacon_m`` (a 1x2 unit vector; zeros when coincident)."""
+    delta = np.asarray(position_m, dtype=float) - np.asarray(beacon_m, dtype=float)
+    norm = float(np.hypot(delta[0], delta[1]))
+    return (delta / norm if norm > 0.0 else np.zeros(2)).reshape(1, 2)

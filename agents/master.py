@@ -1,0 +1,136 @@
+"""The master AUV core: executes its column of the joint plan and pings once per cycle.
+
+No transport code.  By default the broadcast position is the true position (the paper's masters are
+references); with dead reckoning on, the master broadcasts its own DR position (Table 1 master noise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.kinematics import advance_pose, dead_reckoning_increment_m
+from channel.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Ping, Transmission
+
+
+@dataclass(frozen=True)
+class MasterMotion:
+    """Motion of one master.
+
+    Attributes:
+        start_m: Launch position, metres.
+        heading_rad: Initial heading, radians.
+        speed_mps: Speed, m/s.
+        actions: Action index held over each cycle 0..N-1, shape (N,).
+        turn_rates_rps: Turn rate of each cycle, shape (N,), rad/s.
+    """
+
+    start_m: tuple[float, float]
+    heading_rad: float
+    speed_mps: float
+    actions: np.ndarray
+    turn_rates_rps: np.ndarray
+
+
+@dataclass(frozen=True)
+class MasterNavigation:
+    """How the master knows its own position.
+
+    Attributes:
+        dead_reckon: Broadcast a dead-reckoned position instead of the truth.
+        odometry_noise: Shape (N, 2): distance (m) and heading (rad) noise of cycles 1..N.
+    """
+
+    dead_reckon: bool = False
+    odometry_noise: np.ndarray | None = None
+
+
+class MasterCore:
+    """One master AUV."""
+
+    role = "master"
+
+    def __init__(
+        self,
+        name: str,
+        motion: MasterMotion,
+        dt_s: float,
+        transmit_offset_s: float = 0.0,
+        navigation: MasterNavigation | None = None,
+    ) -> None:
+        self.name, self.motion, self.dt_s, self.transmit_offset_s = name, motion, dt_s, transmit_offset_s
+        self.navigation = navigation or MasterNavigation()
+        self.x_m, self.y_m = motion.start_m
+        self.heading_rad = motion.heading_rad
+        self.nav_m = np.array(motion.start_m, dtype=float)
+        self.clock_s, self.cycle = 0.0, 0
+        self.received = 0
+
+    @property
+    def steps(self) -> int:
+        """Number of cycles in the plan."""
+        return len(self.motion.actions)
+
+    def tick(self, time_s: float, cycle: int) -> AgentOutput:
+        """Move through cycle ``cycle - 1`` to node ``cycle``, record it, and ping (cycles ≥ 1)."""
+        if cycle > 0:
+            self._move(cycle)
+        self.clock_s, self.cycle = time_s, cycle
+        tx = (self._ping(),) if cycle > 0 else ()
+        return AgentOutput(state=self.true_state(), transmissions=tx, records=(self._record(),))
+
+    def deliver(self, delivery: Delivery) -> AgentOutput:
+        """Masters do not use pings; count them."""
+        self.received += 1
+        return AgentOutput()
+
+    def finish(self) -> AgentOutput:
+        """Nothing left to record."""
+        return AgentOutput()
+
+    def turn_rate_now_rps(self) -> float:
+        """Turn rate held over the cycle that starts now (0 after the last cycle)."""
+        return float(self.motion.turn_rates_rps[self.cycle]) if self.cycle < self.steps else 0.0
+
+    def true_state(self) -> KinematicState:
+        """True kinematics now."""
+        v = self.motion.speed_mps
+        h = self.heading_rad
+        return KinematicState(self.clock_s, (self.x_m, self.y_m), (v * math.cos(h), v * math.sin(h)))
+
+    def _move(self, cycle: int) -> None:
+        omega = float(self.motion.turn_rates_rps[cycle - 1])
+        x0, y0, h0 = self.x_m, self.y_m, self.heading_rad
+        self.x_m, self.y_m, self.heading_rad = advance_pose(
+            x0, y0, h0, self.motion.speed_mps, omega, self.dt_s, xp=math
+        )
+        if self.navigation.dead_reckon and self.navigation.odometry_noise is not None:
+            w_d, w_psi = self.navigation.odometry_noise[cycle - 1]
+            chord = math.hypot(self.x_m - x0, self.y_m - y0) + w_d
+            psi = math.atan2(self.y_m - y0, self.x_m - x0) + w_psi
+            self.nav_m = self.nav_m + np.array(dead_reckoning_increment_m(chord, psi, xp=math))
+        else:
+            self.nav_m = np.array([self.x_m, self.y_m])
+
+    def _ping(self) -> Transmission:
+        """Ping at ``t_k + transmit_offset_s`` with the true and the navigation position at that instant."""
+        tau = self.transmit_offset_s
+        omega = self.turn_rate_now_rps()
+        x, y, _ = advance_pose(self.x_m, self.y_m, self.heading_rad, self.motion.speed_mps, omega, tau, xp=math)
+        nav = (float(self.nav_m[0] + x - self.x_m), float(self.nav_m[1] + y - self.y_m))
+        ping = Ping(sender=self.name, cycle=self.cycle, position_m=nav, transmit_time_s=self.clock_s + tau)
+        return Transmission(ping=ping, true_position_m=(float(x), float(y)))
+
+    def _record(self) -> NodeRecord:
+        action = int(self.motion.actions[self.cycle]) if self.cycle < self.steps else -1
+        return NodeRecord(
+            agent=self.name,
+            cycle=self.cycle,
+            time_s=self.clock_s,
+            true_m=(self.x_m, self.y_m),
+            nav_m=(float(self.nav_m[0]), float(self.nav_m[1])),
+            dr_m=(float(self.nav_m[0]), float(self.nav_m[1])),
+            action=action,
+        )

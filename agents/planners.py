@@ -1,0 +1,141 @@
+"""Master planners: open-loop joint action plans over the mission.
+
+The paper computes the MDP state from the *planned* (noise-free) positions, so a planner's output is a
+deterministic function of the planning problem and its own generator: every master, in whatever
+process, computes the same joint plan and executes its own column.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from agents.config import MasterConfig, MdpConfig, MissionConfig, SlaveConfig
+from agents.kinematics import advance_pose, wrap_angle_rad
+from agents.paths import build_trajectory
+from agents.registry import register_planner
+
+
+@dataclass(frozen=True)
+class PlanningProblem:
+    """Everything a planner may use.
+
+    Attributes:
+        steps: Number of cycles N.
+        dt_s: Cycle length Δt, seconds.
+        master_names: Master names, in scenario order (the plan's column order).
+        master_starts_m: Master launch positions, shape (M, 2), metres.
+        master_headings_rad: Initial master headings, shape (M,), radians.
+        master_speeds_mps: Master speeds, shape (M,), m/s.
+        slave_names: Slave names, in scenario order.
+        slave_nodes_m: Planned slave positions at nodes 0..N, shape (S, N+1, 2), metres.
+        actions_rps: Turn rates of the action set, shape (A,), rad/s.
+    """
+
+    steps: int
+    dt_s: float
+    master_names: tuple[str, ...]
+    master_starts_m: np.ndarray
+    master_headings_rad: np.ndarray
+    master_speeds_mps: np.ndarray
+    slave_names: tuple[str, ...]
+    slave_nodes_m: np.ndarray
+    actions_rps: np.ndarray
+
+
+def planning_problem(
+    mission: MissionConfig, masters: list[MasterConfig], slaves: list[SlaveConfig], mdp: MdpConfig
+) -> PlanningProblem:
+    """Build the planning problem of a scenario's parts."""
+    duration_s = mission.steps * mission.dt
+    nodes = [build_trajectory(s, duration_s).nodes_m(mission.steps, mission.dt) for s in slaves]
+    return PlanningProblem(
+        steps=mission.steps,
+        dt_s=mission.dt,
+        master_names=tuple(m.name for m in masters),
+        master_starts_m=np.array([m.start for m in masters], dtype=float),
+        master_headings_rad=np.radians([m.heading_deg for m in masters]),
+        master_speeds_mps=np.array([m.speed for m in masters], dtype=float),
+        slave_names=tuple(s.name for s in slaves),
+        slave_nodes_m=np.stack(nodes),
+        actions_rps=np.asarray(mdp.actions_rps, dtype=float),
+    )
+
+
+def master_tracks_m(problem: PlanningProblem, plan: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Planned master positions (M, N+1, 2) and headings (M, N+1) when executing ``plan`` (N, M)."""
+    m, n = len(problem.master_names), problem.steps
+    pos = np.zeros((m, n + 1, 2))
+    head = np.zeros((m, n + 1))
+    pos[:, 0], head[:, 0] = problem.master_starts_m, problem.master_headings_rad
+    for k in range(n):
+        omega = problem.actions_rps[plan[k]]
+        x, y, h = advance_pose(pos[:, k, 0], pos[:, k, 1], head[:, k], problem.master_speeds_mps, omega, problem.dt_s)
+        pos[:, k + 1, 0], pos[:, k + 1, 1], head[:, k + 1] = x, y, h
+    return pos, head
+
+
+class Planner(Protocol):
+    """A master planner: the joint action plan, as indices into ``problem.actions_rps``."""
+
+    def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
+        """Return the action indices of every master at nodes 0..N-1, shape (N, M), integer."""
+        ...
+
+
+def _zero_action(problem: PlanningProblem) -> int:
+    return int(np.argmin(np.abs(problem.actions_rps)))
+
+
+@register_planner("straight")
+class StraightPlanner:
+    """Masters hold their initial heading (the action nearest zero turn rate)."""
+
+    def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
+        """Hold course."""
+        return np.full((problem.steps, len(problem.master_names)), _zero_action(problem), dtype=np.int64)
+
+
+@register_planner("random")
+class RandomPlanner:
+    """Uniform random actions from the planner's generator."""
+
+    def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
+        """Draw every action uniformly."""
+        return rng.integers(0, len(problem.actions_rps), size=(problem.steps, len(problem.master_names)))
+
+
+@register_planner("zigzag")
+class ZigzagPlanner:
+    """Legs of ``leg_steps`` cycles at ``course ± amplitude``, masters in anti-phase.
+
+    Each cycle a master takes the action that brings its heading nearest its leg's target.
+    """
+
+    def __init__(self, course_deg: float = 45.0, amplitude_deg: float = 45.0, leg_steps: int = 10) -> None:
+        self.course_rad, self.amplitude_rad, self.leg_steps = (
+            math.radians(course_deg),
+            math.radians(amplitude_deg),
+            leg_steps,
+        )
+
+    def target_heading_rad(self, master_index: int, step: int) -> float:
+        """Target heading of master ``master_index`` during cycle ``step``."""
+        sign = 1.0 if (step // self.leg_steps + master_index) % 2 == 0 else -1.0
+        return self.course_rad + sign * self.amplitude_rad
+
+    def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
+        """Steer each master toward its leg's target heading."""
+        m = len(problem.master_names)
+        heading = problem.master_headings_rad.astype(float).copy()
+        plan = np.zeros((problem.steps, m), dtype=np.int64)
+        for k in range(problem.steps):
+            for i in range(m):
+                after = heading[i] + problem.actions_rps * problem.dt_s
+                miss = np.abs(wrap_angle_rad(after - self.target_heading_rad(i, k)))
+                plan[k, i] = int(np.argmin(miss))
+            heading = heading + problem.actions_rps[plan[k]] * problem.dt_s
+        return plan

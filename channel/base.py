@@ -1,0 +1,72 @@
+"""The channel interface and the ``ideal`` channel.
+
+A channel is bound to the coordinator's SimPy environment and a delivery callback.  The coordinator
+hands it every transmission together with the latest true kinematics of every node; the channel
+decides, for every other node, whether and when the ping arrives and calls back at that simulated time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Protocol
+
+import simpy
+
+from channel.messages import Delivery, DeliveryLogEntry, KinematicState, Transmission
+from channel.physics import distance_m, extrapolate_position_m, travel_time_s
+
+DeliverFn = Callable[[str, Delivery], None]
+
+
+class Channel(Protocol):
+    """What the coordinator needs of a channel."""
+
+    log: list[DeliveryLogEntry]
+
+    def bind(self, env: simpy.Environment, deliver: DeliverFn) -> None:
+        """Attach to the simulation kernel and the callback that hands a delivery to a receiver."""
+        ...
+
+    def transmit(self, tx: Transmission, states: Mapping[str, KinematicState]) -> None:
+        """Schedule the delivery (or loss) of ``tx`` to every node other than its sender."""
+        ...
+
+
+class IdealChannel:
+    """Every ping reaches every other node at its transmit time, never lost.
+
+    The measured time of flight is the geometric range at transmit time over the sound speed, so a slave
+    ranges to the master exactly as the paper assumes (no motion during propagation, no delay).
+    """
+
+    def __init__(self, sound_speed_mps: float = 1500.0) -> None:
+        self.sound_speed_mps = sound_speed_mps
+        self.log: list[DeliveryLogEntry] = []
+        self._env: simpy.Environment | None = None
+        self._deliver: DeliverFn | None = None
+
+    def bind(self, env: simpy.Environment, deliver: DeliverFn) -> None:
+        """Attach to the kernel and the delivery callback."""
+        self._env, self._deliver = env, deliver
+
+    def transmit(self, tx: Transmission, states: Mapping[str, KinematicState]) -> None:
+        """Deliver ``tx`` to every other node at its transmit time, in name order."""
+        assert self._env is not None, "bind() the channel first"
+        t_s = tx.ping.transmit_time_s
+        for receiver in sorted(states):
+            if receiver == tx.ping.sender:
+                continue
+            rx_m = extrapolate_position_m(states[receiver], t_s)
+            tof_s = travel_time_s(distance_m(tx.true_position_m, rx_m), self.sound_speed_mps)
+            delivery = Delivery(ping=tx.ping, arrival_time_s=t_s, time_of_flight_s=tof_s)
+            self._schedule(receiver, delivery)
+
+    def _schedule(self, receiver: str, delivery: Delivery) -> None:
+        assert self._env is not None and self._deliver is not None
+        ping = delivery.ping
+        self.log.append(
+            DeliveryLogEntry(ping.sender, receiver, ping.cycle, ping.transmit_time_s, delivery.arrival_time_s, "delivered")
+        )
+        deliver = self._deliver
+        event = self._env.timeout(max(0.0, delivery.arrival_time_s - self._env.now))
+        event.callbacks.append(lambda _ev: deliver(receiver, delivery))

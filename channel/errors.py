@@ -1,0 +1,15 @@
+"""Error types shared by every cenav package.
+
+``BadInput`` is a user mistake (config, flag, file): the CLI prints its one-line message and exits 2.
+``RunFailed`` is a run that could not finish (an agent died, a timeout): the CLI exits 1.
+"""
+
+from __future__ import annotations
+
+
+class BadInput(ValueError):
+    """A bad config value, flag or file; the message names the field or file and what is wrong."""
+
+
+class RunFailed(RuntimeError):
+    """A run that failed after it started; the message says why."""

@@ -1,0 +1,100 @@
+"""Per-run error metrics, the bound beside them, and Monte Carlo aggregation.
+
+Errors are Euclidean position errors at nodes 1..N.  A track is *lost* when the run's average error
+exceeds ``LOST_TRACK_FACTOR`` times its average bound.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from channel.messages import NodeRecord
+from eval.bound import pcrlb_position_std_m
+from eval.scenario import Scenario
+
+LOST_TRACK_FACTOR = 3.0
+RUN_KEYS = ("avg_error_m", "max_error_m", "rms_error_m", "pcrlb_m", "dr_avg_error_m", "dr_max_error_m")
+
+
+def by_agent(records: Iterable[NodeRecord]) -> dict[str, list[NodeRecord]]:
+    """Records grouped by agent, each sorted by cycle."""
+    out: dict[str, list[NodeRecord]] = defaultdict(list)
+    for r in records:
+        out[r.agent].append(r)
+    return {k: sorted(v, key=lambda r: r.cycle) for k, v in out.items()}
+
+
+def position_errors_m(rows: Sequence[NodeRecord], field: str = "nav_m") -> np.ndarray:
+    """‖estimate − truth‖ at nodes 1..N of one agent's rows, metres."""
+    est = np.array([getattr(r, field) for r in rows if r.cycle > 0], dtype=float)
+    true = np.array([r.true_m for r in rows if r.cycle > 0], dtype=float)
+    return np.hypot(*(est - true).T) if len(est) else np.zeros(0)
+
+
+def error_summary_m(errors_m: np.ndarray) -> dict[str, float]:
+    """Average, maximum and RMS of an error series, metres."""
+    if errors_m.size == 0:
+        return {"avg_error_m": float("nan"), "max_error_m": float("nan"), "rms_error_m": float("nan")}
+    return {
+        "avg_error_m": float(np.mean(errors_m)),
+        "max_error_m": float(np.max(errors_m)),
+        "rms_error_m": float(np.sqrt(np.mean(errors_m**2))),
+    }
+
+
+def slave_bound_m(rows: Sequence[NodeRecord], masters: Mapping[str, Sequence[NodeRecord]], scenario: Scenario) -> float:
+    """sqrt(mean_k trace J_k⁻¹) over nodes 1..N for one slave, metres (comparable to the RMS error)."""
+    true = np.array([r.true_m for r in rows], dtype=float)
+    master_at = {name: {r.cycle: np.asarray(r.true_m) for r in recs} for name, recs in masters.items()}
+    beacons = [[master_at[m][r.cycle] for m in r.ranges_from if r.cycle in master_at.get(m, {})] for r in rows[1:]]
+    n = scenario.noise
+    std = pcrlb_position_std_m(
+        true,
+        beacons,
+        initial_std_m=scenario.filter.initial_std_m,
+        distance_std_m=n.slave_distance_std_m,
+        heading_std_rad=n.slave_heading_std_rad,
+        range_std_m=n.range_std_m,
+    )
+    return float(np.sqrt(np.mean(std**2))) if std.size else float("nan")
+
+
+def run_metrics(records: Iterable[NodeRecord], scenario: Scenario) -> dict[str, dict[str, float]]:
+    """Per-slave metrics of one run: errors, DR errors and the bound."""
+    groups = by_agent(records)
+    masters = {m.name: groups.get(m.name, []) for m in scenario.masters}
+    out: dict[str, dict[str, float]] = {}
+    for slave in scenario.slaves:
+        rows = groups.get(slave.name, [])
+        summary = error_summary_m(position_errors_m(rows))
+        dr = error_summary_m(position_errors_m(rows, "dr_m"))
+        summary["dr_avg_error_m"], summary["dr_max_error_m"] = dr["avg_error_m"], dr["max_error_m"]
+        summary["pcrlb_m"] = slave_bound_m(rows, masters, scenario) if len(rows) > 1 else float("nan")
+        out[slave.name] = summary
+    return out
+
+
+def is_lost(run: Mapping[str, float]) -> bool:
+    """Whether a run lost its track (average error above ``LOST_TRACK_FACTOR`` × its bound)."""
+    return bool(run["avg_error_m"] > LOST_TRACK_FACTOR * run["pcrlb_m"])
+
+
+def aggregate(per_seed: Sequence[Mapping[str, Mapping[str, float]]]) -> dict[str, dict[str, Any]]:
+    """Mean, standard deviation and 5–95 % range over seeds of per-slave run metrics, plus lost tracks."""
+    slaves: dict[str, dict[str, Any]] = {}
+    for slave in per_seed[0] if per_seed else []:
+        runs = [run[slave] for run in per_seed]
+        entry: dict[str, Any] = {}
+        for key in RUN_KEYS:
+            values = np.array([r[key] for r in runs], dtype=float)
+            entry[key] = float(np.mean(values))
+            entry[f"{key}_std"] = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+            entry[f"{key}_p05"], entry[f"{key}_p95"] = (float(v) for v in np.percentile(values, [5, 95]))
+        entry["lost_tracks"] = int(sum(is_lost(r) for r in runs))
+        entry["runs"] = len(runs)
+        slaves[slave] = entry
+    return slaves

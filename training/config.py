@@ -1,0 +1,64 @@
+"""Frozen, validated configuration of the cost (eqs. 16–18) and the CE trainer (eqs. 19–27).
+
+Kept free of torch so that loading a scenario never imports it.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+
+_STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
+
+
+class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[cost]``: the per-node cost R_k = R¹_k + R²_k.
+
+    Attributes:
+        k: Weight K of the angle cost (16).
+        r_min_m: Minimum safe master–slave range r_min, metres.
+        r_fit_m: Upper end of the range suitable for navigation r_fit, metres.
+        r_max_m: Maximum range r_max, metres (``inf`` for none).
+        c1: Coefficient C¹ of the too-close branch of (17).
+        c2: Coefficient C² of the too-far branch of (17).
+        exponent_clip: The exponent of (17) is in metres and overflows; it is clipped at this value.
+    """
+
+    k: NonNegative = 50.0
+    r_min_m: NonNegative = 100.0
+    r_fit_m: Positive = 700.0
+    r_max_m: Positive = float("inf")
+    c1: NonNegative = 50.0
+    c2: NonNegative = 50.0
+    exponent_clip: Positive = 50.0
+
+
+class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[training]``: the Cross-Entropy trainer.
+
+    Attributes:
+        samples: Rollouts L per iteration.
+        elite: Elite size (the cheapest rollouts); η_m is the elite's largest cost.
+        max_iterations: Iteration cap.
+        stop_tolerance: Stop when |η_m − η_{m−1}| is at most this ...
+        stop_patience: ... for this many consecutive iterations.
+        smoothing_start: μ₁ at iteration 0 (μ₁ = max(floor, start·decay^m), μ₂ = 1 − μ₁).
+        smoothing_decay: Per-iteration decay of μ₁.
+        smoothing_floor: Lower bound of μ₁.
+        update: ``"counting"`` (eq. 25) or ``"gradient"`` (maximise the elite log-likelihood).
+    """
+
+    samples: Annotated[int, msgspec.Meta(ge=1)] = 300
+    elite: Annotated[int, msgspec.Meta(ge=1)] = 30
+    max_iterations: Annotated[int, msgspec.Meta(ge=1)] = 2000
+    stop_tolerance: NonNegative = 1.0
+    stop_patience: Annotated[int, msgspec.Meta(ge=1)] = 10
+    smoothing_start: Fraction = 0.4
+    smoothing_decay: Fraction = 0.99
+    smoothing_floor: Fraction = 0.05
+    update: Literal["counting", "gradient"] = "counting"
