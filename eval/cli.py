@@ -1,0 +1,57 @@
+"""The ``cenav`` command line.
+
+Sub-commands live in ``eval/commands/``: each module has ``register(subparsers)`` that adds its parser
+and sets ``func`` to a ``run(args) -> int``.  Exit status: 0 done, 2 bad input (one line naming the field
+or file, no traceback), 1 a run that failed, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+from typing import NoReturn
+
+import eval.commands
+from channel.errors import BadInput, RunFailed
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one ``BadInput`` line instead of usage text."""
+
+    def error(self, message: str) -> NoReturn:
+        raise BadInput(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The whole ``cenav`` parser, with every command module registered."""
+    parser = _Parser(prog="cenav", description="Cooperative navigation of AUVs with dual CE-trained leaders.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+    for info in sorted(pkgutil.iter_modules(eval.commands.__path__), key=lambda i: i.name):
+        module = importlib.import_module(f"eval.commands.{info.name}")
+        register = getattr(module, "register", None)
+        if register is not None:
+            register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``cenav``; return the exit status."""
+    try:
+        args = build_parser().parse_args(argv)
+        return int(args.func(args))
+    except BadInput as exc:
+        print(f"cenav: error: {exc}", file=sys.stderr)
+        return 2
+    except RunFailed as exc:
+        print(f"cenav: run failed: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("cenav: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
