@@ -12,4 +12,13 @@ class BadInput(ValueError):
 
 
 class RunFailed(RuntimeError):
-    """A run that failed after it started; the message says why."""
+    """A run that failed after it started; the message says why.
+
+    Attributes:
+        partial: Whatever the run computed before it failed (e.g. a partial ``MissionResult``), so the
+            caller can save it; ``None`` when nothing was computed.
+    """
+
+    def __init__(self, message: str, partial: object | None = None) -> None:
+        super().__init__(message)
+        self.partial = partial
