@@ -27,6 +27,11 @@ class Method:
     planner: Planner
     filter_kind: str
 
+    @property
+    def uses_ranges(self) -> bool:
+        """Whether the slaves' estimator uses ranges (everything but dead reckoning)."""
+        return self.filter_kind != "dr"
+
 
 def make_method(name: str, scenario: Scenario, policy: Path | None = None) -> Method:
     """Build the method ``name`` for ``scenario`` (``policy`` is the checkpoint ``ce`` needs)."""

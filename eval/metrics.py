@@ -46,11 +46,20 @@ def error_summary_m(errors_m: np.ndarray) -> dict[str, float]:
     }
 
 
-def slave_bound_m(rows: Sequence[NodeRecord], masters: Mapping[str, Sequence[NodeRecord]], scenario: Scenario) -> float:
-    """sqrt(mean_k trace J_k⁻¹) over nodes 1..N for one slave, metres (comparable to the RMS error)."""
+def slave_bound_m(
+    rows: Sequence[NodeRecord], masters: Mapping[str, Sequence[NodeRecord]], scenario: Scenario, uses_ranges: bool = True
+) -> float:
+    """sqrt(mean_k trace J_k⁻¹) over nodes 1..N for one slave, metres (comparable to the RMS error).
+
+    The ranges in the bound are those the slave received (``ranges_from``); none when the estimator
+    does not use ranges (dead reckoning), so each method is compared with its own bound.
+    """
     true = np.array([r.true_m for r in rows], dtype=float)
     master_at = {name: {r.cycle: np.asarray(r.true_m) for r in recs} for name, recs in masters.items()}
-    beacons = [[master_at[m][r.cycle] for m in r.ranges_from if r.cycle in master_at.get(m, {})] for r in rows[1:]]
+    beacons = [
+        [master_at[m][r.cycle] for m in r.ranges_from if uses_ranges and r.cycle in master_at.get(m, {})]
+        for r in rows[1:]
+    ]
     n = scenario.noise
     std = pcrlb_position_std_m(
         true,
@@ -63,8 +72,10 @@ def slave_bound_m(rows: Sequence[NodeRecord], masters: Mapping[str, Sequence[Nod
     return float(np.sqrt(np.mean(std**2))) if std.size else float("nan")
 
 
-def run_metrics(records: Iterable[NodeRecord], scenario: Scenario) -> dict[str, dict[str, float]]:
-    """Per-slave metrics of one run: errors, DR errors and the bound."""
+def run_metrics(
+    records: Iterable[NodeRecord], scenario: Scenario, uses_ranges: bool = True
+) -> dict[str, dict[str, float]]:
+    """Per-slave metrics of one run: errors, DR errors and the bound (without ranges if ``uses_ranges`` is off)."""
     groups = by_agent(records)
     masters = {m.name: groups.get(m.name, []) for m in scenario.masters}
     out: dict[str, dict[str, float]] = {}
@@ -73,7 +84,7 @@ def run_metrics(records: Iterable[NodeRecord], scenario: Scenario) -> dict[str, 
         summary = error_summary_m(position_errors_m(rows))
         dr = error_summary_m(position_errors_m(rows, "dr_m"))
         summary["dr_avg_error_m"], summary["dr_max_error_m"] = dr["avg_error_m"], dr["max_error_m"]
-        summary["pcrlb_m"] = slave_bound_m(rows, masters, scenario) if len(rows) > 1 else float("nan")
+        summary["pcrlb_m"] = slave_bound_m(rows, masters, scenario, uses_ranges) if len(rows) > 1 else float("nan")
         out[slave.name] = summary
     return out
 

@@ -1,0 +1,75 @@
+"""``cenav run SCENARIO [--method M | --policy FILE] [--seed S] [--mode inproc|distributed] --out DIR``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from eval.commands.args import existing_file, out_dir, seed_int
+
+
+def register(sub: Any) -> None:
+    """Add the ``run`` command."""
+    p = sub.add_parser("run", help="run one mission and write its trace, metrics and a trajectory plot")
+    p.add_argument("scenario", help="embedded scenario name (paper) or scenario TOML file")
+    p.add_argument("--method", help="dr, straight, zigzag, random, ce or a registered planner (default straight; "
+                   "ce with --policy)")
+    p.add_argument("--policy", type=existing_file, help="trained policy for the ce method")
+    p.add_argument("--seed", type=seed_int, help="root seed (default: the scenario's seed)")
+    p.add_argument("--mode", choices=("inproc", "distributed"), default="inproc",
+                   help="inproc: one process; distributed: one process per agent over Zenoh")
+    p.add_argument("--out", type=out_dir, required=True, help="output directory")
+    p.set_defaults(func=run)
+
+
+def _write(result: Any, out: Path, uses_ranges: bool) -> dict[str, Any]:
+    from eval.metrics import run_metrics
+    from eval.plots import plot_trajectories
+    from eval.trace_io import write_deliveries, write_trace
+
+    sc = result.scenario
+    roles = {m.name: "master" for m in sc.masters} | {s.name: "slave" for s in sc.slaves}
+    write_trace(result.records, roles, out / "trace.csv")
+    write_deliveries(result.deliveries, out / "deliveries.csv")
+    slaves = run_metrics(result.records, sc, uses_ranges=uses_ranges)
+    metrics = {"scenario": sc.name, "seeds": [result.seed], "methods": {result.method: {"slaves": slaves}}}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    plot_trajectories(result.records, [m.name for m in sc.masters], [s.name for s in sc.slaves],
+                      f"{sc.name}: {result.method}, seed {result.seed}", out / "trajectories.png")
+    return metrics
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the mission in the chosen mode and write trace.csv, deliveries.csv, metrics.json, trajectories.png."""
+    from channel.errors import BadInput, RunFailed
+    from eval.methods import make_method
+    from eval.mission import run_inproc
+    from eval.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    if args.method and args.policy and args.method != "ce":
+        raise BadInput(f"--policy: only the ce method takes a policy (got --method {args.method})")
+    name = args.method or ("ce" if args.policy else "straight")
+    seed = scenario.seed if args.seed is None else args.seed
+    args.out.mkdir(parents=True, exist_ok=True)
+    method = make_method(name, scenario, args.policy)  # a bad method or policy exits 2 before anything runs
+    if args.mode == "distributed":
+        from eval.distributed import run_distributed
+
+        try:
+            result = run_distributed(scenario, name, seed, args.out, policy=args.policy)
+        except RunFailed as exc:
+            if exc.partial is not None:
+                _write(exc.partial, args.out, method.uses_ranges)
+                raise RunFailed(f"{exc} (partial trace saved in {args.out})") from None
+            raise
+    else:
+        result = run_inproc(scenario, method, seed)
+    metrics = _write(result, args.out, method.uses_ranges)
+    for slave, m in metrics["methods"][name]["slaves"].items():
+        print(f"{slave}: avg {m['avg_error_m']:.1f} m, max {m['max_error_m']:.1f} m, RMS {m['rms_error_m']:.1f} m, "
+              f"bound {m['pcrlb_m']:.1f} m (DR avg {m['dr_avg_error_m']:.1f} m)")
+    print(f"wrote {args.out}/trace.csv, deliveries.csv, metrics.json, trajectories.png")
+    return 0
