@@ -152,9 +152,9 @@ class MdpConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         angle_edges_deg: Inner edges of the subtended-angle bins over [0°, 90°], degrees.
     """
 
-    actions_rps: Annotated[list[Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]], msgspec.Meta(min_length=1)] = (
-        msgspec.field(default_factory=lambda: [-0.08, -0.05, -0.03, 0.0, 0.03, 0.05, 0.08])
-    )
+    actions_rps: Annotated[
+        list[Annotated[float, msgspec.Meta(ge=-1.0, le=1.0)]], msgspec.Meta(min_length=1)
+    ] = msgspec.field(default_factory=lambda: [-0.08, -0.05, -0.03, 0.0, 0.03, 0.05, 0.08])
     heading_bins: Annotated[int, msgspec.Meta(ge=1, le=360)] = 12
     range_edges_m: list[Positive] = msgspec.field(default_factory=lambda: [100.0, 700.0])
     angle_edges_deg: list[Annotated[float, msgspec.Meta(gt=0.0, lt=90.0)]] = msgspec.field(

@@ -105,7 +105,9 @@ def compute_plan(planner: Planner, problem: PlanningProblem, seed: int) -> np.nd
     plan = np.asarray(planner.plan(problem, child_rng(seed, "planner")), dtype=np.int64)
     expected = (problem.steps, len(problem.master_names))
     if plan.shape != expected or plan.min(initial=0) < 0 or plan.max(initial=0) >= len(problem.actions_rps):
-        raise ValueError(f"planner returned a plan of shape {plan.shape} (expected {expected}) or bad indices")
+        raise ValueError(
+            f"planner returned a plan of shape {plan.shape} (expected {expected}) or bad indices"
+        )
     return plan
 
 
@@ -130,6 +132,12 @@ def build_cores(
         )
     for s in slaves:
         cores[s.name] = build_slave(
-            s, mission=mission, noise=noise, filter_config=filter_config, channel=channel, master_names=names, seed=seed
+            s,
+            mission=mission,
+            noise=noise,
+            filter_config=filter_config,
+            channel=channel,
+            master_names=names,
+            seed=seed,
         )
     return cores

@@ -118,7 +118,9 @@ class MasterCore:
         """Ping at ``t_k + transmit_offset_s`` with the true and the navigation position at that instant."""
         tau = self.transmit_offset_s
         omega = self.turn_rate_now_rps()
-        x, y, _ = advance_pose(self.x_m, self.y_m, self.heading_rad, self.motion.speed_mps, omega, tau, xp=math)
+        x, y, _ = advance_pose(
+            self.x_m, self.y_m, self.heading_rad, self.motion.speed_mps, omega, tau, xp=math
+        )
         nav = (float(self.nav_m[0] + x - self.x_m), float(self.nav_m[1] + y - self.y_m))
         ping = Ping(sender=self.name, cycle=self.cycle, position_m=nav, transmit_time_s=self.clock_s + tau)
         return Transmission(ping=ping, true_position_m=(float(x), float(y)))

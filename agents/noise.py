@@ -7,7 +7,9 @@ import numpy as np
 NoiseSpec = bool | np.ndarray
 
 
-def gaussian(noise: NoiseSpec, std: float, shape: tuple[int, ...], rng: np.random.Generator | None) -> np.ndarray:
+def gaussian(
+    noise: NoiseSpec, std: float, shape: tuple[int, ...], rng: np.random.Generator | None
+) -> np.ndarray:
     """Return Gaussian noise of ``shape`` with standard deviation ``std``.
 
     Args:

@@ -74,7 +74,9 @@ def build_trajectory(slave: SlaveConfig, duration_s: float) -> Trajectory:
 def _integrate_headings(slave: SlaveConfig, headings_rad: np.ndarray) -> Trajectory:
     step_m = slave.speed * INTEGRATION_STEP_S
     steps = step_m * np.stack([np.cos(headings_rad), np.sin(headings_rad)], axis=1)
-    positions = np.vstack([np.asarray(slave.start, dtype=float), np.asarray(slave.start) + np.cumsum(steps, axis=0)])
+    positions = np.vstack(
+        [np.asarray(slave.start, dtype=float), np.asarray(slave.start) + np.cumsum(steps, axis=0)]
+    )
     times = np.arange(len(headings_rad) + 1) * INTEGRATION_STEP_S
     return Trajectory(times, positions, headings_rad, slave.speed)
 

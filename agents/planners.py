@@ -73,7 +73,9 @@ def master_tracks_m(problem: PlanningProblem, plan: np.ndarray) -> tuple[np.ndar
     pos[:, 0], head[:, 0] = problem.master_starts_m, problem.master_headings_rad
     for k in range(n):
         omega = problem.actions_rps[plan[k]]
-        x, y, h = advance_pose(pos[:, k, 0], pos[:, k, 1], head[:, k], problem.master_speeds_mps, omega, problem.dt_s)
+        x, y, h = advance_pose(
+            pos[:, k, 0], pos[:, k, 1], head[:, k], problem.master_speeds_mps, omega, problem.dt_s
+        )
         pos[:, k + 1, 0], pos[:, k + 1, 1], head[:, k + 1] = x, y, h
     return pos, head
 

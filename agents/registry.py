@@ -61,7 +61,7 @@ def resolve_planner(name: str) -> Callable[..., Any]:
     """Return the planner factory registered as ``name`` (or imported from ``module:attr``)."""
     import importlib.util
 
-    import agents.planners  # noqa: F401  (registers the built-ins)
+    import agents.planners
 
     if importlib.util.find_spec("agents.policy") is not None:
         import agents.policy  # noqa: F401  (registers the trained-policy planner "ce")

@@ -104,8 +104,9 @@ def slave_core(
     draw_noise: bool = False,
 ) -> SlaveCore:
     """A slave core for tests: noise-free by default (``draw_noise=True`` draws from ``seed``)."""
-    slave = SlaveConfig(name="slave", start=start_m, heading_deg=heading_deg, speed=speed_mps,
-                        path=path or StraightPath())
+    slave = SlaveConfig(
+        name="slave", start=start_m, heading_deg=heading_deg, speed=speed_mps, path=path or StraightPath()
+    )
     return build_slave(
         slave,
         mission=MissionConfig(steps=steps, dt=dt_s),

@@ -46,7 +46,7 @@ class _Scheduled(simpy.events.Event):
         super().__init__(env)
         self._ok = True
         self._value = None
-        env.schedule(self, priority, delay)
+        env.schedule(self, priority, delay)  # type: ignore[arg-type]
 
 
 class Coordinator:

@@ -14,7 +14,10 @@ from agents.kinematics import odometry_covariance_m2, range_jacobian
 
 
 def information_step(
-    information: np.ndarray, process_covariance_m2: np.ndarray, jacobians: Sequence[np.ndarray], range_var_m2: float
+    information: np.ndarray,
+    process_covariance_m2: np.ndarray,
+    jacobians: Sequence[np.ndarray],
+    range_var_m2: float,
 ) -> np.ndarray:
     """One PCRLB recursion step: prediction through Q, then one term per range received."""
     predicted = np.linalg.inv(np.linalg.inv(information) + process_covariance_m2)
@@ -46,8 +49,9 @@ def pcrlb_position_std_m(
     out = np.empty(len(true_m) - 1)
     for k in range(1, len(true_m)):
         step = true_m[k] - true_m[k - 1]
-        q = odometry_covariance_m2(float(np.hypot(*step)), float(np.arctan2(step[1], step[0])), distance_std_m,
-                                   heading_std_rad)
+        q = odometry_covariance_m2(
+            float(np.hypot(*step)), float(np.arctan2(step[1], step[0])), distance_std_m, heading_std_rad
+        )
         hs = [range_jacobian(true_m[k], b) for b in beacons_m[k - 1]]
         info = information_step(info, q, hs, range_std_m**2 if range_std_m > 0 else 1e-12)
         out[k - 1] = float(np.sqrt(np.trace(np.linalg.inv(info))))

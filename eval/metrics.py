@@ -47,7 +47,10 @@ def error_summary_m(errors_m: np.ndarray) -> dict[str, float]:
 
 
 def slave_bound_m(
-    rows: Sequence[NodeRecord], masters: Mapping[str, Sequence[NodeRecord]], scenario: Scenario, uses_ranges: bool = True
+    rows: Sequence[NodeRecord],
+    masters: Mapping[str, Sequence[NodeRecord]],
+    scenario: Scenario,
+    uses_ranges: bool = True,
 ) -> float:
     """sqrt(mean_k trace J_k⁻¹) over nodes 1..N for one slave, metres (comparable to the RMS error).
 
@@ -75,7 +78,7 @@ def slave_bound_m(
 def run_metrics(
     records: Iterable[NodeRecord], scenario: Scenario, uses_ranges: bool = True
 ) -> dict[str, dict[str, float]]:
-    """Per-slave metrics of one run: errors, DR errors and the bound (without ranges if ``uses_ranges`` is off)."""
+    """Per-slave metrics of one run: errors, DR errors and the bound (no ranges unless ``uses_ranges``)."""
     groups = by_agent(records)
     masters = {m.name: groups.get(m.name, []) for m in scenario.masters}
     out: dict[str, dict[str, float]] = {}
@@ -84,7 +87,9 @@ def run_metrics(
         summary = error_summary_m(position_errors_m(rows))
         dr = error_summary_m(position_errors_m(rows, "dr_m"))
         summary["dr_avg_error_m"], summary["dr_max_error_m"] = dr["avg_error_m"], dr["max_error_m"]
-        summary["pcrlb_m"] = slave_bound_m(rows, masters, scenario, uses_ranges) if len(rows) > 1 else float("nan")
+        summary["pcrlb_m"] = (
+            slave_bound_m(rows, masters, scenario, uses_ranges) if len(rows) > 1 else float("nan")
+        )
         out[slave.name] = summary
     return out
 

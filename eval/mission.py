@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
+from agents.core import AgentCore
 from agents.factory import build_cores, compute_plan
 from agents.inproc import InProcessLink
 from agents.planners import planning_problem
@@ -44,7 +45,7 @@ def mission_plan(scenario: Scenario, method: Method, seed: int) -> np.ndarray:
     return compute_plan(method.planner, problem, seed)
 
 
-def build_mission_cores(scenario: Scenario, method: Method, seed: int, plan: np.ndarray) -> dict[str, object]:
+def build_mission_cores(scenario: Scenario, method: Method, seed: int, plan: np.ndarray) -> dict[str, AgentCore]:
     """Every core of the mission, keyed by name."""
     return build_cores(
         mission=scenario.mission,
@@ -64,7 +65,7 @@ def run_inproc(scenario: Scenario, method: Method, seed: int) -> MissionResult:
     plan = mission_plan(scenario, method, seed)
     cores = build_mission_cores(scenario, method, seed, plan)
     coordinator = Coordinator(
-        InProcessLink(cores),  # type: ignore[arg-type]
+        InProcessLink(cores),
         make_channel(scenario.channel, seed),
         scenario.mission.steps,
         scenario.mission.dt,

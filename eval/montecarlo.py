@@ -44,7 +44,9 @@ def evaluate_seed(
     return out
 
 
-def _worker(scenario_data: dict[str, Any], methods: list[str], seed: int, policy: str | None) -> dict[str, RunMetrics]:
+def _worker(
+    scenario_data: dict[str, Any], methods: list[str], seed: int, policy: str | None
+) -> dict[str, RunMetrics]:
     scenario = from_dict(scenario_data)
     return evaluate_seed(scenario, methods, seed, Path(policy) if policy else None)
 
@@ -84,7 +86,9 @@ def run_seeds(
     return results
 
 
-def summarize(scenario: Scenario, methods: Sequence[str], per_seed: Mapping[int, Mapping[str, RunMetrics]]) -> dict[str, Any]:
+def summarize(
+    scenario: Scenario, methods: Sequence[str], per_seed: Mapping[int, Mapping[str, RunMetrics]]
+) -> dict[str, Any]:
     """The metrics.json content (SPEC §3 schema) from per-seed results."""
     seeds = sorted(per_seed)
     out: dict[str, Any] = {"scenario": scenario.name, "seeds": seeds, "methods": {}}

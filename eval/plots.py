@@ -8,11 +8,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from channel.messages import NodeRecord  # noqa: E402
-from eval.metrics import by_agent  # noqa: E402
+from channel.messages import NodeRecord
+from eval.metrics import by_agent
 
 
 def plot_trajectories(

@@ -6,6 +6,7 @@ Unknown keys, wrong types, NaN and impossible values fail here with the field's 
 
 from __future__ import annotations
 
+import itertools
 import math
 import re
 import tomllib
@@ -103,7 +104,7 @@ def _check_cross_fields(scenario: Scenario) -> None:
         raise BadInput("cost.r_max_m: must not be smaller than cost.r_fit_m")
     for key in ("range_edges_m", "angle_edges_deg"):
         edges = getattr(scenario.mdp, key)
-        if any(b <= a for a, b in zip(edges, edges[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(edges)):
             raise BadInput(f"mdp.{key}: edges must increase")
 
 
@@ -139,7 +140,9 @@ def parse_scenario(text: str, source: str = "scenario") -> Scenario:
 def embedded_text(name: str) -> str:
     """The TOML text of an embedded scenario."""
     if name not in EMBEDDED:
-        raise BadInput(f"scenario {name!r}: no embedded scenario of that name (embedded: {', '.join(EMBEDDED)})")
+        raise BadInput(
+            f"scenario {name!r}: no embedded scenario of that name (embedded: {', '.join(EMBEDDED)})"
+        )
     return resources.files("eval.scenarios").joinpath(f"{name}.toml").read_text(encoding="utf-8")
 
 

@@ -14,7 +14,7 @@ from channel.messages import DeliveryLogEntry, NodeRecord
 
 TRACE_COLUMNS = (
     "agent", "role", "cycle", "time_s", "true_x_m", "true_y_m", "nav_x_m", "nav_y_m", "dr_x_m", "dr_y_m",
-    "cov_xx_m2", "cov_xy_m2", "cov_yy_m2", "ranges_from", "action",
+    "cov_xx_m2", "cov_xy_m2", "cov_yx_m2", "cov_yy_m2", "ranges_from", "action",
 )  # fmt: skip
 DELIVERY_COLUMNS = ("sender", "receiver", "cycle", "transmit_time_s", "arrival_time_s", "outcome")
 
@@ -24,7 +24,7 @@ def _trace_row(r: NodeRecord, roles: dict[str, str]) -> list[object]:
     return [
         r.agent, roles.get(r.agent, ""), r.cycle, repr(r.time_s), repr(r.true_m[0]), repr(r.true_m[1]),
         repr(r.nav_m[0]), repr(r.nav_m[1]), repr(r.dr_m[0]), repr(r.dr_m[1]),
-        repr(c[0]), repr(c[1]), repr(c[3]), ";".join(r.ranges_from), r.action,
+        repr(c[0]), repr(c[1]), repr(c[2]), repr(c[3]), ";".join(r.ranges_from), r.action,
     ]  # fmt: skip
 
 
@@ -50,7 +50,10 @@ def read_trace(path: Path) -> list[NodeRecord]:
                 nav_m=(float(row["nav_x_m"]), float(row["nav_y_m"])),
                 dr_m=(float(row["dr_x_m"]), float(row["dr_y_m"])),
                 covariance_m2=(
-                    float(row["cov_xx_m2"]), float(row["cov_xy_m2"]), float(row["cov_xy_m2"]), float(row["cov_yy_m2"])
+                    float(row["cov_xx_m2"]),
+                    float(row["cov_xy_m2"]),
+                    float(row["cov_yx_m2"]),
+                    float(row["cov_yy_m2"]),
                 ),
                 ranges_from=tuple(s for s in row["ranges_from"].split(";") if s),
                 action=int(row["action"]),
@@ -66,4 +69,6 @@ def write_deliveries(entries: Iterable[DeliveryLogEntry], path: Path) -> None:
         w = csv.writer(fh)
         w.writerow(DELIVERY_COLUMNS)
         for e in entries:
-            w.writerow([e.sender, e.receiver, e.cycle, repr(e.transmit_time_s), repr(e.arrival_time_s), e.outcome])
+            w.writerow(
+                [e.sender, e.receiver, e.cycle, repr(e.transmit_time_s), repr(e.arrival_time_s), e.outcome]
+            )

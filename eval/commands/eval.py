@@ -12,9 +12,16 @@ def register(sub: Any) -> None:
     """Add the ``eval`` command."""
     p = sub.add_parser("eval", help="Monte Carlo comparison of methods on one scenario")
     p.add_argument("scenario", help="embedded scenario name (paper) or scenario TOML file")
-    p.add_argument("--policy", type=existing_file, help="trained policy (policy.pt or its exported form) for ce")
-    p.add_argument("--methods", help="comma-separated methods (default: dr,straight,zigzag,random, plus ce with --policy)")
-    p.add_argument("--seeds", type=positive_int, default=30, help="number of Monte Carlo noise seeds (default 30)")
+    p.add_argument(
+        "--policy", type=existing_file, help="trained policy (policy.pt or its exported form) for ce"
+    )
+    p.add_argument(
+        "--methods",
+        help="comma-separated methods (default: dr,straight,zigzag,random, plus ce with --policy)",
+    )
+    p.add_argument(
+        "--seeds", type=positive_int, default=30, help="number of Monte Carlo noise seeds (default 30)"
+    )
     p.add_argument("--jobs", type=positive_int, help="worker processes (default: one per core)")
     p.add_argument("--out", type=out_dir, required=True, help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -30,8 +37,14 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario)
     default = [*DEFAULT_EVAL, "ce"] if args.policy else list(DEFAULT_EVAL)
     methods = parse_methods(args.methods) if args.methods else default
-    metrics = evaluate(scenario, methods, seed_list(scenario, args.seeds), args.policy, args.jobs,
-                       progress=not args.no_progress)
+    metrics = evaluate(
+        scenario,
+        methods,
+        seed_list(scenario, args.seeds),
+        args.policy,
+        args.jobs,
+        progress=not args.no_progress,
+    )
     write_eval_outputs(metrics, args.out)
     print(markdown_table(metrics), end="")
     print(f"wrote {args.out / 'metrics.json'} and {args.out / 'metrics.md'}")

@@ -14,12 +14,18 @@ def register(sub: Any) -> None:
     """Add the ``run`` command."""
     p = sub.add_parser("run", help="run one mission and write its trace, metrics and a trajectory plot")
     p.add_argument("scenario", help="embedded scenario name (paper) or scenario TOML file")
-    p.add_argument("--method", help="dr, straight, zigzag, random, ce or a registered planner (default straight; "
-                   "ce with --policy)")
+    p.add_argument(
+        "--method",
+        help="dr, straight, zigzag, random, ce or a registered planner (default straight; ce with --policy)",
+    )
     p.add_argument("--policy", type=existing_file, help="trained policy for the ce method")
     p.add_argument("--seed", type=seed_int, help="root seed (default: the scenario's seed)")
-    p.add_argument("--mode", choices=("inproc", "distributed"), default="inproc",
-                   help="inproc: one process; distributed: one process per agent over Zenoh")
+    p.add_argument(
+        "--mode",
+        choices=("inproc", "distributed"),
+        default="inproc",
+        help="inproc: one process; distributed: one process per agent over Zenoh",
+    )
     p.add_argument("--out", type=out_dir, required=True, help="output directory")
     p.set_defaults(func=run)
 
@@ -36,13 +42,18 @@ def _write(result: Any, out: Path, uses_ranges: bool) -> dict[str, Any]:
     slaves = run_metrics(result.records, sc, uses_ranges=uses_ranges)
     metrics = {"scenario": sc.name, "seeds": [result.seed], "methods": {result.method: {"slaves": slaves}}}
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
-    plot_trajectories(result.records, [m.name for m in sc.masters], [s.name for s in sc.slaves],
-                      f"{sc.name}: {result.method}, seed {result.seed}", out / "trajectories.png")
+    plot_trajectories(
+        result.records,
+        [m.name for m in sc.masters],
+        [s.name for s in sc.slaves],
+        f"{sc.name}: {result.method}, seed {result.seed}",
+        out / "trajectories.png",
+    )
     return metrics
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the mission in the chosen mode and write trace.csv, deliveries.csv, metrics.json, trajectories.png."""
+    """Run the mission; write trace.csv, deliveries.csv, metrics.json and trajectories.png."""
     from channel.errors import BadInput, RunFailed
     from eval.methods import make_method
     from eval.mission import run_inproc
@@ -69,7 +80,10 @@ def run(args: argparse.Namespace) -> int:
         result = run_inproc(scenario, method, seed)
     metrics = _write(result, args.out, method.uses_ranges)
     for slave, m in metrics["methods"][name]["slaves"].items():
-        print(f"{slave}: avg {m['avg_error_m']:.1f} m, max {m['max_error_m']:.1f} m, RMS {m['rms_error_m']:.1f} m, "
-              f"bound {m['pcrlb_m']:.1f} m (DR avg {m['dr_avg_error_m']:.1f} m)")
+        print(
+            f"{slave}: avg {m['avg_error_m']:.1f} m, max {m['max_error_m']:.1f} m, "
+            f"RMS {m['rms_error_m']:.1f} m, "
+            f"bound {m['pcrlb_m']:.1f} m (DR avg {m['dr_avg_error_m']:.1f} m)"
+        )
     print(f"wrote {args.out}/trace.csv, deliveries.csv, metrics.json, trajectories.png")
     return 0

@@ -13,7 +13,9 @@ def register(sub: Any) -> None:
     parser = sub.add_parser("scenario", help="show an embedded scenario or check a scenario file")
     actions = parser.add_subparsers(dest="action", required=True, parser_class=type(parser), metavar="ACTION")
     show = actions.add_parser("show", help="print a scenario (embedded or file) as TOML, defaults included")
-    show.add_argument("name", nargs="?", default="paper", help=f"embedded name ({', '.join(EMBEDDED)}) or file")
+    show.add_argument(
+        "name", nargs="?", default="paper", help=f"embedded name ({', '.join(EMBEDDED)}) or file"
+    )
     show.set_defaults(func=_show)
     check = actions.add_parser("check", help="validate a scenario file")
     check.add_argument("file", help="scenario TOML file")
@@ -27,6 +29,8 @@ def _show(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.file)
-    print(f"{args.file}: ok (scenario {scenario.name!r}: {len(scenario.masters)} masters, "
-          f"{len(scenario.slaves)} slaves, {scenario.mission.steps} cycles of {scenario.mission.dt:g} s)")
+    print(
+        f"{args.file}: ok (scenario {scenario.name!r}: {len(scenario.masters)} masters, "
+        f"{len(scenario.slaves)} slaves, {scenario.mission.steps} cycles of {scenario.mission.dt:g} s)"
+    )
     return 0

@@ -1,0 +1,108 @@
+"""Agent cores driven one at a time by the harness (a fake bus: no channel, no transport)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.config import SinusoidPath
+from agents.master import MasterCore, MasterMotion, MasterNavigation
+from agents.testing import AgentHarness, position_error_m, scripted_delivery, slave_core
+
+
+def _master(turns: list[float], offset_s: float = 0.0) -> MasterCore:
+    motion = MasterMotion(
+        start_m=(0.0, 0.0),
+        heading_rad=math.pi / 2,
+        speed_mps=3.0,
+        actions=np.arange(len(turns)),
+        turn_rates_rps=np.array(turns),
+    )
+    return MasterCore("m1", motion, 10.0, transmit_offset_s=offset_s)
+
+
+def test_master_executes_its_plan_and_pings_each_cycle() -> None:
+    h = AgentHarness(_master([0.0, 0.05, -0.05]))
+    for _ in range(4):
+        h.tick()
+    h.finish()
+    assert [r.cycle for r in h.records] == [0, 1, 2, 3]
+    assert [r.action for r in h.records] == [0, 1, 2, -1]
+    assert np.allclose(h.records[1].true_m, (0.0, 30.0), atol=1e-12)
+    pings = [t.ping for t in h.transmissions]
+    assert [p.cycle for p in pings] == [1, 2, 3]
+    assert [p.transmit_time_s for p in pings] == [10.0, 20.0, 30.0]
+    assert all(t.ping.position_m == t.true_position_m for t in h.transmissions)
+
+
+def test_master_ping_position_is_at_its_slot() -> None:
+    h = AgentHarness(_master([0.0, 0.0], offset_s=2.0))
+    h.tick()
+    h.tick()
+    ping = h.transmissions[0].ping
+    assert ping.transmit_time_s == 12.0
+    assert np.allclose(ping.position_m, (0.0, 36.0))
+
+
+def test_master_dead_reckoning_broadcasts_its_own_estimate() -> None:
+    motion = MasterMotion((0.0, 0.0), 0.0, 3.0, np.zeros(2, dtype=int), np.zeros(2))
+    nav = MasterNavigation(dead_reckon=True, odometry_noise=np.array([[1.0, 0.0], [1.0, 0.0]]))
+    h = AgentHarness(MasterCore("m1", motion, 10.0, navigation=nav))
+    for _ in range(3):
+        h.tick()
+    assert np.allclose(h.records[-1].nav_m, (62.0, 0.0)) and np.allclose(h.records[-1].true_m, (60.0, 0.0))
+
+
+def test_noise_free_slave_dead_reckons_exactly() -> None:
+    h = AgentHarness(slave_core(heading_deg=45.0, path=SinusoidPath(), masters=("m1",)))
+    for _ in range(20):
+        h.tick()
+    h.finish()
+    assert len(h.records) == 20
+    assert max(position_error_m(r) for r in h.records) < 1e-9
+    assert all(np.allclose(r.dr_m, r.true_m) for r in h.records)
+
+
+def test_slave_range_update_corrects_the_estimate() -> None:
+    core = slave_core(heading_deg=0.0, masters=("m1",))
+    h = AgentHarness(core)
+    h.tick()
+    h.tick()
+    core.filter.predict(np.array([20.0, 0.0]), np.eye(2) * 400.0)  # knock the estimate 20 m east
+    before = float(np.hypot(*(core.filter.position_m - (30.0, 0.0))))
+    h.deliver(scripted_delivery("m1", cycle=1, beacon_m=(130.0, 0.0), range_m=100.0, time_s=10.0))
+    h.finish()
+    after = position_error_m(h.records[-1])
+    assert h.records[-1].ranges_from == ("m1",)
+    assert after < 0.2 * before
+
+
+def test_slave_holds_a_late_delivery_until_the_next_tick() -> None:
+    core = slave_core(heading_deg=0.0, masters=("m1",))
+    h = AgentHarness(core)
+    h.tick()
+    h.tick()
+    late = scripted_delivery("m1", cycle=1, beacon_m=(130.0, 0.0), range_m=100.0, time_s=10.0)
+    late = type(late)(ping=late.ping, arrival_time_s=10.5, time_of_flight_s=late.time_of_flight_s)
+    h.deliver(late)
+    assert core.pending == [late]
+    h.tick()
+    assert core.pending == [] and core.applied_from == ["m1"]
+
+
+def test_slave_rejects_pings_from_unknown_senders() -> None:
+    core = slave_core(masters=("m1",))
+    h = AgentHarness(core)
+    h.tick()
+    h.deliver(scripted_delivery("intruder", cycle=0, beacon_m=(0.0, 100.0), range_m=50.0, time_s=0.0))
+    assert core.rejected == 1 and core.applied_from == []
+
+
+def test_harness_refuses_deliveries_from_the_past() -> None:
+    h = AgentHarness(slave_core())
+    h.tick()
+    h.tick()
+    with pytest.raises(ValueError):
+        h.deliver(scripted_delivery("master1", cycle=0, beacon_m=(0.0, 0.0), range_m=1.0, time_s=0.0))

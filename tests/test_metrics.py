@@ -1,0 +1,87 @@
+"""Error metrics and the posterior Cramér–Rao bound."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from agents.kinematics import odometry_covariance_m2
+from channel.messages import NodeRecord
+from eval.bound import information_step, pcrlb_position_std_m
+from eval.metrics import aggregate, error_summary_m, is_lost, position_errors_m
+
+coord = st.floats(-1e4, 1e4, allow_nan=False)
+
+
+@given(st.lists(st.tuples(coord, coord, coord, coord), min_size=1, max_size=30))
+def test_errors_are_non_negative_and_ordered(pairs: list[tuple[float, float, float, float]]) -> None:
+    rows = [
+        NodeRecord("s", k + 1, 10.0 * (k + 1), (a, b), (c, d), (c, d)) for k, (a, b, c, d) in enumerate(pairs)
+    ]
+    errors = position_errors_m(rows)
+    assert np.all(errors >= 0.0)
+    s = error_summary_m(errors)
+    assert s["max_error_m"] >= s["rms_error_m"] - 1e-9 >= s["avg_error_m"] - 2e-9
+
+
+def test_node_zero_is_not_scored() -> None:
+    rows = [
+        NodeRecord("s", 0, 0.0, (0.0, 0.0), (100.0, 0.0), (0.0, 0.0)),
+        NodeRecord("s", 1, 10.0, (0.0, 0.0), (3.0, 4.0), (0.0, 0.0)),
+    ]
+    assert error_summary_m(position_errors_m(rows)) == {
+        "avg_error_m": 5.0,
+        "max_error_m": 5.0,
+        "rms_error_m": 5.0,
+    }
+
+
+def test_bound_without_ranges_is_accumulated_odometry() -> None:
+    true = np.column_stack([np.arange(11) * 30.0, np.zeros(11)])
+    std = pcrlb_position_std_m(
+        true,
+        [[] for _ in range(10)],
+        initial_std_m=1.0,
+        distance_std_m=15.0,
+        heading_std_rad=0.5,
+        range_std_m=8.0,
+    )
+    q = odometry_covariance_m2(30.0, 0.0, 15.0, 0.5)
+    expected = np.sqrt([np.trace(np.eye(2) + k * q) for k in range(1, 11)])
+    assert np.allclose(std, expected)
+
+
+def test_two_orthogonal_ranges_bound_each_axis() -> None:
+    info = information_step(
+        np.eye(2) * 1e-12, np.zeros((2, 2)), [np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]])], 64.0
+    )
+    assert np.allclose(np.linalg.inv(info), np.eye(2) * 64.0, rtol=1e-6)
+
+
+def test_ranges_only_shrink_the_bound() -> None:
+    true = np.column_stack([np.arange(6) * 30.0, np.zeros(6)])
+    kwargs = {"initial_std_m": 1.0, "distance_std_m": 15.0, "heading_std_rad": 0.5, "range_std_m": 8.0}
+    none = pcrlb_position_std_m(true, [[] for _ in range(5)], **kwargs)
+    some = pcrlb_position_std_m(true, [[np.array([0.0, 500.0])] for _ in range(5)], **kwargs)
+    assert np.all(some < none)
+
+
+def test_lost_track_and_aggregate() -> None:
+    runs = [
+        {
+            "s": {
+                "avg_error_m": a,
+                "max_error_m": 2 * a,
+                "rms_error_m": a,
+                "pcrlb_m": 10.0,
+                "dr_avg_error_m": 100.0,
+                "dr_max_error_m": 200.0,
+            }
+        }
+        for a in (5.0, 15.0, 40.0)
+    ]
+    agg = aggregate(runs)["s"]
+    assert agg["avg_error_m"] == 20.0 and agg["lost_tracks"] == 1 and agg["runs"] == 3
+    assert np.isclose(agg["avg_error_m_std"], np.std([5.0, 15.0, 40.0], ddof=1))
+    assert is_lost(runs[2]["s"]) and not is_lost(runs[1]["s"])

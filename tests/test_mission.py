@@ -1,0 +1,94 @@
+"""Whole missions in process: the execution trace, determinism, common random numbers, accuracy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from eval.methods import make_method
+from eval.metrics import run_metrics
+from eval.mission import run_inproc
+from eval.montecarlo import evaluate, seed_list
+from eval.scenario import parse_scenario
+
+TINY = """
+name = "tiny"
+seed = 1
+[mission]
+steps = 2
+dt = 10.0
+[[slaves]]
+name = "s"
+start = [0.0, 0.0]
+heading_deg = 0.0
+[[masters]]
+name = "m"
+start = [0.0, 150.0]
+heading_deg = 0.0
+"""
+
+
+def test_tiny_mission_execution_trace() -> None:
+    scenario = parse_scenario(TINY)
+    result = run_inproc(scenario, make_method("straight", scenario), scenario.seed)
+    trace = [(r.agent, r.cycle, r.time_s, r.ranges_from) for r in result.records]
+    assert trace == [
+        ("m", 0, 0.0, ()),
+        ("m", 1, 10.0, ()),
+        ("m", 2, 20.0, ()),
+        ("s", 0, 0.0, ()),
+        ("s", 1, 10.0, ("m",)),
+        ("s", 2, 20.0, ("m",)),
+    ]
+    log = [
+        (d.sender, d.receiver, d.cycle, d.transmit_time_s, d.arrival_time_s, d.outcome)
+        for d in result.deliveries
+    ]
+    assert log == [("m", "s", 1, 10.0, 10.0, "delivered"), ("m", "s", 2, 20.0, 20.0, "delivered")]
+    assert [r.true_m for r in result.records if r.agent == "m"] == [
+        (0.0, 150.0),
+        (30.0, 150.0),
+        (60.0, 150.0),
+    ]
+
+
+def test_paper_mission_shape(paper) -> None:  # type: ignore[no-untyped-def]
+    result = run_inproc(paper, make_method("zigzag", paper), 0)
+    assert len(result.records) == 5 * 101
+    assert len(result.deliveries) == 2 * 4 * 100
+    assert result.plan.shape == (100, 2)
+    slave_rows = [r for r in result.records if r.agent == "slave2" and r.cycle > 0]
+    assert all(set(r.ranges_from) == {"master1", "master2"} for r in slave_rows)
+
+
+def test_same_seed_twice_is_identical_and_seeds_differ(paper) -> None:  # type: ignore[no-untyped-def]
+    method = make_method("random", paper)
+    a, b = run_inproc(paper, method, 7), run_inproc(paper, method, 7)
+    assert a.records == b.records and a.deliveries == b.deliveries and np.array_equal(a.plan, b.plan)
+    c = run_inproc(paper, method, 8)
+    assert c.records != a.records
+
+
+def test_methods_share_noise_draws(paper) -> None:  # type: ignore[no-untyped-def]
+    dr = {r.agent: r for r in run_inproc(paper, make_method("dr", paper), 5).records if r.cycle == 100}
+    rnd = {r.agent: r for r in run_inproc(paper, make_method("random", paper), 5).records if r.cycle == 100}
+    for slave in ("slave1", "slave2", "slave3"):
+        assert dr[slave].dr_m == rnd[slave].dr_m
+
+
+@pytest.mark.slow
+def test_cooperative_navigation_beats_dead_reckoning_near_the_bound(paper) -> None:  # type: ignore[no-untyped-def]
+    metrics = evaluate(paper, ["dr", "random", "zigzag"], seed_list(paper, 8), jobs=1, progress=False)
+    dr, rnd, zig = (metrics["methods"][m]["slaves"] for m in ("dr", "random", "zigzag"))
+    for slave in ("slave1", "slave2", "slave3"):
+        assert 4.0 * rnd[slave]["avg_error_m"] < dr[slave]["avg_error_m"]
+    for slave in ("slave2", "slave3"):  # tracks not lost: RMS near, and never below, the bound
+        ratio = zig[slave]["rms_error_m"] / zig[slave]["pcrlb_m"]
+        assert 0.9 < ratio < 1.15, ratio
+
+
+def test_run_metrics_schema(paper) -> None:  # type: ignore[no-untyped-def]
+    result = run_inproc(paper, make_method("straight", paper), 0)
+    metrics = run_metrics(result.records, paper)
+    assert set(metrics) == {"slave1", "slave2", "slave3"}
+    assert {"avg_error_m", "max_error_m", "rms_error_m", "pcrlb_m"} <= set(metrics["slave1"])
