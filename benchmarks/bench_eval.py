@@ -23,13 +23,27 @@ def main() -> None:
     walls = []
     for _ in range(args.repeat):
         with tempfile.TemporaryDirectory() as out:
-            cmd = [sys.executable, "-m", "eval.cli", "eval", "paper", "--methods", "dr,straight,zigzag,random",
-                   "--seeds", str(args.seeds), "--no-progress", "--out", out]
+            cmd = [
+                sys.executable,
+                "-m",
+                "eval.cli",
+                "eval",
+                "paper",
+                "--methods",
+                "dr,straight,zigzag,random",
+                "--seeds",
+                str(args.seeds),
+                "--no-progress",
+                "--out",
+                out,
+            ]
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
             walls.append(time.perf_counter() - t0)
-    print(f"cenav eval paper, {args.seeds} seeds x 4 methods, {os.cpu_count()} cores: "
-          f"wall min {min(walls):.2f} s, max {max(walls):.2f} s over {args.repeat} runs (target < 30 s)")
+    print(
+        f"cenav eval paper, {args.seeds} seeds x 4 methods, {os.cpu_count()} cores: "
+        f"wall min {min(walls):.2f} s, max {max(walls):.2f} s over {args.repeat} runs (target < 30 s)"
+    )
 
     from eval.methods import make_method
     from eval.mission import run_inproc

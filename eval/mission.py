@@ -45,7 +45,9 @@ def mission_plan(scenario: Scenario, method: Method, seed: int) -> np.ndarray:
     return compute_plan(method.planner, problem, seed)
 
 
-def build_mission_cores(scenario: Scenario, method: Method, seed: int, plan: np.ndarray) -> dict[str, AgentCore]:
+def build_mission_cores(
+    scenario: Scenario, method: Method, seed: int, plan: np.ndarray
+) -> dict[str, AgentCore]:
     """Every core of the mission, keyed by name."""
     return build_cores(
         mission=scenario.mission,
