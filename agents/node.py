@@ -1,0 +1,106 @@
+"""The thin Zenoh node: hosts one ``AgentCore`` in its own process and answers the coordinator.
+
+The node knows nothing of masters or slaves: the coordinator's hello names the mission, ``build`` turns
+it into a core, and from then on each checked command (``channel.wire``) becomes one core call and one
+reply.  The node never acts on its own: it moves only when the coordinator grants a tick or hands it a
+delivery.  It leaves on ``Stop``, when the coordinator's liveliness token drops, or after a timeout.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from agents.core import AgentCore
+from channel.messages import AgentOutput
+from channel.wire import (
+    COORDINATOR,
+    Deliver,
+    Envelope,
+    Failure,
+    Finish,
+    Hello,
+    HelloAck,
+    MissionSpec,
+    Output,
+    Tick,
+)
+from channel.zenoh_link import Endpoint
+
+CoreFactory = Callable[[MissionSpec], AgentCore]
+
+
+@dataclass(frozen=True)
+class NodeTimeouts:
+    """How long a node waits, seconds: for the coordinator's hello, and between commands."""
+
+    join_s: float = 60.0
+    idle_s: float = 120.0
+    poll_s: float = 0.25
+
+
+def serve(endpoint: Endpoint, build: CoreFactory, timeouts: NodeTimeouts = NodeTimeouts()) -> int:
+    """Serve the coordinator until it says stop; return the exit status (0 stopped, 1 lost or timed out)."""
+    core: AgentCore | None = None
+    ack: HelloAck | None = None
+    last = time.monotonic()
+    while True:
+        item = endpoint.next(timeouts.poll_s)
+        if item is None:
+            if time.monotonic() - last > (timeouts.idle_s if ack else timeouts.join_s):
+                return _leave(f"no word from the coordinator for {timeouts.idle_s if ack else timeouts.join_s:g} s")
+            continue
+        if item.kind == "lost":
+            return _leave("the coordinator's liveliness token dropped")
+        if item.kind == "gap":
+            endpoint.send(COORDINATOR, Failure(0, f"transport loss: {item.detail}"))
+            continue
+        if item.envelope is None:
+            continue
+        last = time.monotonic()
+        env, body = item.envelope, item.envelope.body
+        if isinstance(body, Hello):
+            if ack is None:
+                core, ack = _join(body, build)
+            if body.nonce == ack.nonce:
+                endpoint.send(COORDINATOR, ack, seq=0)
+            else:
+                endpoint.rejected.add("late-hello")
+        elif not isinstance(body, Tick | Deliver | Finish):  # Stop
+            return 0
+        elif core is None:
+            endpoint.rejected.add("not-joined")
+        else:
+            endpoint.send(COORDINATOR, _answer(core, env, endpoint.rejected.snapshot()))
+
+
+def _join(hello: Hello, build: CoreFactory) -> tuple[AgentCore | None, HelloAck]:
+    pid, host = os.getpid(), socket.gethostname()
+    try:
+        core = build(hello.spec)
+    except Exception as exc:  # BadInput included: the coordinator reports it and stops the run
+        return None, HelloAck(hello.nonce, "", pid, host, error=str(exc) or type(exc).__name__)
+    return core, HelloAck(hello.nonce, core.role, pid, host)
+
+
+def _answer(core: AgentCore, env: Envelope, rejected: dict[str, int]) -> Output | Failure:
+    body = env.body
+    try:
+        if isinstance(body, Tick):
+            output: AgentOutput = core.tick(body.time_s, body.cycle)
+        elif isinstance(body, Deliver):
+            output = core.deliver(body.delivery)
+        else:
+            output = core.finish()
+    except Exception as exc:
+        return Failure(env.seq, f"{type(exc).__name__}: {exc}")
+    return Output(env.seq, output, rejected)
+
+
+def _leave(why: str) -> int:
+    print(f"cenav agent: leaving: {why}", file=sys.stderr)
+    return 1

@@ -1,0 +1,486 @@
+"""The coordinator's ``AgentLink`` over Zenoh, the endpoint both sides share, and the coordinator main.
+
+Transport: pub/sub with declared publishers (reliable, blocking congestion control) on the run's keys
+(``channel.wire``).  The coordinator sends one command per agent and waits for the matching reply, so
+the agents see exactly the calls ``agents.inproc.InProcessLink`` makes, in the same order: same seed,
+same trace.  Every wait has a deadline; a member whose liveliness token drops (killed, or hung past the
+transport lease) or that does not answer in time ends the run with ``RunFailed`` naming it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import os
+import queue
+import secrets
+import signal
+import socket
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any, Literal
+
+import msgspec
+
+from channel.base import Channel
+from channel.coordinator import Coordinator
+from channel.errors import RunFailed
+from channel.messages import AgentOutput, Delivery, DeliveryLogEntry, NodeRecord
+from channel.wire import (
+    COORDINATOR,
+    Body,
+    Codec,
+    Deliver,
+    Envelope,
+    Failure,
+    Finish,
+    Hello,
+    HelloAck,
+    MissionSpec,
+    Output,
+    RejectCounter,
+    RunKeys,
+    Sequencer,
+    Stop,
+    Tick,
+    WireError,
+    liveliness_tag,
+)
+from channel.zenoh_config import ZenohOptions, open_session
+
+HELLO_RETRY_S = 0.5
+
+
+@dataclass(frozen=True)
+class Inbound:
+    """One item of an endpoint's inbox.
+
+    Attributes:
+        kind: ``message`` (a checked envelope), ``alive``/``lost`` (a member's liveliness token appeared
+            or dropped) or ``gap`` (transport loss detected by the sequence numbers).
+        sender: The member it concerns.
+        envelope: The message (``kind == "message"``).
+        detail: What went missing (``kind == "gap"``).
+    """
+
+    kind: Literal["message", "alive", "lost", "gap"]
+    sender: str
+    envelope: Envelope | None = None
+    detail: str = ""
+
+
+class Endpoint:
+    """One process's presence in a run: session, liveliness token, checked inbox, sealed sends.
+
+    The coordinator's endpoint talks to every agent; an agent's endpoint talks to the coordinator.
+    Received samples are checked in Zenoh's callback thread (``channel.wire``); what passes goes to
+    ``inbox``, what fails is counted in ``rejected`` and dropped, so nothing a stranger publishes can
+    raise into the process.
+    """
+
+    def __init__(
+        self, options: ZenohOptions, keys: RunKeys, secret: bytes, me: str, peers: Sequence[str]
+    ) -> None:
+        import zenoh
+
+        self.keys, self.me, self.peers = keys, me, tuple(peers)
+        self.codec = Codec(secret, keys.run_id, me)
+        self.sequencer = Sequencer()
+        self.rejected = RejectCounter()
+        self.inbox: queue.Queue[Inbound] = queue.Queue()
+        self.sent = 0
+        self._tags = {p: liveliness_tag(secret, p) for p in self.peers}
+        self._accepts: tuple[type, ...] = (
+            (HelloAck, Output, Failure) if me == COORDINATOR else (Hello, Tick, Deliver, Finish, Stop)
+        )
+        self._entities: list[Any] = []
+        self.session = open_session(options)
+        try:
+            self._declare(zenoh, secret)
+        except BaseException:
+            self.close()
+            raise
+
+    def _declare(self, zenoh: Any, secret: bytes) -> None:
+        is_coordinator = self.me == COORDINATOR
+        inbound = self.keys.replies if is_coordinator else self.keys.cmd(self.me)
+        watch = self.keys.alive("*", "*") if is_coordinator else self.keys.alive(COORDINATOR, "*")
+        liveliness = self.session.liveliness()
+        self._entities.append(self.session.declare_subscriber(inbound, self._on_sample))
+        self._entities.append(liveliness.declare_subscriber(watch, self._on_alive, history=True))
+        self._publishers = {
+            peer: self.session.declare_publisher(
+                self.keys.cmd(peer) if is_coordinator else self.keys.reply(self.me),
+                reliability=zenoh.Reliability.RELIABLE,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                express=True,
+            )
+            for peer in self.peers
+        }
+        self._entities.extend(self._publishers.values())
+        self._entities.append(liveliness.declare_token(self.keys.alive(self.me, liveliness_tag(secret, self.me))))
+
+    def _sender_of(self, key: str) -> str:
+        if self.me != COORDINATOR:
+            return COORDINATOR
+        name = key.rsplit("/", 1)[-1]
+        if name not in self._tags:
+            raise WireError("unknown-sender", name)
+        return name
+
+    def _on_sample(self, sample: Any) -> None:
+        sender = ""
+        try:
+            sender = self._sender_of(str(sample.key_expr))
+            env = self.codec.open(sample.payload.to_bytes(), sender)
+            if not isinstance(env.body, self._accepts):
+                raise WireError("unexpected", type(env.body).__name__)
+            if env.seq == 0:
+                if not isinstance(env.body, Hello | HelloAck):
+                    raise WireError("unexpected", f"{type(env.body).__name__} without a sequence number")
+            elif isinstance(env.body, Hello | HelloAck):
+                raise WireError("unexpected", "handshake with a sequence number")
+            else:
+                self.sequencer.accept(sender, env.seq)
+        except WireError as exc:
+            self.rejected.add(exc.reason)
+            if exc.reason == "gap":
+                self.inbox.put(Inbound("gap", sender, detail=str(exc)))
+            return
+        except Exception:  # a malformed sample must never take the process down
+            self.rejected.add("malformed")
+            return
+        self.inbox.put(Inbound("message", sender, env))
+
+    def _on_alive(self, sample: Any) -> None:
+        import zenoh
+
+        try:
+            parsed = self.keys.parse_alive(str(sample.key_expr))
+            if parsed is None or parsed[0] not in self._tags or parsed[1] != self._tags[parsed[0]]:
+                if parsed is None or parsed[0] != self.me:
+                    self.rejected.add("liveliness")
+                return
+            kind: Literal["alive", "lost"] = "alive" if sample.kind == zenoh.SampleKind.PUT else "lost"
+            self.inbox.put(Inbound(kind, parsed[0]))
+        except Exception:
+            self.rejected.add("malformed")
+
+    def send(self, peer: str, body: Body, seq: int | None = None) -> int:
+        """Seal ``body`` for ``peer`` with the next sequence number (or ``seq``) and publish it."""
+        number = self.sequencer.next_out(peer) if seq is None else seq
+        self._publishers[peer].put(self.codec.seal(peer, number, body))
+        self.sent += 1
+        return number
+
+    def next(self, timeout_s: float) -> Inbound | None:
+        """The next inbox item, or ``None`` after ``timeout_s``."""
+        try:
+            return self.inbox.get(timeout=max(0.0, timeout_s))
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        """Undeclare the token, subscribers and publishers (newest first), then close the session."""
+        while self._entities:
+            with contextlib.suppress(Exception):
+                self._entities.pop().undeclare()
+        with contextlib.suppress(Exception):
+            self.session.close()
+
+    def __enter__(self) -> Endpoint:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+
+class ZenohLink:
+    """``AgentLink`` over an ``Endpoint``: one command per agent, then wait for the matching replies."""
+
+    def __init__(self, endpoint: Endpoint, agents: Sequence[str], reply_timeout_s: float, lease_s: float) -> None:
+        self.ep, self.agents = endpoint, sorted(agents)
+        self.reply_timeout_s, self.lease_s = reply_timeout_s, lease_s
+        self.members: dict[str, HelloAck] = {}
+        self.agent_rejected: dict[str, dict[str, int]] = {}
+        self.cycle = -1
+        self._alive: set[str] = set()
+
+    def join(self, spec: MissionSpec, timeout_s: float) -> dict[str, HelloAck]:
+        """Wait until every agent is up and has accepted ``spec``; return their hello answers."""
+        nonce = secrets.token_hex(8)
+        deadline = time.monotonic() + timeout_s
+        last_hello: dict[str, float] = {}
+        while len(self.members) < len(self.agents):
+            now = time.monotonic()
+            if now >= deadline:
+                missing = ", ".join(a for a in self.agents if a not in self.members)
+                raise RunFailed(
+                    f"start-up: agent(s) {missing} did not join within {timeout_s:g} s "
+                    "(not started, or a different endpoint, run id or token)"
+                )
+            for name in sorted(self._alive - set(self.members)):
+                if now - last_hello.get(name, -1e9) >= HELLO_RETRY_S:
+                    self.ep.send(name, Hello(nonce, spec), seq=0)
+                    last_hello[name] = now
+            item = self.ep.next(min(0.05, deadline - now))
+            if item is not None:
+                self._on_join_item(item, nonce)
+        return dict(self.members)
+
+    def _on_join_item(self, item: Inbound, nonce: str) -> None:
+        if item.kind == "alive":
+            self._alive.add(item.sender)
+        elif item.kind == "lost":
+            self._alive.discard(item.sender)
+            if item.sender in self.members:
+                raise RunFailed(f"agent {item.sender} lost during start-up (its liveliness token dropped)")
+        elif item.kind == "gap":
+            raise RunFailed(f"transport loss during start-up: {item.detail}")
+        elif item.envelope is not None and isinstance(item.envelope.body, HelloAck):
+            ack = item.envelope.body
+            if ack.nonce != nonce or item.sender in self.members:
+                return
+            if ack.error is not None:
+                raise RunFailed(f"agent {item.sender} cannot join: {ack.error}")
+            self.members[item.sender] = ack
+
+    def tick(self, time_s: float, cycle: int) -> dict[str, AgentOutput]:
+        """Grant node ``cycle`` at ``time_s`` to every agent; collect every output."""
+        self.cycle = cycle
+        expected = {name: self.ep.send(name, Tick(time_s, cycle)) for name in self.agents}
+        return self._await(expected, f"tick {cycle} (t = {time_s:g} s)")
+
+    def deliver(self, receiver: str, delivery: Delivery) -> AgentOutput:
+        """Hand ``delivery`` to ``receiver`` at its simulated arrival time; return its output."""
+        seq = self.ep.send(receiver, Deliver(delivery))
+        ping = delivery.ping
+        what = f"delivery of {ping.sender}'s ping {ping.cycle} at t = {delivery.arrival_time_s:g} s"
+        return self._await({receiver: seq}, what)[receiver]
+
+    def finish(self) -> dict[str, AgentOutput]:
+        """End the mission; collect the last records."""
+        expected = {name: self.ep.send(name, Finish()) for name in self.agents}
+        return self._await(expected, "finish")
+
+    def stop(self, reason: str, wait_s: float = 2.0) -> None:
+        """Tell every agent to leave, and wait up to ``wait_s`` for their tokens to drop (best effort)."""
+        for name in self.agents:
+            with contextlib.suppress(Exception):
+                self.ep.send(name, Stop(reason))
+        deadline = time.monotonic() + wait_s
+        while self._alive and time.monotonic() < deadline:
+            item = self.ep.next(deadline - time.monotonic())
+            if item is not None and item.kind == "lost":
+                self._alive.discard(item.sender)
+            elif item is not None and item.kind == "alive":
+                self._alive.add(item.sender)
+
+    def _await(self, expected: Mapping[str, int], what: str) -> dict[str, AgentOutput]:
+        deadline = time.monotonic() + self.reply_timeout_s
+        outputs: dict[str, AgentOutput] = {}
+        while len(outputs) < len(expected):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                missing = ", ".join(sorted(set(expected) - set(outputs)))
+                raise RunFailed(
+                    f"agent {missing}: no reply to {what} within {self.reply_timeout_s:g} s (hung agent or "
+                    "transport loss)"
+                )
+            item = self.ep.next(remaining)
+            if item is not None:
+                self._on_reply(item, expected, outputs, what)
+        return outputs
+
+    def _on_reply(
+        self, item: Inbound, expected: Mapping[str, int], outputs: dict[str, AgentOutput], what: str
+    ) -> None:
+        if item.kind == "alive":
+            self._alive.add(item.sender)
+        if item.kind == "lost":
+            self._alive.discard(item.sender)
+            raise RunFailed(
+                f"agent {item.sender} lost at {what}: its liveliness token dropped (process killed, or hung "
+                f"past the {self.lease_s:g} s lease)"
+            )
+        if item.kind == "gap":
+            raise RunFailed(f"transport loss at {what}: {item.detail}")
+        if item.envelope is None:
+            return
+        body, sender = item.envelope.body, item.sender
+        if isinstance(body, Failure):
+            raise RunFailed(f"agent {sender} failed at {what}: {body.message}")
+        if isinstance(body, Output) and expected.get(sender) == body.reply_to and sender not in outputs:
+            outputs[sender] = body.output
+            self.agent_rejected[sender] = body.rejected
+        elif not isinstance(body, HelloAck):  # late duplicate hello answers are harmless
+            self.ep.rejected.add("unexpected")
+
+
+# --- the coordinator process ----------------------------------------------------------------------
+
+
+class ProcessInfo(msgspec.Struct, frozen=True):
+    """One process of the run: its role, pid and host."""
+
+    role: str
+    pid: int
+    host: str
+
+
+class CoordinatorResult(msgspec.Struct, frozen=True):
+    """Everything a coordinator run produced, also when it failed.
+
+    Attributes:
+        status: ``ok`` or ``failed``.
+        message: Why it failed (empty when ``ok``).
+        records: Every trace row received, sorted by (agent, cycle).
+        deliveries: The channel's delivery trace so far.
+        processes: Name → process info, the coordinator included.
+        rejected: Process name → reason → count of messages that process rejected.
+        sent: Messages the coordinator sent.
+        last_cycle: Last node granted (-1 before the first).
+        startup_s: From session open until every agent joined, seconds.
+        mission_s: The mission itself (ticks to finish), seconds of wall time.
+        coordinator_cpu_s: CPU seconds the coordinator process spent in the mission.
+    """
+
+    status: Literal["ok", "failed"]
+    message: str
+    records: list[NodeRecord]
+    deliveries: list[DeliveryLogEntry]
+    processes: dict[str, ProcessInfo]
+    rejected: dict[str, dict[str, int]]
+    sent: int = 0
+    last_cycle: int = -1
+    startup_s: float = 0.0
+    mission_s: float = 0.0
+    coordinator_cpu_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class CoordinatorSettings:
+    """How the coordinator process runs.
+
+    Attributes:
+        options: Its Zenoh endpoints and lease.
+        run_id: The run id in every key.
+        secret: The run secret (shared with the agents at launch).
+        agents: Every agent name.
+        reply_timeout_s: Longest wait for one reply, seconds.
+        startup_timeout_s: Longest wait for every agent to join, seconds.
+    """
+
+    options: ZenohOptions
+    run_id: str
+    secret: bytes
+    agents: tuple[str, ...]
+    reply_timeout_s: float = 10.0
+    startup_timeout_s: float = 60.0
+
+
+EventFn = Callable[[str, dict[str, Any]], None]
+
+
+def run_coordinator(
+    settings: CoordinatorSettings, spec: MissionSpec, channel: Channel, on_event: EventFn | None = None
+) -> CoordinatorResult:
+    """Open the coordinator's endpoint, wait for every agent, run the mission, stop the agents.
+
+    Raises:
+        BadInput: the listen endpoint is in use or bad, a connect endpoint unreachable.
+    """
+    emit = on_event or (lambda _event, _data: None)
+    started = time.monotonic()
+    endpoint = Endpoint(settings.options, RunKeys(settings.run_id), settings.secret, COORDINATOR, settings.agents)
+    link = ZenohLink(endpoint, settings.agents, settings.reply_timeout_s, settings.options.lease_s)
+    coordinator: Coordinator | None = None
+    status: Literal["ok", "failed"] = "ok"
+    message, timing = "", [0.0, 0.0, 0.0]
+    try:
+        emit("listening", {"endpoints": list(settings.options.listen), "pid": os.getpid()})
+        link.join(spec, settings.startup_timeout_s)
+        timing[0] = time.monotonic() - started
+        emit("ready", {"processes": _processes(link)})
+        coordinator = Coordinator(link, channel, spec.steps, spec.dt_s)
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        try:
+            coordinator.run()
+        finally:
+            timing[1], timing[2] = time.monotonic() - wall0, time.process_time() - cpu0
+    except RunFailed as exc:
+        status, message = "failed", str(exc)
+    except KeyboardInterrupt:
+        status, message = "failed", "interrupted (the coordinator was asked to stop)"
+    finally:
+        link.stop(message or "mission complete")
+        endpoint.close()
+    return _result(status, message, coordinator, link, channel, timing)
+
+
+def _processes(link: ZenohLink) -> dict[str, dict[str, Any]]:
+    here = {COORDINATOR: {"role": COORDINATOR, "pid": os.getpid(), "host": socket.gethostname()}}
+    return here | {n: {"role": a.role, "pid": a.pid, "host": a.host} for n, a in sorted(link.members.items())}
+
+
+def _result(
+    status: Literal["ok", "failed"],
+    message: str,
+    coordinator: Coordinator | None,
+    link: ZenohLink,
+    channel: Channel,
+    timing: list[float],
+) -> CoordinatorResult:
+    records = sorted(coordinator.records if coordinator else [], key=lambda r: (r.agent, r.cycle))
+    return CoordinatorResult(
+        status=status,
+        message=message,
+        records=records,
+        deliveries=list(getattr(channel, "log", [])),
+        processes={n: ProcessInfo(**p) for n, p in _processes(link).items()},
+        rejected={COORDINATOR: link.ep.rejected.snapshot()} | dict(sorted(link.agent_rejected.items())),
+        sent=link.ep.sent,
+        last_cycle=link.cycle,
+        startup_s=timing[0],
+        mission_s=timing[1],
+        coordinator_cpu_s=timing[2],
+    )
+
+
+# --- process hygiene (Linux; harmless elsewhere) ----------------------------------------------------
+
+_PR_SET_PDEATHSIG = 1
+_PR_SET_NAME = 15
+
+
+def _prctl(option: int, value: int | bytes) -> None:
+    if not sys.platform.startswith("linux"):
+        return
+    with contextlib.suppress(Exception):
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(option, value, 0, 0, 0)
+
+
+def set_process_name(name: str) -> None:
+    """Show ``name`` (first 15 bytes) as the process name in ``ps -o comm``, ``top`` and ``pgrep``."""
+    _prctl(_PR_SET_NAME, name.encode()[:15])
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """Get SIGTERM when the launching process dies; exit now if it already has."""
+    _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
+    if os.getppid() != parent_pid:
+        raise SystemExit(1)
+
+
+def terminate_on_sigterm() -> None:
+    """Turn SIGTERM into ``KeyboardInterrupt`` so the process leaves the run cleanly."""
+
+    def _handler(_signum: int, _frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _handler)

@@ -1,0 +1,103 @@
+"""``cenav channel --scenario FILE --listen ENDPOINT``: the channel coordinator of a distributed mission.
+
+It runs the scenario's channel (``channel.factory.make_channel``) in a SimPy kernel that owns simulated
+time, waits for every agent of the scenario to join run ``--run-id``, drives the mission and writes
+``trace.csv``, ``deliveries.csv`` and ``result.msgpack`` into ``--out`` (also the partial ones when the
+run fails: exit status 1, naming the agent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from eval.commands.agent import (
+    add_zenoh_arguments,
+    positive_float,
+    prepare_process,
+    read_secret,
+    zenoh_options,
+)
+from eval.commands.args import existing_file, out_dir, seed_int
+
+
+def register(sub: Any) -> None:
+    """Add the ``channel`` command."""
+    p = sub.add_parser("channel", help="run the channel coordinator of a distributed mission")
+    add_zenoh_arguments(
+        p,
+        listen_help="endpoint the agents connect to, e.g. tcp/127.0.0.1:7447 or tcp/0.0.0.0:7447 (repeatable)",
+        connect_help="a Zenoh router (or peer) to join instead of, or besides, listening (repeatable)",
+    )
+    p.add_argument("--method", default="straight", help="dr, straight, zigzag, random, ce, ... (default straight)")
+    p.add_argument("--policy", type=existing_file, help="trained policy for the ce method")
+    p.add_argument("--seed", type=seed_int, help="root seed (default: the scenario's seed)")
+    p.add_argument("--reply-timeout-s", type=positive_float, default=10.0, help="longest wait for a reply, s")
+    p.add_argument("--startup-timeout-s", type=positive_float, default=60.0, help="longest wait for agents, s")
+    p.add_argument("--out", type=out_dir, help="write trace.csv, deliveries.csv and result.msgpack here")
+    p.add_argument("--json-events", action="store_true", help="print one JSON line per event on stdout")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Coordinate one mission; exit 0 when it completed, 1 when it failed."""
+    import msgspec
+
+    from channel.errors import RunFailed
+    from channel.factory import make_channel
+    from channel.wire import check_run_id
+    from channel.zenoh_link import CoordinatorSettings, run_coordinator
+    from eval.distributed import check_agent_names, mission_spec
+    from eval.methods import make_method
+    from eval.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    agents = check_agent_names(scenario)
+    seed = scenario.seed if args.seed is None else args.seed
+    spec = mission_spec(scenario, make_method(args.method, scenario, args.policy), seed, args.policy)
+    settings = CoordinatorSettings(
+        options=zenoh_options(args),
+        run_id=check_run_id(args.run_id),
+        secret=read_secret(args.token_file),
+        agents=tuple(agents),
+        reply_timeout_s=args.reply_timeout_s,
+        startup_timeout_s=args.startup_timeout_s,
+    )
+    prepare_process("cenav-channel", args.parent_pid)
+    emit = _json_events if args.json_events else _human_events
+    result = run_coordinator(settings, spec, make_channel(scenario.channel, seed), emit)
+    if args.out is not None:
+        _write(result, scenario, args.out, msgspec.msgpack.encode(result))
+    emit("done", {"status": result.status, "message": result.message})
+    if result.status != "ok":
+        raise RunFailed(result.message)
+    return 0
+
+
+def _write(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
+    from eval.trace_io import write_deliveries, write_trace
+
+    out.mkdir(parents=True, exist_ok=True)
+    roles = {m.name: "master" for m in scenario.masters} | {s.name: "slave" for s in scenario.slaves}
+    write_trace(result.records, roles, out / "trace.csv")
+    write_deliveries(result.deliveries, out / "deliveries.csv")
+    tmp = out / "result.msgpack.tmp"
+    tmp.write_bytes(encoded)
+    tmp.replace(out / "result.msgpack")
+
+
+def _json_events(event: str, data: dict[str, Any]) -> None:
+    print(json.dumps({"event": event, **data}), flush=True)
+
+
+def _human_events(event: str, data: dict[str, Any]) -> None:
+    if event == "listening":
+        print(f"cenav channel: listening on {', '.join(data['endpoints']) or '(connect only)'}", file=sys.stderr)
+    elif event == "ready":
+        names = ", ".join(n for n in data["processes"] if n != "coordinator")
+        print(f"cenav channel: every agent joined ({names}); running", file=sys.stderr)
+    elif event == "done":
+        print(f"cenav channel: {data['status']} {data['message']}".rstrip(), file=sys.stderr)
