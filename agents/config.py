@@ -133,13 +133,18 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
 
     Attributes:
         kind: Filter name in the registry (``"ekf"``, ``"dr"``, or ``"module:attr"`` of a user filter).
-        delay_aware: Account for the acoustic travel time and processing delay of each range.
+        delay_aware: Time each range by its acoustic time of flight (when the sound reached the slave),
+            account for the slave's motion within the cycle and re-filter late ranges; off, a naive filter
+            takes every range as measured when its message is handed over.
         initial_std_m: Standard deviation of the known launch position, metres.
+        max_lag_cycles: Delay-aware filter: how many closed cycles a late range may reach back to be
+            re-filtered; older ones are dropped and counted.
     """
 
     kind: str = "ekf"
     delay_aware: bool = True
     initial_std_m: Positive = 1.0
+    max_lag_cycles: Annotated[int, msgspec.Meta(ge=0, le=10_000)] = 10
 
 
 class MdpConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]

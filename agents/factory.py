@@ -62,8 +62,8 @@ def build_slave(
         heading_std_rad=noise.slave_heading_std_rad,
         range_std_m=noise.range_std_m,
         sound_speed_mps=channel.sound_speed_mps,
-        processing_delay_s=channel.processing_delay_s,
         delay_aware=filter_config.delay_aware,
+        max_lag_cycles=filter_config.max_lag_cycles,
     )
     draws = slave_noise(seed, slave.name, master_names, mission.steps, noise, draw_noise)
     return SlaveCore(slave.name, trajectory, mission.dt, filt, sensors, draws)
@@ -97,7 +97,8 @@ def build_master(
         ]
     )
     navigation = MasterNavigation(dead_reckon=noise.masters_dead_reckon, odometry_noise=odo)
-    return MasterCore(master.name, motion, mission.dt, transmit_offset_s(channel, index), navigation)
+    offset_s = transmit_offset_s(channel, index, plan.shape[1], mission.dt)
+    return MasterCore(master.name, motion, mission.dt, offset_s, navigation)
 
 
 def compute_plan(planner: Planner, problem: PlanningProblem, seed: int) -> np.ndarray:

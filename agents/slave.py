@@ -3,13 +3,33 @@
 No transport code: ``tick``, ``deliver`` and ``finish`` take plain inputs and return an ``AgentOutput``.
 Odometry follows "model A" of the README: each cycle the slave measures the travelled distance
 d̂ = d + w_d and the heading ψ̂ = ψ + w_ψ of its true displacement, and dead reckoning adds
-d̂·(cos ψ̂, sin ψ̂).  A range is c·(measured time of flight − assumed processing delay) + w_r.
+d̂·(cos ψ̂, sin ψ̂).  A range is c·(measured one-way time of flight) + w_r.
+
+Every range carries the time the filter believes it was taken:
+
+* ``delay_aware`` (the default): when the sound reached the slave, transmit stamp + time of flight (the
+  modem times the packet's first arrival; the hand-over delay that follows does not matter);
+* naive: when the message was handed over, as if ranges were instantaneous.
+
+A delivery that reaches the slave at its current node time (the ``ideal`` channel) is a range taken
+now.  Ranges taken inside a cycle are fused when the cycle closes at the next node, where its
+dead-reckoning increment u and covariance Q are known: the filter predicts through the cycle in pieces,
+to each range's time (fraction f of the cycle: f·u with f·Q, the odometry noise spread over the cycle
+like a random walk, so the node covariance is exactly the one-step Q), fuses the range against the
+master's transmit-time position there, and predicts on to the node.  A cycle without ranges is one
+prediction with u and Q, as in the paper.
+
+A delay-aware range that arrives after its cycle closed (hand-over delays beyond the cycle, or out of
+order) is inserted into the kept history and the filter is re-run from that cycle's start node
+(buffer and re-filter); one older than ``max_lag_cycles`` is dropped and counted in ``late_dropped``.
+Node records already emitted stay as they were: they are what the vehicle knew at the time.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,16 +50,16 @@ class SlaveSensors:
         heading_std_rad: Heading noise, radians.
         range_std_m: Acoustic range noise, metres.
         sound_speed_mps: Sound speed the slave assumes to turn time of flight into range, m/s.
-        processing_delay_s: Modem processing delay the slave subtracts (delay-aware filters only), s.
-        delay_aware: Subtract the processing delay from every time of flight.
+        delay_aware: Time each range by its time of flight and re-filter late ones (else: naive).
+        max_lag_cycles: Cycles of history kept for re-filtering late ranges (delay-aware only).
     """
 
     distance_std_m: float
     heading_std_rad: float
     range_std_m: float
     sound_speed_mps: float = 1500.0
-    processing_delay_s: float = 0.0
     delay_aware: bool = True
+    max_lag_cycles: int = 10
 
 
 @dataclass(frozen=True)
@@ -55,8 +75,70 @@ class SlaveNoise:
     ranges_m: dict[str, np.ndarray]
 
 
+@dataclass(frozen=True)
+class RangeMeasurement:
+    """One range as the filter uses it.
+
+    Attributes:
+        time_s: When the filter takes the range to have been measured, seconds.
+        sender: Master that sent the ping.
+        cycle: Cycle of the ping.
+        range_m: Measured range, metres.
+        beacon_m: The master's broadcast position at transmit time, metres.
+    """
+
+    time_s: float
+    sender: str
+    cycle: int
+    range_m: float
+    beacon_m: tuple[float, float]
+
+
+@dataclass
+class CycleStep:
+    """One closed cycle of the filter's history: what is needed to run it again.
+
+    Attributes:
+        start_s: Node time the cycle starts at, seconds.
+        end_s: Node time it ends at, seconds.
+        increment_m: Dead-reckoning increment of the cycle, metres.
+        covariance_m2: Its covariance Q, m².
+        before: A copy of the filter at the start node.
+        ranges: Ranges taken inside the cycle.
+    """
+
+    start_s: float
+    end_s: float
+    increment_m: np.ndarray
+    covariance_m2: np.ndarray
+    before: SlaveFilter
+    ranges: list[RangeMeasurement] = field(default_factory=list)
+
+
+def run_cycle(filt: SlaveFilter, step: CycleStep, range_var_m2: float) -> None:
+    """Predict ``filt`` through one cycle, fusing each range at its time (see the module docstring)."""
+    span_s = step.end_s - step.start_s
+    done = 0.0
+    for m in sorted(step.ranges, key=lambda m: (m.time_s, m.sender, m.cycle)):
+        frac = min(1.0, max(0.0, (m.time_s - step.start_s) / span_s))
+        if frac > done:
+            filt.predict((frac - done) * step.increment_m, (frac - done) * step.covariance_m2)
+            done = frac
+        filt.update_range(m.range_m, np.asarray(m.beacon_m, dtype=float), range_var_m2)
+    if done < 1.0:
+        filt.predict((1.0 - done) * step.increment_m, (1.0 - done) * step.covariance_m2)
+
+
 class SlaveCore:
-    """One slave AUV: truth, dead reckoning and its estimator."""
+    """One slave AUV: truth, dead reckoning and its estimator.
+
+    Attributes:
+        pending: Deliveries whose range belongs to the cycle still running.
+        applied_from: Senders of the ranges fused since the last node record.
+        rejected: Deliveries from senders that are not masters of this run.
+        late_refiltered: Late ranges fused by re-running the filter from their cycle.
+        late_dropped: Late ranges older than the kept history, dropped.
+    """
 
     role = "slave"
 
@@ -76,29 +158,32 @@ class SlaveCore:
         self.dr_m = trajectory.position_at(0.0).copy()
         self.pending: list[Delivery] = []
         self.applied_from: list[str] = []
+        self.history: list[CycleStep] = []
         self.rejected = 0
+        self.late_refiltered = 0
+        self.late_dropped = 0
 
     def tick(self, time_s: float, cycle: int) -> AgentOutput:
-        """Advance to node ``cycle``: close the previous node's record, dead reckon, apply due ranges."""
+        """Advance to node ``cycle``: close the previous node's record, dead reckon, fuse the cycle's ranges."""
         records = (self._record(),) if cycle > 0 else ()
         if cycle > 0:
             self.applied_from = []
-            self._dead_reckon(self.clock_s, time_s, cycle)
+            self._close_cycle(self.clock_s, time_s, cycle)
         self.clock_s, self.cycle = time_s, cycle
-        due = [d for d in self.pending if d.arrival_time_s <= time_s + TIME_EPS_S]
-        self.pending = [d for d in self.pending if d.arrival_time_s > time_s + TIME_EPS_S]
-        for delivery in due:
-            self._apply(delivery)
         return AgentOutput(state=self.true_state(), records=records)
 
     def deliver(self, delivery: Delivery) -> AgentOutput:
-        """Take a ping: apply it now if it arrived at the current node time, else hold it for the next."""
+        """Take a ping: fuse it now, keep it for the cycle's close, or re-filter (see the module docstring)."""
         if delivery.ping.sender not in self.noise.ranges_m:
             self.rejected += 1
-        elif delivery.arrival_time_s <= self.clock_s + TIME_EPS_S:
-            self._apply(delivery)
-        else:
+            return AgentOutput()
+        taken_s = self.measurement_time_s(delivery)
+        if taken_s > self.clock_s + TIME_EPS_S:
             self.pending.append(delivery)
+        elif taken_s >= self.clock_s - TIME_EPS_S:
+            self._fuse_now(self._measurement(delivery, self.clock_s))
+        else:
+            self._fuse_late(self._measurement(delivery, taken_s))
         return AgentOutput()
 
     def finish(self) -> AgentOutput:
@@ -113,19 +198,67 @@ class SlaveCore:
 
     def measured_range_m(self, delivery: Delivery) -> float:
         """The range this slave measures from a delivery, metres (c·time of flight + noise)."""
-        tof_s = delivery.time_of_flight_s
-        if self.sensors.delay_aware:
-            tof_s -= self.sensors.processing_delay_s
         noise_m = float(self.noise.ranges_m[delivery.ping.sender][delivery.ping.cycle])
-        return self.sensors.sound_speed_mps * tof_s + noise_m
+        return self.sensors.sound_speed_mps * delivery.time_of_flight_s + noise_m
 
-    def _apply(self, delivery: Delivery) -> None:
-        beacon = np.asarray(delivery.ping.position_m, dtype=float)
-        variance = self.sensors.range_std_m**2
-        self.filter.update_range(self.measured_range_m(delivery), beacon, variance)
-        self.applied_from.append(delivery.ping.sender)
+    def measurement_time_s(self, delivery: Delivery) -> float:
+        """When this slave's filter takes the range of ``delivery`` to have been measured, seconds.
 
-    def _dead_reckon(self, t0_s: float, t1_s: float, cycle: int) -> None:
+        Delay-aware: the first arrival of the sound, transmit stamp + time of flight (never after the
+        hand-over; on the ``ideal`` channel the two coincide with the transmit time).  Naive: the hand-over.
+        """
+        if not self.sensors.delay_aware:
+            return delivery.arrival_time_s
+        return min(delivery.ping.transmit_time_s + delivery.time_of_flight_s, delivery.arrival_time_s)
+
+    def _measurement(self, delivery: Delivery, time_s: float) -> RangeMeasurement:
+        ping = delivery.ping
+        beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
+        return RangeMeasurement(time_s, ping.sender, ping.cycle, self.measured_range_m(delivery), beacon)
+
+    @property
+    def _range_var_m2(self) -> float:
+        return self.sensors.range_std_m**2
+
+    def _fuse_now(self, m: RangeMeasurement) -> None:
+        """A range taken at the current node: fuse it into the current estimate."""
+        self.filter.update_range(m.range_m, np.asarray(m.beacon_m, dtype=float), self._range_var_m2)
+        if self.history:
+            self.history[-1].ranges.append(m)
+        self.applied_from.append(m.sender)
+
+    def _fuse_late(self, m: RangeMeasurement) -> None:
+        """A range taken in a closed cycle: re-run the filter from that cycle, or drop it if too old."""
+        index = next(
+            (i for i, s in enumerate(self.history) if s.start_s < m.time_s <= s.end_s + TIME_EPS_S), None
+        )
+        if index is None:
+            self.late_dropped += 1
+            return
+        self.history[index].ranges.append(m)
+        filt = copy.deepcopy(self.history[index].before)
+        for step in self.history[index:]:
+            step.before = copy.deepcopy(filt)
+            run_cycle(filt, step, self._range_var_m2)
+        self.filter = filt
+        self.late_refiltered += 1
+        self.applied_from.append(m.sender)
+
+    def _close_cycle(self, t0_s: float, t1_s: float, cycle: int) -> None:
+        """Dead reckon cycle ``cycle`` and run the filter through it with the ranges taken inside it."""
+        increment, q = self._dead_reckon(t0_s, t1_s, cycle)
+        due = [d for d in self.pending if self.measurement_time_s(d) <= t1_s + TIME_EPS_S]
+        self.pending = [d for d in self.pending if self.measurement_time_s(d) > t1_s + TIME_EPS_S]
+        keep = self.sensors.delay_aware and self.sensors.max_lag_cycles > 0
+        step = CycleStep(t0_s, t1_s, increment, q, copy.deepcopy(self.filter) if keep else self.filter)
+        step.ranges.extend(self._measurement(d, self.measurement_time_s(d)) for d in due)
+        run_cycle(self.filter, step, self._range_var_m2)
+        self.applied_from.extend(m.sender for m in step.ranges)
+        if keep:
+            self.history = [*self.history, step][-self.sensors.max_lag_cycles :]
+
+    def _dead_reckon(self, t0_s: float, t1_s: float, cycle: int) -> tuple[np.ndarray, np.ndarray]:
+        """Model-A odometry of one cycle: update the DR track, return the increment and its covariance."""
         chord = self.trajectory.position_at(t1_s) - self.trajectory.position_at(t0_s)
         w_d, w_psi = self.noise.odometry[cycle - 1]
         d_hat = float(np.hypot(*chord)) + w_d
@@ -133,7 +266,7 @@ class SlaveCore:
         inc = np.array(dead_reckoning_increment_m(d_hat, psi_hat, xp=math))
         q = odometry_covariance_m2(d_hat, psi_hat, self.sensors.distance_std_m, self.sensors.heading_std_rad)
         self.dr_m = self.dr_m + inc
-        self.filter.predict(inc, q)
+        return inc, q
 
     def _record(self) -> NodeRecord:
         p = self.trajectory.position_at(self.clock_s)

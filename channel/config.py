@@ -1,46 +1,188 @@
-"""Frozen, validated configuration of the acoustic channel (the scenario's ``[channel]`` table)."""
+"""Frozen, validated configuration of the acoustic channel (the scenario's ``[channel]`` table).
+
+Field-level limits (positive sound speed, probabilities in [0, 1], ...) are checked by msgspec when a
+scenario loads; ``check_channel`` adds the checks that need the rest of the scenario (the TDMA schedule
+against the masters and the cycle length, clock offsets against the agent names).  Every parameter is
+documented with its unit and default in ``docs/channel.md``.
+"""
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
 from typing import Annotated, Literal
 
 import msgspec
 
+from channel.errors import BadInput
+
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+Decibel = Annotated[float, msgspec.Meta(ge=-400.0, le=400.0)]
+ClockOffset = Annotated[float, msgspec.Meta(ge=-3600.0, le=3600.0)]
+
+_STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
 
 
-class LossConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Packet loss model (``[channel.loss]``).
+class LossConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """Packet loss model (``[channel.loss]``); only the ``acoustic`` channel loses packets.
 
     Attributes:
         model: ``"none"`` (nothing lost), ``"bernoulli"`` (each delivery lost with ``probability``),
-            ``"range"`` or ``"snr"`` (physics-based, see the channel docs).
+            ``"range"`` (delivery probability 1 / (1 + exp((r − half_range_m) / width_m)) of the path
+            length r) or ``"snr"`` (BPSK packet errors at the SNR of the link budget in ``[channel.modem]``).
         probability: Loss probability of the ``bernoulli`` model, in [0, 1].
+        half_range_m: ``range`` model: path length at which half the packets are lost, metres.
+        width_m: ``range`` model: how gradually delivery falls off around ``half_range_m``, metres.
+        fading: ``snr`` model: ``"none"`` (white Gaussian noise only) or ``"rayleigh"`` (one Rayleigh fade
+            per packet).
     """
 
     model: Literal["none", "bernoulli", "range", "snr"] = "none"
     probability: Probability = 0.0
+    half_range_m: Positive = 3000.0
+    width_m: Positive = 300.0
+    fading: Literal["none", "rayleigh"] = "none"
 
 
-class ChannelConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+class ModemConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """Acoustic modem and link budget (``[channel.modem]``).
+
+    Attributes:
+        frequency_khz: Carrier frequency (for Thorp absorption), kHz.
+        source_level_db: Source level, dB re 1 µPa at 1 m.
+        noise_level_db: Ambient noise spectral level, dB re 1 µPa²/Hz.
+        bandwidth_hz: Receiver bandwidth, Hz.
+        bit_rate_bps: Bit rate of the BPSK packet, bit/s (Eb/N0 = SNR·bandwidth/bit rate).
+        packet_bits: Length of one ping packet, bits; its duration is packet_bits / bit_rate_bps.
+        spreading_factor: Geometric spreading k in TL = k·10·log₁₀ r (1 cylindrical, 2 spherical).
+    """
+
+    frequency_khz: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 12.0
+    source_level_db: Decibel = 170.0
+    noise_level_db: Decibel = 50.0
+    bandwidth_hz: Positive = 5000.0
+    bit_rate_bps: Positive = 1000.0
+    packet_bits: Annotated[int, msgspec.Meta(ge=1, le=10**9)] = 256
+    spreading_factor: Annotated[float, msgspec.Meta(ge=0.0, le=4.0)] = 1.5
+
+
+class TdmaConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """Time-division schedule of the masters' pings within each cycle (``[channel.tdma]``).
+
+    A slot holds one packet and its propagation: a packet sent at the start of a slot reaches every
+    receiver within (slot_s − packet duration)·c metres before the slot ends.
+
+    Attributes:
+        enabled: Give each master its own slot; off, every master pings at the start of the cycle.
+        slot_s: Length of each slot, seconds (at least one packet).
+        align: Where the default slots sit in the cycle: ``"end"`` (back to back, the last one ending at
+            the next node, so ranges are fresh when the slaves' estimates are recorded) or ``"start"``
+            (back to back from the node time).
+        offsets_s: Explicit start of each master's slot after the node time, seconds, in master order
+            (overrides ``align``); empty: the ``align`` layout.
+    """
+
+    enabled: bool = True
+    slot_s: Positive = 1.5
+    align: Literal["end", "start"] = "end"
+    offsets_s: list[NonNegative] = msgspec.field(default_factory=list)
+
+
+class ChannelConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     """Acoustic channel (``[channel]``).
 
     Attributes:
-        kind: ``"ideal"`` (every ping delivered at its transmit time, with the geometric time of flight)
-            or ``"acoustic"`` (the SimPy channel with propagation delay, loss, half-duplex, collisions).
+        kind: ``"ideal"`` (every ping delivered at its transmit time, with the geometric time of flight,
+            never lost: the paper's assumption) or ``"acoustic"`` (the SimPy channel with propagation delay,
+            loss, half-duplex, collisions and TDMA).
         sound_speed_mps: Speed of sound in water, m/s.
-        processing_delay_s: Fixed modem processing delay added to every arrival, s.
+        processing_delay_s: Fixed modem delay from the end of a packet's reception to its hand-over to
+            the vehicle, seconds (``acoustic`` only).
+        half_duplex: A node cannot receive while it transmits (``acoustic`` only).
+        collisions: Packets whose receptions overlap at one receiver are all lost (``acoustic`` only).
+        clock_offsets_s: Modem clock offset per agent name, seconds (missing agents: 0); a receiver's
+            measured time of flight is off by its offset minus the sender's.
         loss: Packet loss model.
+        modem: Modem and link budget.
+        tdma: The masters' transmit slots.
     """
 
     kind: Literal["ideal", "acoustic"] = "ideal"
-    sound_speed_mps: Positive = 1500.0
+    sound_speed_mps: Annotated[float, msgspec.Meta(gt=0.0, le=1e5)] = 1500.0
     processing_delay_s: NonNegative = 0.0
+    half_duplex: bool = True
+    collisions: bool = True
+    clock_offsets_s: dict[str, ClockOffset] = msgspec.field(default_factory=dict)
     loss: LossConfig = msgspec.field(default_factory=LossConfig)
+    modem: ModemConfig = msgspec.field(default_factory=ModemConfig)
+    tdma: TdmaConfig = msgspec.field(default_factory=TdmaConfig)
 
 
-def transmit_offset_s(config: ChannelConfig, master_index: int) -> float:
+def packet_duration_s(config: ChannelConfig) -> float:
+    """Time one ping packet occupies a receiver, seconds: packet_bits / bit_rate_bps."""
+    return config.modem.packet_bits / config.modem.bit_rate_bps
+
+
+def slot_offsets_s(config: ChannelConfig, master_count: int, dt_s: float) -> list[float]:
+    """The start of every master's TDMA slot after the node time, seconds (zeros without TDMA).
+
+    The ``ideal`` channel has no slots: every master pings at the node time, as in the paper.
+    """
+    tdma = config.tdma
+    if config.kind == "ideal" or not tdma.enabled:
+        return [0.0] * master_count
+    if tdma.offsets_s:
+        return [float(v) for v in tdma.offsets_s[:master_count]]
+    if tdma.align == "start":
+        return [i * tdma.slot_s for i in range(master_count)]
+    return [dt_s - (master_count - i) * tdma.slot_s for i in range(master_count)]
+
+
+def transmit_offset_s(config: ChannelConfig, master_index: int, master_count: int, dt_s: float) -> float:
     """Offset of master ``master_index``'s ping from the start of each cycle, seconds (its TDMA slot)."""
-    return 0.0
+    return slot_offsets_s(config, master_count, dt_s)[master_index]
+
+
+def check_channel(
+    config: ChannelConfig, master_names: Sequence[str], agent_names: Sequence[str], dt_s: float
+) -> None:
+    """Checks of ``[channel]`` that need the rest of the scenario.
+
+    Raises:
+        BadInput: naming the field: overlapping or misplaced TDMA slots, a slot shorter than a packet,
+            a clock offset for an unknown agent.
+    """
+    for name in config.clock_offsets_s:
+        if name not in agent_names:
+            raise BadInput(f"channel.clock_offsets_s.{name}: no agent of that name")
+    if config.kind != "acoustic" or not config.tdma.enabled:
+        return
+    tdma, count = config.tdma, len(master_names)
+    if tdma.offsets_s and len(tdma.offsets_s) != count:
+        raise BadInput(f"channel.tdma.offsets_s: {len(tdma.offsets_s)} slots for {count} masters")
+    if tdma.slot_s < packet_duration_s(config):
+        raise BadInput(
+            f"channel.tdma.slot_s: {tdma.slot_s:g} s is shorter than one packet "
+            f"({packet_duration_s(config):g} s = modem.packet_bits / modem.bit_rate_bps)"
+        )
+    key = "channel.tdma.offsets_s" if tdma.offsets_s else "channel.tdma.slot_s"
+    starts = slot_offsets_s(config, count, dt_s)
+    if starts[0] < 0.0:
+        raise BadInput(
+            f"{key}: {count} slots of {tdma.slot_s:g} s do not fit in one cycle (mission.dt = {dt_s:g} s)"
+        )
+    slots = sorted(zip(starts, master_names, strict=True))
+    for (start_a, a), (start_b, b) in itertools.pairwise(slots):
+        if start_b < start_a + tdma.slot_s:
+            raise BadInput(
+                f"{key}: the slots of {a} and {b} overlap ({start_a:g} s and {start_b:g} s, "
+                f"slots of {tdma.slot_s:g} s)"
+            )
+    last_start, last = slots[-1]
+    if last_start + tdma.slot_s > dt_s:
+        raise BadInput(
+            f"{key}: the slot of {last} ends at {last_start + tdma.slot_s:g} s, after the cycle "
+            f"(mission.dt = {dt_s:g} s)"
+        )

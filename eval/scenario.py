@@ -26,7 +26,7 @@ from agents.config import (
     NoiseConfig,
     SlaveConfig,
 )
-from channel.config import ChannelConfig
+from channel.config import ChannelConfig, check_channel
 from channel.errors import BadInput
 from training.config import CostConfig, TrainingConfig
 
@@ -106,6 +106,7 @@ def _check_cross_fields(scenario: Scenario) -> None:
         edges = getattr(scenario.mdp, key)
         if any(b <= a for a, b in itertools.pairwise(edges)):
             raise BadInput(f"mdp.{key}: edges must increase")
+    check_channel(scenario.channel, [m.name for m in scenario.masters], scenario.agent_names, scenario.mission.dt)
 
 
 def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
