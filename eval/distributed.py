@@ -31,17 +31,16 @@ from typing import IO, TYPE_CHECKING, Any
 import msgspec
 import numpy as np
 
-from agents.core import AgentCore
-from agents.factory import build_master, build_slave
 from channel.errors import BadInput, RunFailed
 from channel.wire import COORDINATOR, SECRET_ENV, MissionSpec, check_process_name, check_run_id
 from channel.zenoh_config import check_endpoint, loopback_endpoint
 from eval.methods import Method, make_method
-from eval.mission import MissionResult, mission_plan
 from eval.scenario import Scenario, to_toml
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # heavy (filterpy, scipy): imported where used, so the coordinator starts fast
+    from agents.core import AgentCore
     from channel.zenoh_link import CoordinatorResult
+    from eval.mission import MissionResult
 
 
 def scenario_digest(scenario: Scenario) -> str:
@@ -84,6 +83,9 @@ def build_agent_core(scenario: Scenario, spec: MissionSpec, name: str, policy: P
     Raises:
         BadInput: the scenario or policy differ from the coordinator's, or ``name`` is not an agent.
     """
+    from agents.factory import build_master, build_slave
+    from eval.mission import mission_plan
+
     if spec.scenario_digest != scenario_digest(scenario):
         raise BadInput(f"--scenario: not the scenario the coordinator runs (digest {spec.scenario_digest})")
     masters = [m.name for m in scenario.masters]
@@ -128,6 +130,10 @@ class DistributedOptions:
         run_timeout_s: Longest wait for the whole run, start-up included, seconds.
         stop_timeout_s: Grace given to each process to leave before it is killed, seconds.
         listen: The coordinator's endpoint (default: ``tcp/127.0.0.1`` on a free port).
+        mode: ``peer`` (agents are peers of the coordinator) or ``router`` (the coordinator is a Zenoh
+            router, the agents its clients).
+        router: Endpoint of an external Zenoh router: the coordinator and the agents join it as clients
+            (``listen`` and ``mode`` are then unused).
         run_id: The run id in every key (default: random).
         python: Interpreter of the child processes.
     """
@@ -136,8 +142,10 @@ class DistributedOptions:
     reply_timeout_s: float = 10.0
     startup_timeout_s: float = 60.0
     run_timeout_s: float = 900.0
-    stop_timeout_s: float = 3.0
+    stop_timeout_s: float = 1.0
     listen: str | None = None
+    mode: str = "peer"
+    router: str | None = None
     run_id: str | None = None
     python: str = sys.executable
 
@@ -149,8 +157,11 @@ class DistributedOptions:
             if key not in known:
                 raise BadInput(f"run_distributed: unknown option {key!r} (known: {', '.join(sorted(known))})")
         opts = cls(**options)
-        if opts.listen is not None:
-            check_endpoint(opts.listen, "listen")
+        for flag in ("listen", "router"):
+            if getattr(opts, flag) is not None:
+                check_endpoint(getattr(opts, flag), flag)
+        if opts.mode not in ("peer", "router"):
+            raise BadInput(f"run_distributed: mode {opts.mode!r}: expected 'peer' or 'router'")
         if opts.run_id is not None:
             check_run_id(opts.run_id)
         return opts
@@ -183,7 +194,7 @@ def run_distributed(
         try:
             return launch.run()
         except _PortTaken:
-            if opts.listen is not None or attempt == 2:
+            if opts.listen is not None or opts.router is not None or attempt == 2:
                 raise BadInput(f"listen {endpoint}: address already in use") from None
     raise AssertionError("unreachable")
 
@@ -223,10 +234,13 @@ class _Launch:
         (self.out_dir / "processes.json").unlink(missing_ok=True)
         deadline = time.monotonic() + self.opts.run_timeout_s
         try:
-            self._start_all()
-            if self._wait_ready(min(deadline, time.monotonic() + self.opts.startup_timeout_s + 30.0)):
-                self._write_processes()
-                self._wait_coordinator(deadline)
+            startup = min(deadline, time.monotonic() + self.opts.startup_timeout_s + 30.0)
+            self._start_coordinator()
+            if self._wait_for("listening", startup):
+                self._start_agents()
+                if self._wait_for("ready", startup):
+                    self._write_processes()
+                    self._wait_coordinator(deadline)
         except KeyboardInterrupt:
             self._signal(COORDINATOR, signal.SIGTERM)
             self._wait_exit(COORDINATOR, self.opts.stop_timeout_s)
@@ -243,19 +257,31 @@ class _Launch:
             "--parent-pid", str(os.getpid()),
         ]  # fmt: skip
 
-    def _start_all(self) -> None:
-        cli = [self.opts.python, "-m", "eval.cli"]
+    def _endpoints(self) -> tuple[list[str], list[str]]:
+        """Zenoh arguments of the coordinator and of every agent."""
+        if self.opts.router is not None:
+            joined = ["--mode", "client", "--connect", self.opts.router]
+            return joined, joined
+        if self.opts.mode == "router":
+            return ["--mode", "router", "--listen", self.endpoint], ["--mode", "client", "--connect", self.endpoint]
+        return ["--listen", self.endpoint], ["--connect", self.endpoint]
+
+    def _start_coordinator(self) -> None:
         coordinator = [
-            *cli, "channel", *self._common(), "--listen", self.endpoint, "--method", self.method,
+            self.opts.python, "-m", "eval.cli", "channel", *self._common(), *self._endpoints()[0],
+            "--method", self.method,
             "--seed", str(self.seed), "--reply-timeout-s", repr(self.opts.reply_timeout_s),
             "--startup-timeout-s", repr(self.opts.startup_timeout_s), "--out", str(self.work), "--json-events",
         ]  # fmt: skip
         if self.policy is not None:
             coordinator += ["--policy", str(self.policy)]
         self._spawn(COORDINATOR, coordinator, events=True)
+
+    def _start_agents(self) -> None:
         masters = {m.name for m in self.scenario.masters}
         for name in sorted(self.scenario.agent_names):
-            argv = [*cli, "agent", *self._common(), "--name", name, "--connect", self.endpoint]
+            argv = [self.opts.python, "-m", "eval.cli", "agent", *self._common(), "--name", name]
+            argv += self._endpoints()[1]
             argv += ["--join-timeout-s", repr(self.opts.startup_timeout_s + 10.0)]
             if name in masters and self.policy is not None:
                 argv += ["--policy", str(self.policy)]
@@ -304,6 +330,8 @@ class _Launch:
             for name in self.procs:
                 if sig is not None:
                     self._signal(name, sig)
+                if sig == signal.SIGTERM:
+                    self._signal(name, signal.SIGCONT)  # a stopped (SIGSTOP) process handles SIGTERM only then
             for name in self.procs:
                 self._wait_exit(name, deadline - time.monotonic())
             if all(p.poll() is not None for p in self.procs.values()):
@@ -317,11 +345,11 @@ class _Launch:
 
     # --- progress ----------------------------------------------------------------------------
 
-    def _wait_ready(self, deadline: float) -> bool:
-        """True once every agent joined; False if the coordinator ended first (with a result)."""
+    def _wait_for(self, wanted: str, deadline: float) -> bool:
+        """True once the coordinator reports ``wanted``; False if it ended first (with a result)."""
         while True:
             event = self._next_event(deadline, "start-up")
-            if event.get("event") == "ready":
+            if event.get("event") == wanted:
                 return True
             if event.get("event") == "eof":
                 self._coordinator_ended(deadline)
@@ -387,6 +415,8 @@ class _Launch:
         return None if result is None else self._mission(result)
 
     def _mission(self, result: CoordinatorResult) -> MissionResult:
+        from eval.mission import MissionResult
+
         plan = plan_from_records(self.scenario, result.records)
         return MissionResult(self.scenario, self.method, self.seed, result.records, result.deliveries, plan)
 
