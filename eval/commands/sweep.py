@@ -1,0 +1,71 @@
+"""``cenav sweep SCENARIO [--methods ...] [--policy FILE] --set KEY=V1,V2,... [--seeds N] --out DIR``."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from eval.commands.args import existing_file, out_dir, positive_int
+
+
+def register(sub: Any) -> None:
+    """Add the ``sweep`` command."""
+    p = sub.add_parser(
+        "sweep",
+        help="Monte Carlo comparison over the values of a config key (e.g. channel loss or delay)",
+        description=(
+            "Repeat the Monte Carlo comparison for every value of a config key.  --set may be repeated: a "
+            "key with one value is fixed for every run, the first key with several values is swept (the x "
+            "axis), and further keys with several values make separate lines (series)."
+        ),
+    )
+    p.add_argument("scenario", help="embedded scenario name (paper) or scenario TOML file")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        required=True,
+        metavar="KEY=V1,V2,...",
+        help="dotted config key and its values as TOML literals, e.g. channel.loss.probability=0,0.1,0.3",
+    )
+    p.add_argument(
+        "--methods", help="comma-separated methods (default: straight,zigzag,random, plus ce with --policy)"
+    )
+    p.add_argument("--policy", type=existing_file, help="trained policy for the ce method")
+    p.add_argument(
+        "--seeds", type=positive_int, default=30, help="Monte Carlo noise seeds per point (default 30)"
+    )
+    p.add_argument("--jobs", type=positive_int, help="worker processes (default: one per core)")
+    p.add_argument("--out", type=out_dir, required=True, help="output directory")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep; write sweep.csv, sweep.json and sweep.png."""
+    from eval.methods import parse_methods
+    from eval.scenario import load_scenario
+    from eval.sweep import build_points, make_plan, parse_set, run_sweep, write_sweep_outputs
+
+    scenario = load_scenario(args.scenario)
+    plan = make_plan([parse_set(text) for text in args.sets])
+    default = ["straight", "zigzag", "random", *(["ce"] if args.policy else [])]
+    methods = parse_methods(args.methods) if args.methods else default
+    points = build_points(scenario, plan)
+    print(
+        f"sweep {plan.key} over {len(plan.values)} values x {len(points) // len(plan.values)} series, "
+        f"{len(methods)} methods, {args.seeds} seeds"
+    )
+    rows, results = run_sweep(
+        scenario, plan, methods, args.seeds, args.policy, args.jobs, not args.no_progress
+    )
+    paths = write_sweep_outputs(plan, rows, results, args.out, f"{scenario.name}: error against {plan.key}")
+    for row in rows:
+        if row["slave"] == "all":
+            label = f"{row['method']}" + (f" ({row['series']})" if row["series"] else "")
+            print(
+                f"{plan.key}={row['value']:<8} {label:<40} avg {row['avg_error_m']:8.2f} m  "
+                f"max {row['max_error_m']:8.2f} m  rms {row['rms_error_m']:8.2f} m"
+            )
+    print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
