@@ -19,6 +19,7 @@ import signal
 import socket
 import sys
 import time
+import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import FrameType
@@ -209,9 +210,13 @@ class ZenohLink:
         self.agent_rejected: dict[str, dict[str, int]] = {}
         self.cycle = -1
         self._alive: set[str] = set()
+        self._on_join: Callable[[str, HelloAck], None] | None = None
 
-    def join(self, spec: MissionSpec, timeout_s: float) -> dict[str, HelloAck]:
-        """Wait until every agent is up and has accepted ``spec``; return their hello answers."""
+    def join(
+        self, spec: MissionSpec, timeout_s: float, on_join: Callable[[str, HelloAck], None] | None = None
+    ) -> dict[str, HelloAck]:
+        """Wait until every agent is up and has accepted ``spec`` (``on_join`` hears of each); return them."""
+        self._on_join = on_join
         nonce = secrets.token_hex(8)
         deadline = time.monotonic() + timeout_s
         last_hello: dict[str, float] = {}
@@ -248,6 +253,8 @@ class ZenohLink:
             if ack.error is not None:
                 raise RunFailed(f"agent {item.sender} cannot join: {ack.error}")
             self.members[item.sender] = ack
+            if self._on_join is not None:
+                self._on_join(item.sender, ack)
 
     def tick(self, time_s: float, cycle: int) -> dict[str, AgentOutput]:
         """Grant node ``cycle`` at ``time_s`` to every agent; collect every output."""
@@ -403,7 +410,7 @@ def run_coordinator(
     message, timing = "", [0.0, 0.0, 0.0]
     try:
         emit("listening", {"endpoints": list(settings.options.listen), "pid": os.getpid()})
-        link.join(spec, settings.startup_timeout_s)
+        link.join(spec, settings.startup_timeout_s, lambda name, ack: emit("joined", {"name": name, "pid": ack.pid}))
         timing[0] = time.monotonic() - started
         emit("ready", {"processes": _processes(link)})
         coordinator = Coordinator(link, channel, spec.steps, spec.dt_s)
@@ -416,6 +423,9 @@ def run_coordinator(
         status, message = "failed", str(exc)
     except KeyboardInterrupt:
         status, message = "failed", "interrupted (the coordinator was asked to stop)"
+    except Exception as exc:  # a bug in a channel model or core must still leave a partial result
+        traceback.print_exc()
+        status, message = "failed", f"the coordinator failed: {type(exc).__name__}: {exc}"
     finally:
         link.stop(message or "mission complete")
         endpoint.close()

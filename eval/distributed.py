@@ -135,6 +135,8 @@ class DistributedOptions:
         router: Endpoint of an external Zenoh router: the coordinator and the agents join it as clients
             (``listen`` and ``mode`` are then unused).
         run_id: The run id in every key (default: random).
+        max_starting: At most this many agents start (interpreter, imports, joining) at once, so a
+            large run does not starve the processes already up.
         python: Interpreter of the child processes.
     """
 
@@ -147,6 +149,7 @@ class DistributedOptions:
     mode: str = "peer"
     router: str | None = None
     run_id: str | None = None
+    max_starting: int = 12
     python: str = sys.executable
 
     @classmethod
@@ -227,6 +230,7 @@ class _Launch:
         self.events: queue.Queue[dict[str, Any]] = queue.Queue()
         self._logs: list[IO[bytes]] = []
         self._orphaned_since: float | None = None
+        self._joined: set[str] = set()
         self.env = dict(os.environ, PYTHONUNBUFFERED="1", **{SECRET_ENV: secrets.token_hex(32)})
 
     def run(self) -> MissionResult:
@@ -236,11 +240,9 @@ class _Launch:
         try:
             startup = min(deadline, time.monotonic() + self.opts.startup_timeout_s + 30.0)
             self._start_coordinator()
-            if self._wait_for("listening", startup):
-                self._start_agents()
-                if self._wait_for("ready", startup):
-                    self._write_processes()
-                    self._wait_coordinator(deadline)
+            if self._wait_for("listening", startup) and self._start_agents(startup):
+                self._write_processes()
+                self._wait_coordinator(deadline)
         except KeyboardInterrupt:
             self._signal(COORDINATOR, signal.SIGTERM)
             self._wait_exit(COORDINATOR, self.opts.stop_timeout_s)
@@ -277,15 +279,29 @@ class _Launch:
             coordinator += ["--policy", str(self.policy)]
         self._spawn(COORDINATOR, coordinator, events=True)
 
-    def _start_agents(self) -> None:
+    def _start_agents(self, deadline: float) -> bool:
+        """Start the agents, at most ``max_starting`` not yet joined at a time; True once all joined."""
         masters = {m.name for m in self.scenario.masters}
-        for name in sorted(self.scenario.agent_names):
-            argv = [self.opts.python, "-m", "eval.cli", "agent", *self._common(), "--name", name]
-            argv += self._endpoints()[1]
-            argv += ["--join-timeout-s", repr(self.opts.startup_timeout_s + 10.0)]
-            if name in masters and self.policy is not None:
-                argv += ["--policy", str(self.policy)]
-            self._spawn(name, argv)
+        waiting, joined = sorted(self.scenario.agent_names), 0
+        while joined < len(self.scenario.agent_names):
+            while waiting and len(self.procs) - 1 - joined < self.opts.max_starting:
+                name = waiting.pop(0)
+                argv = [self.opts.python, "-m", "eval.cli", "agent", *self._common(), "--name", name]
+                argv += [*self._endpoints()[1], "--join-timeout-s", repr(self.opts.startup_timeout_s + 10.0)]
+                argv += ["--idle-timeout-s", repr(self.opts.startup_timeout_s + self.opts.reply_timeout_s + 10.0)]
+                if name in masters and self.policy is not None:
+                    argv += ["--policy", str(self.policy)]
+                self._spawn(name, argv)
+            event = self._next_event(deadline, "start-up")
+            self._check_starting(event)
+            if event.get("event") == "joined":
+                joined += 1
+            elif event.get("event") == "ready":
+                return True
+            elif event.get("event") == "eof":
+                self._coordinator_ended(deadline)
+                return False
+        return self._wait_for("ready", deadline)
 
     def _spawn(self, name: str, argv: list[str], events: bool = False) -> None:
         log = (self.work / "logs" / f"{name}.log").open("wb")
@@ -345,6 +361,15 @@ class _Launch:
 
     # --- progress ----------------------------------------------------------------------------
 
+    def _check_starting(self, event: dict[str, Any]) -> None:
+        """Fail at once when an agent process ends before it joined (instead of at the start-up timeout)."""
+        if event.get("event") == "joined":
+            self._joined.add(str(event.get("name")))
+        for name, code in self.exited_early.items():
+            if name not in self._joined:
+                last = _last_line(self.work / "logs" / f"{name}.log")
+                raise RunFailed(f"agent {name} ended ({_status(code)}) before joining the run: {last}")
+
     def _wait_for(self, wanted: str, deadline: float) -> bool:
         """True once the coordinator reports ``wanted``; False if it ended first (with a result)."""
         while True:
@@ -369,6 +394,8 @@ class _Launch:
             except queue.Empty:
                 pass
             self._note_exits()
+            if stage == "start-up":
+                self._check_starting({})
             agents = [n for n in self.procs if n != COORDINATOR]
             if agents and all(n in self.exited_early for n in agents):
                 self._orphaned_since = self._orphaned_since or time.monotonic()

@@ -127,6 +127,23 @@ def test_a_sigstopped_agent_is_detected_within_the_lease(paper: Scenario, tmp_pa
     assert not any(_alive(pid) for pid in _processes(tmp_path).values())
 
 
+def test_an_agent_dying_at_start_up_fails_the_run_at_once(paper: Scenario, tmp_path: Path) -> None:
+    import sys
+
+    wrapper = tmp_path / "python"
+    wrapper.write_text(
+        "#!/bin/sh\n"
+        'case "$*" in *"--name slave3"*) echo "cenav: error: slave3 refuses to start" >&2; exit 2;; esac\n'
+        f'exec "{sys.executable}" "$@"\n'
+    )
+    wrapper.chmod(0o755)
+    started = time.monotonic()
+    with pytest.raises(RunFailed, match="slave3 ended") as info:
+        run_distributed(paper, "zigzag", 0, tmp_path, python=str(wrapper))
+    assert "refuses to start" in str(info.value) and time.monotonic() - started < 20.0
+    assert not (tmp_path / "processes.json").exists()
+
+
 # --- strangers on the run's keys ----------------------------------------------------------------
 
 

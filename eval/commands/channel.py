@@ -9,6 +9,7 @@ run fails: exit status 1, naming the agent).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -90,7 +91,8 @@ def _write(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
 
 
 def _json_events(event: str, data: dict[str, Any]) -> None:
-    print(json.dumps({"event": event, **data}), flush=True)
+    with contextlib.suppress(BrokenPipeError, ValueError):  # the launcher is gone; the result file tells
+        print(json.dumps({"event": event, **data}), flush=True)
 
 
 def _human_events(event: str, data: dict[str, Any]) -> None:
