@@ -321,3 +321,44 @@ def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
     assert launcher.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     assert not any(_alive(pid) for pid in procs.values())
+
+
+def test_cenav_run_distributed_writes_the_inproc_trace_and_metrics(tmp_path: Path) -> None:
+    a, b = tmp_path / "distributed", tmp_path / "inproc"
+    for out, mode in ((a, "distributed"), (b, "inproc")):
+        done = run_cli("run", "paper", "--method", "random", "--seed", "8", "--mode", mode, "--out", str(out))
+        assert done.returncode == 0, done.stderr
+    for name in ("trace.csv", "deliveries.csv", "metrics.json"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert set(json.loads((a / "processes.json").read_text())) >= {"coordinator", "slave1", "master2"}
+
+
+def test_cenav_run_with_a_killed_agent_exits_1_naming_it_and_saves_the_partial_trace(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from eval.scenario import load_scenario, to_toml
+
+    scenario = tmp_path / "long.toml"
+    scenario.write_text(to_toml(with_override(load_scenario("paper"), "mission.steps", 5000)))
+    out = tmp_path / "out"
+    launcher = subprocess.Popen(
+        [sys.executable, "-m", "eval.cli", "run", str(scenario), "--mode", "distributed", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not (out / "processes.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    procs = _processes(out)
+    time.sleep(0.5)
+    os.kill(procs["slave1"], signal.SIGKILL)
+    killed = time.monotonic()
+    _, stderr = launcher.communicate(timeout=60)
+    assert launcher.returncode == 1, stderr
+    assert "slave1" in stderr and "partial trace saved" in stderr and "Traceback" not in stderr
+    assert time.monotonic() - killed < 3.0 + 10.0  # lease + margin, trace writing and plotting included
+    rows = (out / "trace.csv").read_text().splitlines()
+    assert 1 + 5 < len(rows) < 1 + 5 * 5001
+    assert not any(_alive(pid) for pid in procs.values())
