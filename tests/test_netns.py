@@ -7,6 +7,7 @@ namespaces.
 
 from __future__ import annotations
 
+import json
 import os
 import secrets
 import shutil
@@ -21,8 +22,9 @@ import pytest
 from eval.methods import make_method
 from eval.mission import run_inproc
 from eval.scenario import load_scenario, to_toml, with_override
+from eval.trace_io import read_trace
 
-pytestmark = [pytest.mark.netns, pytest.mark.slow]
+pytestmark = pytest.mark.slow
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess[str]:
@@ -60,25 +62,23 @@ def two_hosts() -> Iterator[tuple[str, str, str]]:
         _ip("netns", "del", b)
 
 
-def test_agents_on_another_host_join_through_explicit_endpoints(
-    two_hosts: tuple[str, str, str], tmp_path: Path
-) -> None:
-    a, b, address = two_hosts
+def _manual_run(tmp_path: Path, endpoint: str, coordinator_prefix: list[str], agent_prefix: list[str]) -> None:
+    """``cenav channel`` and one ``cenav agent`` per AUV started by hand, as on several hosts."""
     scenario = with_override(load_scenario("paper"), "mission.steps", 40)
     path = tmp_path / "scenario.toml"
     path.write_text(to_toml(scenario), encoding="utf-8")
     env = dict(os.environ, CENAV_RUN_TOKEN=secrets.token_hex(32), PYTHONUNBUFFERED="1")
-    endpoint = f"tcp/{address}:7447"
-    common = ["--scenario", str(path), "--run-id", "netns"]
+    common = ["--scenario", str(path), "--run-id", "manual"]
     cli = [sys.executable, "-m", "eval.cli"]
+    out = tmp_path / "out"
     coordinator = subprocess.Popen(
-        ["ip", "netns", "exec", a, *cli, "channel", *common, "--listen", endpoint, "--method", "zigzag",
-         "--seed", "6", "--out", str(tmp_path / "out")],
+        [*coordinator_prefix, *cli, "channel", *common, "--listen", endpoint, "--method", "zigzag",
+         "--seed", "6", "--out", str(out)],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     agents = [
         subprocess.Popen(
-            ["ip", "netns", "exec", b, *cli, "agent", *common, "--name", name, "--connect", endpoint],
+            [*agent_prefix, *cli, "agent", *common, "--name", name, "--connect", endpoint],
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
@@ -97,12 +97,29 @@ def test_agents_on_another_host_join_through_explicit_endpoints(
                 proc.wait(5)
     from channel.zenoh_link import CoordinatorResult
 
-    result = msgspec.msgpack.decode((tmp_path / "out" / "result.msgpack").read_bytes(), type=CoordinatorResult)
+    result = msgspec.msgpack.decode((out / "result.msgpack").read_bytes(), type=CoordinatorResult)
     expected = run_inproc(scenario, make_method("zigzag", scenario), 6)
     assert result.records == expected.records and result.deliveries == expected.deliveries
-    assert (tmp_path / "out" / "trace.csv").exists()
+    assert read_trace(out / "trace.csv") == expected.records
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["methods"]["zigzag"]["slaves"]) == {"slave1", "slave2", "slave3"}
 
 
+@pytest.mark.netns
+def test_agents_on_another_host_join_through_explicit_endpoints(
+    two_hosts: tuple[str, str, str], tmp_path: Path
+) -> None:
+    a, b, address = two_hosts
+    _manual_run(tmp_path, f"tcp/{address}:7447", ["ip", "netns", "exec", a], ["ip", "netns", "exec", b])
+
+
+def test_cenav_channel_and_cenav_agent_by_hand_on_loopback(tmp_path: Path) -> None:
+    from channel.zenoh_config import loopback_endpoint
+
+    _manual_run(tmp_path, loopback_endpoint(), [], [])
+
+
+@pytest.mark.netns
 def test_an_agent_pointed_at_an_unreachable_host_is_one_line_exit_2(two_hosts: tuple[str, str, str]) -> None:
     _, b, address = two_hosts
     env = dict(os.environ, CENAV_RUN_TOKEN=secrets.token_hex(32))

@@ -3,7 +3,7 @@
 It runs the scenario's channel (``channel.factory.make_channel``) in a SimPy kernel that owns simulated
 time, waits for every agent of the scenario to join run ``--run-id``, drives the mission and writes
 ``trace.csv``, ``deliveries.csv`` and ``result.msgpack`` into ``--out`` (also the partial ones when the
-run fails: exit status 1, naming the agent).
+run fails: exit status 1, naming the agent), and ``metrics.json`` when it completes.
 """
 
 from __future__ import annotations
@@ -38,7 +38,7 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=seed_int, help="root seed (default: the scenario's seed)")
     p.add_argument("--reply-timeout-s", type=positive_float, default=10.0, help="longest wait for a reply, s")
     p.add_argument("--startup-timeout-s", type=positive_float, default=60.0, help="longest wait for agents, s")
-    p.add_argument("--out", type=out_dir, help="write trace.csv, deliveries.csv and result.msgpack here")
+    p.add_argument("--out", type=out_dir, help="write trace.csv, deliveries.csv, result.msgpack (and metrics.json) here")
     p.add_argument("--json-events", action="store_true", help="print one JSON line per event on stdout")
     p.set_defaults(func=run)
 
@@ -72,6 +72,8 @@ def run(args: argparse.Namespace) -> int:
     result = run_coordinator(settings, spec, make_channel(scenario.channel, seed), emit)
     if args.out is not None:
         _write(result, scenario, args.out, msgspec.msgpack.encode(result))
+        if result.status == "ok" and args.json_events is False:
+            _write_metrics(result, scenario, spec, seed, args.out)
     emit("done", {"status": result.status, "message": result.message})
     if result.status != "ok":
         raise RunFailed(result.message)
@@ -88,6 +90,15 @@ def _write(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
     tmp = out / "result.msgpack.tmp"
     tmp.write_bytes(encoded)
     tmp.replace(out / "result.msgpack")
+
+
+def _write_metrics(result: Any, scenario: Any, spec: Any, seed: int, out: Path) -> None:
+    """``metrics.json`` in the schema ``cenav run`` writes (manual runs; a launcher writes its own)."""
+    from eval.metrics import run_metrics
+
+    slaves = run_metrics(result.records, scenario, uses_ranges=spec.filter_kind != "dr")
+    metrics = {"scenario": scenario.name, "seeds": [seed], "methods": {spec.method: {"slaves": slaves}}}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
 
 
 def _json_events(event: str, data: dict[str, Any]) -> None:
