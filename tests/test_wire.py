@@ -230,3 +230,22 @@ def test_an_unreachable_endpoint_and_a_port_in_use_are_bad_input() -> None:
         session.close()
     with pytest.raises(BadInput, match="unreachable"):
         open_session(ZenohOptions(connect=(loopback_endpoint(),), connect_timeout_s=0.5))
+
+
+def test_a_skipped_sequence_number_is_reported_as_transport_loss() -> None:
+    from channel.zenoh_link import Endpoint
+
+    endpoint = loopback_endpoint()
+    keys = RunKeys("gaptest")
+    with Endpoint(ZenohOptions(listen=(endpoint,)), keys, SECRET, "slave1", [COORDINATOR]) as agent:
+        raw = _raw_session(endpoint)
+        try:
+            time.sleep(0.3)
+            coord = Codec(SECRET, "gaptest", COORDINATOR)
+            for seq in (1, 4):  # 2 and 3 "lost in transport"
+                raw.put(keys.cmd("slave1"), coord.seal("slave1", seq, Tick(10.0 * seq, seq)))
+            first, second = agent.next(5.0), agent.next(5.0)
+        finally:
+            raw.close()
+    assert first is not None and first.kind == "message"
+    assert second is not None and second.kind == "gap" and "2 message(s)" in second.detail
