@@ -243,9 +243,9 @@ class _Launch:
             if self._wait_for("listening", startup) and self._start_agents(startup):
                 self._write_processes()
                 self._wait_coordinator(deadline)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt:  # let the coordinator stop the agents and write the partial result
             self._signal(COORDINATOR, signal.SIGTERM)
-            self._wait_exit(COORDINATOR, self.opts.stop_timeout_s)
+            self._wait_exit(COORDINATOR, self.opts.stop_timeout_s + 3.0)
             raise
         finally:
             self._stop_all()

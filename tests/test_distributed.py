@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import pytest
 
 from channel.errors import BadInput, RunFailed
@@ -321,6 +322,11 @@ def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
     assert launcher.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     assert not any(_alive(pid) for pid in procs.values())
+    from channel.zenoh_link import CoordinatorResult
+
+    partial = msgspec.msgpack.decode((out / "distributed" / "result.msgpack").read_bytes(), type=CoordinatorResult)
+    assert partial.status == "failed" and "interrupted" in partial.message and partial.records
+    assert (out / "distributed" / "trace.csv").exists()
 
 
 def test_cenav_run_distributed_writes_the_inproc_trace_and_metrics(tmp_path: Path) -> None:
