@@ -72,8 +72,8 @@ def paper_wall(repeat: int) -> None:
 def step_cost(agent_counts: list[int], steps: int) -> None:
     """Coordinator cost per simulated step for each agent count."""
     print(f"coordinator cost per simulated step ({steps} steps, 2 masters pinging every step):")
-    print("  agents  processes  deliveries/step  wall ms/step  CPU ms/step  wall ms/agent/step  CPU ms/agent/step"
-          "  start-up s  load")
+    print("  agents  processes  round trips/step  wall ms/step  CPU ms/step  wall ms/agent/step  CPU ms/agent/step"
+          "  wall us/round trip  start-up s  load")
     for n in agent_counts:
         scenario = scenario_with(n, steps)
         with tempfile.TemporaryDirectory() as out:
@@ -81,11 +81,12 @@ def step_cost(agent_counts: list[int], steps: int) -> None:
             result = run_distributed(scenario, "zigzag", 0, Path(out), startup_timeout_s=600.0, reply_timeout_s=60.0)
             total = time.perf_counter() - t0
             summary = json.loads((Path(out) / "distributed.json").read_text())
-        per_step = len(result.deliveries) / steps
+        trips = (len(result.deliveries) + n * (steps + 2)) / (steps + 1)  # deliveries, ticks and finish
         wall_ms = 1000.0 * summary["mission_s"] / (steps + 1)
         cpu_ms = 1000.0 * summary["coordinator_cpu_s"] / (steps + 1)
-        print(f"  {n:6d}  {n + 1:9d}  {per_step:15.0f}  {wall_ms:12.2f}  {cpu_ms:11.2f}  {wall_ms / n:18.3f}"
-              f"  {cpu_ms / n:17.3f}  {summary['startup_s']:10.1f}  {load()}   (whole run {total:.1f} s)")
+        print(f"  {n:6d}  {n + 1:9d}  {trips:16.0f}  {wall_ms:12.2f}  {cpu_ms:11.2f}  {wall_ms / n:18.3f}"
+              f"  {cpu_ms / n:17.3f}  {1000.0 * wall_ms / trips:18.0f}  {summary['startup_s']:10.1f}  {load()}"
+              f"   (whole run {total:.1f} s)")
 
 
 def main() -> None:
