@@ -19,10 +19,11 @@ like a random walk, so the node covariance is exactly the one-step Q), fuses the
 master's transmit-time position there, and predicts on to the node.  A cycle without ranges is one
 prediction with u and Q, as in the paper.
 
-A delay-aware range that arrives after its cycle closed (hand-over delays beyond the cycle, or out of
-order) is inserted into the kept history and the filter is re-run from that cycle's start node
-(buffer and re-filter); one older than ``max_lag_cycles`` is dropped and counted in ``late_dropped``.
-Node records already emitted stay as they were: they are what the vehicle knew at the time.
+A delivery handed over between nodes waits for the next tick, so a node's record holds only what had
+reached the vehicle by that node's time.  A delay-aware range handed over after its cycle closed
+(hand-over delays past the node, or out of order) is inserted into the kept history at that tick and the
+filter is re-run from that cycle's start node (buffer and re-filter); one older than ``max_lag_cycles``
+is dropped and counted in ``late_dropped``.  Records already emitted stay as they were.
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ class SlaveCore:
     """One slave AUV: truth, dead reckoning and its estimator.
 
     Attributes:
-        pending: Deliveries whose range belongs to the cycle still running.
+        pending: Deliveries handed over since the last node, fused at the next tick.
         applied_from: Senders of the ranges fused since the last node record.
         rejected: Deliveries from senders that are not masters of this run.
         late_refiltered: Late ranges fused by re-running the filter from their cycle.
@@ -164,26 +165,32 @@ class SlaveCore:
         self.late_dropped = 0
 
     def tick(self, time_s: float, cycle: int) -> AgentOutput:
-        """Advance to node ``cycle``: close the previous node's record, dead reckon, fuse the cycle's ranges."""
+        """Advance to node ``cycle``: close the previous node's record, re-filter late ranges, dead reckon,
+        fuse the cycle's ranges."""
         records = (self._record(),) if cycle > 0 else ()
         if cycle > 0:
             self.applied_from = []
+            is_late = [self.measurement_time_s(d) <= self.clock_s + TIME_EPS_S for d in self.pending]
+            late = [d for d, flag in zip(self.pending, is_late, strict=True) if flag]
+            self.pending = [d for d, flag in zip(self.pending, is_late, strict=True) if not flag]
+            self._fuse_late([self._measurement(d, self.measurement_time_s(d)) for d in late])
             self._close_cycle(self.clock_s, time_s, cycle)
         self.clock_s, self.cycle = time_s, cycle
         return AgentOutput(state=self.true_state(), records=records)
 
     def deliver(self, delivery: Delivery) -> AgentOutput:
-        """Take a ping: fuse it now, keep it for the cycle's close, or re-filter (see the module docstring)."""
+        """Take a ping: fuse it now if it arrived at the current node time, else keep it for the next tick.
+
+        Nothing handed over after a node changes that node's record: what the vehicle knew at the time.
+        """
         if delivery.ping.sender not in self.noise.ranges_m:
             self.rejected += 1
-            return AgentOutput()
-        taken_s = self.measurement_time_s(delivery)
-        if taken_s > self.clock_s + TIME_EPS_S:
+        elif delivery.arrival_time_s > self.clock_s + TIME_EPS_S:
             self.pending.append(delivery)
-        elif taken_s >= self.clock_s - TIME_EPS_S:
+        elif self.measurement_time_s(delivery) >= self.clock_s - TIME_EPS_S:
             self._fuse_now(self._measurement(delivery, self.clock_s))
         else:
-            self._fuse_late(self._measurement(delivery, taken_s))
+            self._fuse_late([self._measurement(delivery, self.measurement_time_s(delivery))])
         return AgentOutput()
 
     def finish(self) -> AgentOutput:
@@ -227,22 +234,28 @@ class SlaveCore:
             self.history[-1].ranges.append(m)
         self.applied_from.append(m.sender)
 
-    def _fuse_late(self, m: RangeMeasurement) -> None:
-        """A range taken in a closed cycle: re-run the filter from that cycle, or drop it if too old."""
-        index = next(
-            (i for i, s in enumerate(self.history) if s.start_s < m.time_s <= s.end_s + TIME_EPS_S), None
-        )
-        if index is None:
-            self.late_dropped += 1
+    def _fuse_late(self, late: list[RangeMeasurement]) -> None:
+        """Ranges taken in closed cycles: put them into the history and re-run the filter from the earliest
+        one's cycle; drop (and count) those older than the history."""
+        first = len(self.history)
+        for m in late:
+            index = next(
+                (i for i, s in enumerate(self.history) if s.start_s < m.time_s <= s.end_s + TIME_EPS_S), None
+            )
+            if index is None:
+                self.late_dropped += 1
+                continue
+            self.history[index].ranges.append(m)
+            self.applied_from.append(m.sender)
+            self.late_refiltered += 1
+            first = min(first, index)
+        if first == len(self.history):
             return
-        self.history[index].ranges.append(m)
-        filt = copy.deepcopy(self.history[index].before)
-        for step in self.history[index:]:
+        filt = copy.deepcopy(self.history[first].before)
+        for step in self.history[first:]:
             step.before = copy.deepcopy(filt)
             run_cycle(filt, step, self._range_var_m2)
         self.filter = filt
-        self.late_refiltered += 1
-        self.applied_from.append(m.sender)
 
     def _close_cycle(self, t0_s: float, t1_s: float, cycle: int) -> None:
         """Dead reckon cycle ``cycle`` and run the filter through it with the ranges taken inside it."""

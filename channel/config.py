@@ -72,16 +72,18 @@ class TdmaConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     """Time-division schedule of the masters' pings within each cycle (``[channel.tdma]``).
 
     A slot holds one packet and its propagation: a packet sent at the start of a slot reaches every
-    receiver within (slot_s − packet duration)·c metres before the slot ends.
+    receiver within (slot_s − packet duration)·c metres before the slot ends.  Slots repeat every cycle,
+    so a slot may run past the next node as long as it does not overlap the first slot of that cycle.
 
     Attributes:
         enabled: Give each master its own slot; off, every master pings at the start of the cycle.
         slot_s: Length of each slot, seconds (at least one packet).
-        align: Where the default slots sit in the cycle: ``"end"`` (back to back, the last one ending at
-            the next node, so ranges are fresh when the slaves' estimates are recorded) or ``"start"``
+        align: Where the default slots sit: ``"end"`` (back to back, the last one ending
+            ``processing_delay_s`` before a node, modulo the cycle, so every packet of the slots is handed
+            over by a node and ranges are fresh when the slaves' estimates are recorded) or ``"start"``
             (back to back from the node time).
-        offsets_s: Explicit start of each master's slot after the node time, seconds, in master order
-            (overrides ``align``); empty: the ``align`` layout.
+        offsets_s: Explicit start of each master's slot after the node time, seconds, in master order,
+            each within [0, mission.dt) (overrides ``align``); empty: the ``align`` layout.
     """
 
     enabled: bool = True
@@ -137,7 +139,8 @@ def slot_offsets_s(config: ChannelConfig, master_count: int, dt_s: float) -> lis
         return [float(v) for v in tdma.offsets_s[:master_count]]
     if tdma.align == "start":
         return [i * tdma.slot_s for i in range(master_count)]
-    return [dt_s - (master_count - i) * tdma.slot_s for i in range(master_count)]
+    end_s = dt_s - config.processing_delay_s
+    return [(end_s - (master_count - i) * tdma.slot_s) % dt_s for i in range(master_count)]
 
 
 def transmit_offset_s(config: ChannelConfig, master_index: int, master_count: int, dt_s: float) -> float:
@@ -167,22 +170,35 @@ def check_channel(
             f"channel.tdma.slot_s: {tdma.slot_s:g} s is shorter than one packet "
             f"({packet_duration_s(config):g} s = modem.packet_bits / modem.bit_rate_bps)"
         )
-    key = "channel.tdma.offsets_s" if tdma.offsets_s else "channel.tdma.slot_s"
-    starts = slot_offsets_s(config, count, dt_s)
-    if starts[0] < 0.0:
+    if count * tdma.slot_s > dt_s:
         raise BadInput(
-            f"{key}: {count} slots of {tdma.slot_s:g} s do not fit in one cycle (mission.dt = {dt_s:g} s)"
-        )
-    slots = sorted(zip(starts, master_names, strict=True))
-    for (start_a, a), (start_b, b) in itertools.pairwise(slots):
-        if start_b < start_a + tdma.slot_s:
-            raise BadInput(
-                f"{key}: the slots of {a} and {b} overlap ({start_a:g} s and {start_b:g} s, "
-                f"slots of {tdma.slot_s:g} s)"
-            )
-    last_start, last = slots[-1]
-    if last_start + tdma.slot_s > dt_s:
-        raise BadInput(
-            f"{key}: the slot of {last} ends at {last_start + tdma.slot_s:g} s, after the cycle "
+            f"channel.tdma.slot_s: {count} slots of {tdma.slot_s:g} s do not fit in one cycle "
             f"(mission.dt = {dt_s:g} s)"
         )
+    for i, start in enumerate(tdma.offsets_s):
+        if start >= dt_s:
+            raise BadInput(
+                f"channel.tdma.offsets_s[{i}]: {start:g} s is not within the cycle (mission.dt = {dt_s:g} s)"
+            )
+    _check_slots_apart(
+        sorted(zip(slot_offsets_s(config, count, dt_s), master_names, strict=True)),
+        tdma.slot_s,
+        dt_s,
+        "channel.tdma.offsets_s" if tdma.offsets_s else "channel.tdma.slot_s",
+    )
+
+
+def _check_slots_apart(slots: list[tuple[float, str]], slot_s: float, dt_s: float, key: str) -> None:
+    """Sorted (start, master) slots must not overlap, the last one included against the next cycle's first."""
+    pairs = list(itertools.pairwise(slots))
+    if len(slots) > 1:
+        (first_start, first), (last_start, last) = slots[0], slots[-1]
+        pairs.append(((last_start, last), (first_start + dt_s, first)))
+    for (start_a, a), (start_b, b) in pairs:
+        if start_b < start_a + slot_s - 1e-9:
+            where = (
+                f"{start_a:g} s and {start_b - dt_s:g} s of the next cycle"
+                if start_b >= dt_s
+                else f"{start_a:g} s and {start_b:g} s"
+            )
+            raise BadInput(f"{key}: the slots of {a} and {b} overlap ({where}, slots of {slot_s:g} s)")

@@ -32,11 +32,15 @@ BROKEN_CHANNELS = {
     ),
     "TDMA slot past the cycle": (
         "[channel]\nkind = 'acoustic'\n[channel.tdma]\nslot_s = 2.0\noffsets_s = [0.0, 9.0]\n",
-        "channel.tdma.offsets_s: the slot of m2 ends at 11 s",
+        "channel.tdma.offsets_s: the slots of m2 and m1 overlap (9 s and 0 s of the next cycle",
     ),
     "TDMA slots that do not fit": (
         "[channel]\nkind = 'acoustic'\n[channel.tdma]\nslot_s = 6.0\n",
-        "channel.tdma.slot_s",
+        "channel.tdma.slot_s: 2 slots of 6 s do not fit",
+    ),
+    "TDMA slot start outside the cycle": (
+        "[channel]\nkind = 'acoustic'\n[channel.tdma]\noffsets_s = [0.0, 10.0]\n",
+        "channel.tdma.offsets_s[1]: 10 s is not within the cycle",
     ),
     "TDMA slot count": (
         "[channel]\nkind = 'acoustic'\n[channel.tdma]\noffsets_s = [0.0]\n",
@@ -86,6 +90,11 @@ def test_tdma_checks_apply_only_to_the_acoustic_channel() -> None:
 def test_default_tdma_layout_ends_at_the_next_node() -> None:
     config = ChannelConfig(kind="acoustic")
     assert slot_offsets_s(config, 2, 10.0) == [7.0, 8.5]
+    # the end layout moves with the processing delay so the packets are handed over by a node
+    delayed = ChannelConfig(kind="acoustic", processing_delay_s=5.0)
+    assert slot_offsets_s(delayed, 2, 10.0) == [2.0, 3.5]
+    assert slot_offsets_s(ChannelConfig(kind="acoustic", processing_delay_s=8.0), 2, 10.0) == [9.0, 0.5]
+    assert slot_offsets_s(ChannelConfig(kind="acoustic", processing_delay_s=20.0), 2, 10.0) == [7.0, 8.5]
     assert slot_offsets_s(ChannelConfig(kind="acoustic", tdma=TdmaConfig(align="start")), 3, 10.0) == [
         0.0,
         1.5,

@@ -15,7 +15,6 @@ from agents.testing import AgentHarness, position_error_m
 from channel.config import ChannelConfig
 from channel.messages import Delivery, Ping
 from eval.methods import make_method
-from eval.metrics import run_metrics
 from eval.mission import run_inproc
 from eval.scenario import Scenario, with_override
 
@@ -129,31 +128,37 @@ def test_out_of_order_ranges_are_fused_in_time_order() -> None:
     assert np.allclose(in_order.filter.position_m, reversed_.filter.position_m, atol=1e-9)
 
 
-def test_records_already_emitted_stay_as_the_vehicle_knew_them() -> None:
+def test_records_hold_only_what_had_reached_the_vehicle() -> None:
     core = make_slave(True, draw_noise=True)
     h = AgentHarness(core)
     h.tick()
     h.tick()
     h.tick()  # node 2 at 20 s: record of node 1 emitted
-    d = acoustic_delivery(core, "m1", 1, (-200.0, 300.0), 17.0, 4.0)  # handed over at ~22.4 s
-    before = list(h.records)
+    d = acoustic_delivery(
+        core, "m1", 1, (-200.0, 300.0), 17.0, 4.0
+    )  # taken at ~17.2 s, handed over at ~21.6 s
+    before = core.filter.position_m.copy()
     h.deliver(d)
-    h.tick()
-    assert h.records[: len(before)] == before
-    assert h.records[-1].cycle == 2 and h.records[-1].ranges_from == ("m1",)
+    assert core.pending == [d] and np.array_equal(core.filter.position_m, before)
+    h.tick()  # node 3: the record of node 2 is emitted first, without the range, then it is re-filtered
+    assert h.records[-1].cycle == 2 and h.records[-1].ranges_from == ()
+    assert h.records[-1].nav_m == (float(before[0]), float(before[1]))
     assert core.late_refiltered == 1
+    h.tick()
+    assert h.records[-1].cycle == 3 and h.records[-1].ranges_from == ("m1",)
 
 
 def test_range_older_than_the_kept_history_is_dropped_and_counted() -> None:
-    core = make_slave(True, max_lag_cycles=1, draw_noise=True)
-    h = AgentHarness(core)
-    for _ in range(4):
-        h.tick()  # node 3 at 30 s; history holds cycle 3 only
-    d = acoustic_delivery(core, "m1", 1, (-200.0, 300.0), 17.0, 14.0)
-    before = core.filter.position_m.copy()
-    h.deliver(d)
-    assert core.late_dropped == 1 and core.late_refiltered == 0
-    assert np.array_equal(core.filter.position_m, before)
+    cores = [make_slave(True, max_lag_cycles=1, draw_noise=True) for _ in range(2)]
+    harnesses = [AgentHarness(c) for c in cores]
+    for h in harnesses:
+        for _ in range(4):
+            h.tick()  # node 3 at 30 s; the history holds cycle 3 only
+    harnesses[0].deliver(acoustic_delivery(cores[0], "m1", 1, (-200.0, 300.0), 17.0, 14.0))
+    for h in harnesses:
+        h.tick()
+    assert cores[0].late_dropped == 1 and cores[0].late_refiltered == 0
+    assert np.array_equal(cores[0].filter.position_m, cores[1].filter.position_m)
 
 
 def test_ideal_delivery_at_the_node_is_fused_at_once_by_both_filters() -> None:
@@ -167,22 +172,37 @@ def test_ideal_delivery_at_the_node_is_fused_at_once_by_both_filters() -> None:
         assert core.applied_from == ["m1"] and core.pending == []
 
 
-def test_on_the_paper_mission_only_the_naive_error_grows_with_the_processing_delay(paper: Scenario) -> None:
-    base = with_override(paper, "channel.kind", "acoustic")
-    base = msgspec.structs.replace(base, mission=msgspec.structs.replace(base.mission, steps=40))
+def _paper_run(paper: Scenario, delay_s: float, aware: bool, seed: int, **overrides: object) -> list:
+    s = with_override(paper, "channel.kind", "acoustic")
+    s = msgspec.structs.replace(s, mission=msgspec.structs.replace(s.mission, steps=40))
+    s = with_override(with_override(s, "channel.processing_delay_s", delay_s), "filter.delay_aware", aware)
+    for key, value in overrides.items():
+        s = with_override(s, key.replace("__", "."), value)
+    return run_inproc(s, make_method("zigzag", s), seed).records
 
+
+def test_delay_within_the_cycle_does_not_change_the_delay_aware_estimates(paper: Scenario) -> None:
+    # slots at the start of the cycle: with 0, 2 or 5 s of processing delay every range is still handed
+    # over before the next node, and the delay-aware filter times it by its time of flight, so every
+    # node estimate is the same; the naive filter's are not
+    aware = [_paper_run(paper, d, True, 1, channel__tdma__align="start") for d in (0.0, 2.0, 5.0)]
+    naive = [_paper_run(paper, d, False, 1, channel__tdma__align="start") for d in (0.0, 2.0, 5.0)]
+    slaves = [r for r in aware[0] if r.agent.startswith("slave")]
+    assert len(slaves) == 3 * 41 and sum(len(r.ranges_from) for r in slaves) > 200
+    nav = [np.array([r.nav_m for r in run]) for run in (*aware, *naive)]
+    assert np.allclose(nav[1], nav[0], atol=1e-6) and np.allclose(nav[2], nav[0], atol=1e-6)
+    assert np.abs(nav[5] - nav[3]).max() > 1.0
+
+
+def test_delay_past_the_cycle_hurts_the_naive_filter_far_more(paper: Scenario) -> None:
     def mean_error_m(delay_s: float, aware: bool) -> float:
-        s = with_override(
-            with_override(base, "channel.processing_delay_s", delay_s), "filter.delay_aware", aware
-        )
         errors = []
         for seed in (1, 2):
-            metrics = run_metrics(run_inproc(s, make_method("zigzag", s), seed).records, s)
-            errors += [m["avg_error_m"] for m in metrics.values()]
+            records = _paper_run(paper, delay_s, aware, seed)
+            errors += [position_error_m(r) for r in records if r.agent.startswith("slave") and r.cycle > 0]
         return float(np.mean(errors))
 
-    aware = [mean_error_m(d, True) for d in (0.0, 2.0, 5.0)]
-    naive = [mean_error_m(d, False) for d in (0.0, 2.0, 5.0)]
-    assert max(aware) < 1.03 * min(aware)
-    assert abs(naive[0] - aware[0]) < 0.03 * aware[0]  # no hand-over delay: the two filters agree
-    assert naive[0] * 1.2 < naive[1] and naive[1] * 1.15 < naive[2]
+    fresh = mean_error_m(0.0, True)
+    assert abs(mean_error_m(0.0, False) - fresh) < 0.03 * fresh  # no hand-over delay: the filters agree
+    aware, naive = mean_error_m(20.0, True), mean_error_m(20.0, False)
+    assert fresh < aware < 0.75 * naive  # ranges two cycles old cost the aware filter too, but far less
