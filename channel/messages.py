@@ -56,9 +56,11 @@ class Delivery(msgspec.Struct, frozen=True):
 
     Attributes:
         ping: The payload.
-        arrival_time_s: Simulated arrival time at the receiver, seconds.
-        time_of_flight_s: Time of flight the receiver's modem measures (arrival minus transmit stamp,
-            including any processing delay and clock offset), seconds.
+        arrival_time_s: Simulated time the receiver is handed the message, seconds (``acoustic``: after
+            the whole packet and the processing delay).
+        time_of_flight_s: One-way time of flight the receiver's modem measures: from the transmit stamp
+            to the first arrival of the packet, on the receiver's clock (so off by the clock offsets;
+            without the hand-over delay), seconds.
     """
 
     ping: Ping
