@@ -87,6 +87,17 @@ def test_distributed_equals_inproc_and_leaves_nothing_running(paper: Scenario, t
     assert all(counts == {} for counts in summary["rejected"].values())
 
 
+def test_distributed_equals_inproc_with_the_acoustic_channel(paper: Scenario, tmp_path: Path) -> None:
+    scenario = with_override(paper, "mission.steps", 40)
+    for key, value in (("channel.kind", "acoustic"), ("channel.loss.model", "bernoulli"), ("channel.loss.probability", 0.3)):
+        scenario = with_override(scenario, key, value)
+    result = run_distributed(scenario, "random", 11, tmp_path)
+    expected = run_inproc(scenario, make_method("random", scenario), 11)
+    assert {d.outcome for d in expected.deliveries} >= {"delivered", "loss"}
+    assert any(d.arrival_time_s > d.transmit_time_s for d in expected.deliveries)
+    assert result.records == expected.records and result.deliveries == expected.deliveries
+
+
 def _long(paper: Scenario, steps: int = 3000) -> Scenario:
     return with_override(paper, "mission.steps", steps)
 
