@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Protocol
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from agents.kinematics import range_jacobian, range_m
 from agents.registry import register_filter
@@ -76,6 +75,8 @@ class RangeEkf:
     """EKF on (x, y) with range updates, on filterpy's ``ExtendedKalmanFilter`` (Joseph-form update)."""
 
     def __init__(self, start_m: np.ndarray, initial_covariance_m2: np.ndarray) -> None:
+        from filterpy.kalman import ExtendedKalmanFilter  # imported here: it pulls in scipy (~0.6 s)
+
         self._ekf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
         self._ekf.x = np.asarray(start_m, dtype=float).reshape(2, 1).copy()
         self._ekf.P = np.asarray(initial_covariance_m2, dtype=float).copy()
