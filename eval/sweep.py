@@ -15,10 +15,13 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from channel.errors import BadInput
 from eval.metrics import RUN_KEYS, aggregate
@@ -26,7 +29,7 @@ from eval.scenario import Scenario, parse_override_values, with_override
 
 ALL_SLAVES = "all"
 ERROR_KEYS = ("avg_error_m", "max_error_m", "rms_error_m")
-SPREAD_SUFFIXES = ("_std", "_p05", "_p95")
+SPREAD_SUFFIXES = ("_std", "_p05", "_p50", "_p95")
 CSV_COLUMNS = (
     "key",
     "value",
@@ -123,8 +126,12 @@ def point_rows(plan: SweepPlan, point: SweepPoint, metrics: Mapping[str, Any]) -
     """The ``sweep.csv`` rows of one point: one per method and slave, plus the mean over slaves."""
     rows = []
     for method, data in metrics["methods"].items():
+        per_seed = dict(data["per_seed"])
+        per_seed[ALL_SLAVES] = _mean_over_slaves(data["per_seed"])
         per_slave = dict(data["slaves"])
-        per_slave[ALL_SLAVES] = _mean_over_slaves(data["per_seed"])[ALL_SLAVES]
+        per_slave[ALL_SLAVES] = aggregate([{ALL_SLAVES: run} for run in _runs(per_seed[ALL_SLAVES])])[
+            ALL_SLAVES
+        ]
         for slave, entry in per_slave.items():
             row: dict[str, Any] = {
                 "key": plan.key,
@@ -132,23 +139,26 @@ def point_rows(plan: SweepPlan, point: SweepPoint, metrics: Mapping[str, Any]) -
                 "method": method,
                 "slave": slave,
             }
-            for col in CSV_COLUMNS[4:-3]:
-                row[col] = entry[col]
+            for key in ERROR_KEYS:
+                row[key] = entry[key]
+                row.update({f"{key}{sfx}": entry[f"{key}{sfx}"] for sfx in SPREAD_SUFFIXES if sfx != "_p50"})
+                row[f"{key}_p50"] = float(np.median(per_seed[slave][key]))
             row.update(pcrlb_m=entry["pcrlb_m"], lost_tracks=entry["lost_tracks"], runs=entry["runs"])
             row["series"] = point.series
             rows.append(row)
     return rows
 
 
-def _mean_over_slaves(per_seed: Mapping[str, Mapping[str, Sequence[float]]]) -> dict[str, dict[str, Any]]:
-    """Aggregate, over seeds, the per-seed mean over slaves (the ``all`` row)."""
+def _mean_over_slaves(per_seed: Mapping[str, Mapping[str, Sequence[float]]]) -> dict[str, list[float]]:
+    """Per seed, the mean over slaves of every run metric (the ``all`` row's runs)."""
     slaves = list(per_seed)
-    runs = len(per_seed[slaves[0]][RUN_KEYS[0]])
-    seeds = [
-        {ALL_SLAVES: {k: sum(per_seed[s][k][i] for s in slaves) / len(slaves) for k in RUN_KEYS}}
-        for i in range(runs)
-    ]
-    return aggregate(seeds)
+    return {k: list(np.mean([per_seed[s][k] for s in slaves], axis=0)) for k in RUN_KEYS}
+
+
+def _runs(lists: Mapping[str, Sequence[float]]) -> list[dict[str, float]]:
+    """Per-seed lists of every run metric → one dict of run metrics per seed."""
+    count = len(lists[RUN_KEYS[0]])
+    return [{k: float(lists[k][i]) for k in RUN_KEYS} for i in range(count)]
 
 
 def run_sweep(
@@ -220,28 +230,29 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], key: str, title: str, path: Pa
     import matplotlib.pyplot as plt
 
     slaves = list(dict.fromkeys(r["slave"] for r in rows))
-    lines = list(dict.fromkeys((r["method"], r["series"]) for r in rows))
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    series_names = list(dict.fromkeys(r["series"] for r in rows))
     values = list(dict.fromkeys(r["value"] for r in rows))
     numeric = all(_is_number(v) for v in values)
     xs = {v: (float(v) if numeric else float(i)) for i, v in enumerate(values)}
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    styles = ["-", "--", ":", "-."]
     fig, axes = plt.subplots(2, len(slaves), figsize=(3.6 * len(slaves), 6.4), dpi=110, squeeze=False)
     for col, slave in enumerate(slaves):
         for row, metric in enumerate(("avg_error_m", "max_error_m")):
             ax = axes[row][col]
-            for method, series in lines:
-                pts = [
-                    r for r in rows if r["slave"] == slave and (r["method"], r["series"]) == (method, series)
-                ]
-                x = [xs[r["value"]] for r in pts]
+            tops = []
+            for (mi, method), (si, series) in itertools.product(enumerate(methods), enumerate(series_names)):
+                pts = [r for r in rows if (r["slave"], r["method"], r["series"]) == (slave, method, series)]
+                x, mean = [xs[r["value"]] for r in pts], [r[metric] for r in pts]
+                color, style = colors[mi % len(colors)], styles[si % len(styles)]
                 label = method + (f" ({series})" if series else "")
-                (line,) = ax.plot(x, [r[metric] for r in pts], marker="o", ms=3, label=label)
-                ax.fill_between(
-                    x,
-                    [r[f"{metric}_p05"] for r in pts],
-                    [r[f"{metric}_p95"] for r in pts],
-                    color=line.get_color(),
-                    alpha=0.15,
-                )
+                ax.plot(x, mean, marker="o", ms=3, color=color, linestyle=style, label=label)
+                lo, hi = [r[f"{metric}_p05"] for r in pts], [r[f"{metric}_p95"] for r in pts]
+                ax.fill_between(x, lo, hi, color=color, alpha=0.1)
+                tops += mean
+            top = max(tops, default=1.0)
+            ax.set_ylim(0.0, 2.5 * top if math.isfinite(top) and top > 0 else None)
             ax.set_title(f"{slave}: {'average' if row == 0 else 'maximum'} error", fontsize=9)
             ax.set_xlabel(key, fontsize=8)
             ax.set_ylabel("m", fontsize=8)
@@ -249,7 +260,9 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], key: str, title: str, path: Pa
                 ax.set_xticks(list(xs.values()), values)
             ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    fig.suptitle(f"{title} (mean over seeds, band: 5–95 %)", fontsize=10)
+    fig.suptitle(
+        f"{title} (lines: mean over seeds; bands: 5–95 %, clipped at 2.5x the largest mean)", fontsize=10
+    )
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
