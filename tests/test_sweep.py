@@ -77,6 +77,8 @@ def test_sweep_rows_are_the_monte_carlo_of_each_point(small_file: Path) -> None:
                 row["avg_error_m"] == entry["avg_error_m"]
                 and row["max_error_m_p95"] == entry["max_error_m_p95"]
             )
+            per_seed = expected["methods"][row["method"]]["per_seed"][row["slave"]]["avg_error_m"]
+            assert row["avg_error_m_p50"] == pytest.approx(sorted(per_seed)[1])  # median of 3 seeds
     for method in ("straight", "random"):
         per_slave = [
             r["avg_error_m"]
