@@ -155,6 +155,9 @@ class MdpConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         heading_bins: Number of equal heading bins over 360°.
         range_edges_m: Inner edges of the master–slave range bins, metres.
         angle_edges_deg: Inner edges of the subtended-angle bins over [0°, 90°], degrees.
+        time_bins: Mission phases in the state (node k falls in phase ⌊k·time_bins/N⌋).  ``1`` is the
+            paper's Table 2 (no time in the state); more phases stop one state standing for distant times
+            (aliasing), and ``N`` makes the state hold the node index itself.
     """
 
     actions_rps: Annotated[
@@ -165,6 +168,7 @@ class MdpConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     angle_edges_deg: list[Annotated[float, msgspec.Meta(gt=0.0, lt=90.0)]] = msgspec.field(
         default_factory=lambda: [30.0, 60.0]
     )
+    time_bins: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = 1
 
 
 class BaselineConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]

@@ -27,6 +27,10 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         c1: Coefficient C¹ of the too-close branch of (17).
         c2: Coefficient C² of the too-far branch of (17).
         exponent_clip: The exponent of (17) is in metres and overflows; it is clipped at this value.
+        angle_quality: D in (16): ``"paper"`` is eq. (16) as printed (it also rewards equal ranges,
+            ζ = 1); ``"sine"`` is |sin Δθ|, the two-range geometry factor when the range noise does not
+            grow with range (this project's ranging model): det of the information of the two ranges
+            is sin²Δθ/σ_r⁴.  Not in the paper.
     """
 
     k: NonNegative = 50.0
@@ -36,6 +40,7 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     c1: NonNegative = 50.0
     c2: NonNegative = 50.0
     exponent_clip: Positive = 50.0
+    angle_quality: Literal["paper", "sine"] = "paper"
 
 
 class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
@@ -50,7 +55,17 @@ class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         smoothing_start: μ₁ at iteration 0 (μ₁ = max(floor, start·decay^m), μ₂ = 1 − μ₁).
         smoothing_decay: Per-iteration decay of μ₁.
         smoothing_floor: Lower bound of μ₁.
-        update: ``"counting"`` (eq. 25) or ``"gradient"`` (maximise the elite log-likelihood).
+        update: ``"counting"`` (eq. 25) or ``"gradient"`` (maximise the elite log-likelihood with Adam).
+        policy: ``"tabular"`` (one row per visited state, Table 2) or ``"factored"`` (logits summed over
+            the state's features, which generalise to unvisited states; needs ``update = "gradient"``).
+        learning_rate: Adam step size of the gradient update.
+        gradient_steps: Adam steps per CE iteration of the gradient update.
+        checkpoint_every: ``cenav train`` writes ``policy.pt`` every this many iterations (and at the end).
+        elite_window: ``0``: the elite are the cheapest whole trajectories, eqs. (19)–(22).  ``W`` > 0 (not
+            in the paper): the action taken at node k is counted in (23)–(24) when its trajectory is among
+            the ``elite`` cheapest over the W nodes that action reaches first (k+1..k+W) — credit goes to
+            the action for the cost it causes, not for the luck of the other 2N−1 decisions.  η_m and the
+            stop rule still use whole-trajectory costs.
     """
 
     samples: Annotated[int, msgspec.Meta(ge=1)] = 300
@@ -62,3 +77,8 @@ class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     smoothing_decay: Fraction = 0.99
     smoothing_floor: Fraction = 0.05
     update: Literal["counting", "gradient"] = "counting"
+    policy: Literal["tabular", "factored"] = "tabular"
+    learning_rate: Positive = 0.1
+    gradient_steps: Annotated[int, msgspec.Meta(ge=1, le=10_000)] = 5
+    checkpoint_every: Annotated[int, msgspec.Meta(ge=1)] = 50
+    elite_window: Annotated[int, msgspec.Meta(ge=0, le=100_000)] = 0

@@ -1,0 +1,470 @@
+"""The trained masters' policy on the agent side: MDP state encoding (Table 2), policy files, the ``ce`` planner.
+
+Torch-free: an agent process loads the numpy export (``policy.npz``) that the trainer writes beside its
+checkpoint ``policy.pt``.  The batched torch encoder of ``training.mdp`` is tested equal to this one.
+
+State (Table 2, generalised to M masters and S slaves), computed from *planned* (noise-free) positions:
+
+* the heading of every master, in ``heading_bins`` equal bins over [0, 2π);
+* the range of every master–slave pair, binned at ``range_edges_m`` (``[0,100), [100,700), [700,∞)``);
+* for every slave and every pair of masters (i < j), the angle the slave subtends between them, folded
+  into [0°, 90°] (θ and 180° − θ give the same geometry) and binned at ``angle_edges_deg``;
+* optionally (``time_bins`` > 1, not in the paper) the mission phase ⌊k·time_bins/N⌋ of node k.
+
+The joint state is the mixed-radix number of these features (2,834,352 states for the paper).  Only
+visited states are stored: a policy table is a sorted array of state keys and one probability row per
+key and master.  A state that is not in the table takes the zero-turn action when run greedily, and the
+initial (uniform) distribution when sampled.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from itertools import combinations
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.config import MdpConfig
+from agents.kinematics import advance_pose
+from agents.planners import PlanningProblem
+from agents.registry import register_planner
+from channel.errors import BadInput
+
+FORMAT_VERSION = 1
+MAX_EXACT_KEY = 2**53  # keys are exact integers in float64 (the torch side) below this
+DISTANCE_FLOOR_M = 1e-9  # guards the angle of a master sitting on a slave (the angle is then 90°)
+
+
+@dataclass(frozen=True)
+class StateSpec:
+    """How states are encoded: agent counts and the bins of every feature.
+
+    Attributes:
+        masters: Number of masters M.
+        slaves: Number of slaves S.
+        heading_bins: Equal heading bins over [0, 2π).
+        range_edges_m: Inner edges of the range bins, metres, increasing.
+        angle_edges_deg: Inner edges of the folded-angle bins over [0°, 90°], degrees, increasing.
+        time_bins: Mission phases (1: no time feature, the paper's Table 2).
+        steps: Mission cycles N (the phase of node k is ⌊k·time_bins/N⌋).
+    """
+
+    masters: int
+    slaves: int
+    heading_bins: int = 12
+    range_edges_m: tuple[float, ...] = (100.0, 700.0)
+    angle_edges_deg: tuple[float, ...] = (30.0, 60.0)
+    time_bins: int = 1
+    steps: int = 100
+    pairs: tuple[tuple[int, int], ...] = field(init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pairs", tuple(combinations(range(self.masters), 2)))
+
+    @property
+    def angle_cos_thresholds(self) -> tuple[float, ...]:
+        """cos of each angle edge: a folded angle θ is at least edge e exactly when |cos θ| ≤ cos e."""
+        return tuple(math.cos(math.radians(e)) for e in self.angle_edges_deg)
+
+    @property
+    def radices(self) -> tuple[int, ...]:
+        """Number of values of every feature, in key order: headings, ranges, angles, phase."""
+        m, s, p = self.masters, self.slaves, len(self.pairs)
+        out = [self.heading_bins] * m + [len(self.range_edges_m) + 1] * (m * s)
+        out += [len(self.angle_edges_deg) + 1] * (p * s)
+        return tuple(out + ([self.time_bins] if self.time_bins > 1 else []))
+
+    @property
+    def weights(self) -> tuple[int, ...]:
+        """Mixed-radix place value of every feature (the first feature varies fastest)."""
+        out, place = [], 1
+        for r in self.radices:
+            out.append(place)
+            place *= r
+        return tuple(out)
+
+    @property
+    def size(self) -> int:
+        """Number of joint states (never allocated)."""
+        return math.prod(self.radices)
+
+    def check(self) -> None:
+        """Raise ``BadInput`` if the joint keys would not be exact in float64."""
+        if self.size > MAX_EXACT_KEY:
+            raise BadInput(
+                f"mdp: {self.masters} masters and {self.slaves} slaves give {self.size:.3e} joint states, "
+                f"more than 2^53; use coarser bins or training.policy = 'factored'"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain builtins (for the policy file)."""
+        return {
+            "masters": self.masters,
+            "slaves": self.slaves,
+            "heading_bins": self.heading_bins,
+            "range_edges_m": list(self.range_edges_m),
+            "angle_edges_deg": list(self.angle_edges_deg),
+            "time_bins": self.time_bins,
+            "steps": self.steps,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> StateSpec:
+        """Inverse of ``to_dict``."""
+        return cls(
+            masters=int(data["masters"]),
+            slaves=int(data["slaves"]),
+            heading_bins=int(data["heading_bins"]),
+            range_edges_m=tuple(float(v) for v in data["range_edges_m"]),
+            angle_edges_deg=tuple(float(v) for v in data["angle_edges_deg"]),
+            time_bins=int(data["time_bins"]),
+            steps=int(data["steps"]),
+        )
+
+
+def state_spec(mdp: MdpConfig, masters: int, slaves: int, steps: int) -> StateSpec:
+    """The encoding of a scenario's ``[mdp]`` table for M masters, S slaves and N cycles."""
+    return StateSpec(
+        masters=masters,
+        slaves=slaves,
+        heading_bins=mdp.heading_bins,
+        range_edges_m=tuple(mdp.range_edges_m),
+        angle_edges_deg=tuple(mdp.angle_edges_deg),
+        time_bins=mdp.time_bins,
+        steps=steps,
+    )
+
+
+def pair_geometry(
+    master_x_m: np.ndarray, master_y_m: np.ndarray, slave_x_m: np.ndarray, slave_y_m: np.ndarray, spec: StateSpec
+) -> tuple[np.ndarray, np.ndarray]:
+    """Master–slave ranges and |cos| of the angle each slave subtends between each pair of masters.
+
+    Args:
+        master_x_m, master_y_m: Master positions, shape (..., M), metres.
+        slave_x_m, slave_y_m: Slave positions, shape (S,) or (..., S), metres.
+        spec: The encoding (for the master pairs).
+
+    Returns:
+        ``(ranges_m, cos_abs)`` of shapes (..., M, S) and (..., P, S); cos_abs = |u·v| / (|u||v|) with u, v
+        the vectors from the slave to the two masters (0, i.e. 90°, when a master sits on the slave).
+    """
+    dx = master_x_m[..., :, None] - slave_x_m[..., None, :]
+    dy = master_y_m[..., :, None] - slave_y_m[..., None, :]
+    ranges = np.hypot(dx, dy)
+    i = [a for a, _ in spec.pairs]
+    j = [b for _, b in spec.pairs]
+    dot = dx[..., i, :] * dx[..., j, :] + dy[..., i, :] * dy[..., j, :]
+    cos_abs = np.abs(dot) / np.maximum(ranges[..., i, :] * ranges[..., j, :], DISTANCE_FLOOR_M)
+    return ranges, cos_abs
+
+
+def heading_bin(heading_rad: np.ndarray, bins: int) -> np.ndarray:
+    """Heading bin ⌊ψ·bins/2π⌋ mod bins (any unwrapped heading), integer."""
+    return np.floor(heading_rad * (bins / (2.0 * math.pi))).astype(np.int64) % bins
+
+
+def _count_at_least(values: np.ndarray, edges: tuple[float, ...]) -> np.ndarray:
+    out = np.zeros(values.shape, dtype=np.int64)
+    for e in edges:
+        out += values >= e
+    return out
+
+
+def encode_features(
+    master_x_m: np.ndarray,
+    master_y_m: np.ndarray,
+    heading_rad: np.ndarray,
+    slave_x_m: np.ndarray,
+    slave_y_m: np.ndarray,
+    step: int,
+    spec: StateSpec,
+) -> np.ndarray:
+    """The feature vector of Table 2 (plus phase), shape (..., F), integer; see the module docstring."""
+    ranges, cos_abs = pair_geometry(master_x_m, master_y_m, slave_x_m, slave_y_m, spec)
+    lead = ranges.shape[:-2]
+    parts = [
+        heading_bin(heading_rad, spec.heading_bins),
+        _count_at_least(ranges, spec.range_edges_m).reshape(*lead, -1),
+        _count_at_least(-cos_abs, tuple(-c for c in spec.angle_cos_thresholds)).reshape(*lead, -1),
+    ]
+    if spec.time_bins > 1:
+        parts.append(np.full((*lead, 1), phase(step, spec), dtype=np.int64))
+    return np.concatenate(parts, axis=-1)
+
+
+def phase(step: int, spec: StateSpec) -> int:
+    """Mission phase of node ``step``: ⌊k·time_bins/N⌋, clipped to the last phase."""
+    return min(step * spec.time_bins // max(spec.steps, 1), spec.time_bins - 1)
+
+
+def state_keys(features: np.ndarray, spec: StateSpec) -> np.ndarray:
+    """Joint state key (mixed radix) of feature vectors (..., F), int64."""
+    return features @ np.asarray(spec.weights, dtype=np.int64)
+
+
+def decode_keys(keys: np.ndarray, spec: StateSpec) -> np.ndarray:
+    """Feature vectors (..., F) of joint state keys (the inverse of ``state_keys``)."""
+    rest = np.asarray(keys, dtype=np.int64)
+    out = []
+    for r in spec.radices:
+        out.append(rest % r)
+        rest = rest // r
+    return np.stack(out, axis=-1)
+
+
+@dataclass(frozen=True)
+class PolicyTable:
+    """A tabular policy over visited states.
+
+    Attributes:
+        spec: The state encoding it was trained with.
+        actions_rps: Turn rates of the action set, shape (A,), rad/s.
+        keys: Visited state keys, sorted, shape (R,), int64.
+        probs: Action probabilities per key and master, shape (R, M, A).
+        meta: Free-form provenance (scenario, seed, iterations, versions).
+    """
+
+    spec: StateSpec
+    actions_rps: np.ndarray
+    keys: np.ndarray
+    probs: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    kind = "tabular"
+
+    @property
+    def zero_action(self) -> int:
+        """The action with the turn rate nearest zero (taken greedily in unvisited states)."""
+        return int(np.argmin(np.abs(self.actions_rps)))
+
+    def rows(self, keys: np.ndarray) -> np.ndarray:
+        """Row of each key in the table, −1 where the state was never visited."""
+        keys = np.asarray(keys, dtype=np.int64)
+        if self.keys.size == 0:
+            return np.full(keys.shape, -1, dtype=np.int64)
+        pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
+        return np.where(self.keys[pos] == keys, pos, -1)
+
+    def probabilities(self, keys: np.ndarray) -> np.ndarray:
+        """Action distribution per key and master, shape (..., M, A); uniform for unvisited states."""
+        rows = self.rows(keys)
+        m, a = self.spec.masters, len(self.actions_rps)
+        out = np.full((*rows.shape, m, a), 1.0 / a)
+        hit = rows >= 0
+        out[hit] = self.probs[rows[hit]]
+        return out
+
+    def greedy(self, keys: np.ndarray) -> np.ndarray:
+        """Most probable action (first on ties) per key and master, (..., M); zero turn when unvisited."""
+        rows = self.rows(keys)
+        out = np.full((*rows.shape, self.spec.masters), self.zero_action, dtype=np.int64)
+        hit = rows >= 0
+        out[hit] = np.argmax(self.probs[rows[hit]], axis=-1)
+        return out
+
+
+@dataclass(frozen=True)
+class FactoredPolicy:
+    """Factored logits: logit(s, m, a) = bias[m, a] + Σ_f table_f[value_f(s), m, a] (generalises).
+
+    Attributes:
+        spec: The state encoding.
+        actions_rps: Turn rates, shape (A,), rad/s.
+        offsets: Start row of every feature's values in ``weights``, shape (F,).
+        weights: Stacked per-feature logit tables, shape (Σ radices, M, A).
+        bias: Shape (M, A).
+        meta: Provenance.
+    """
+
+    spec: StateSpec
+    actions_rps: np.ndarray
+    offsets: np.ndarray
+    weights: np.ndarray
+    bias: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    kind = "factored"
+
+    @property
+    def zero_action(self) -> int:
+        """The action with the turn rate nearest zero."""
+        return int(np.argmin(np.abs(self.actions_rps)))
+
+    def logits(self, features: np.ndarray) -> np.ndarray:
+        """Logits per feature vector and master, shape (..., M, A)."""
+        return self.bias + self.weights[features + self.offsets].sum(axis=-3)
+
+    def probabilities_from_features(self, features: np.ndarray) -> np.ndarray:
+        """Softmax of the logits, (..., M, A)."""
+        z = self.logits(features)
+        z = np.exp(z - z.max(axis=-1, keepdims=True))
+        return z / z.sum(axis=-1, keepdims=True)
+
+
+Policy = PolicyTable | FactoredPolicy
+
+
+def feature_offsets(spec: StateSpec) -> np.ndarray:
+    """Start row of every feature in a stacked per-feature table."""
+    return np.concatenate([[0], np.cumsum(spec.radices)[:-1]]).astype(np.int64)
+
+
+def write_policy_npz(policy: Policy, path: Path) -> None:
+    """Write a policy as ``.npz`` (numpy only, no pickle), atomically."""
+    header = {"format": FORMAT_VERSION, "kind": policy.kind, "spec": policy.spec.to_dict(), "meta": policy.meta}
+    arrays: dict[str, np.ndarray] = {
+        "header": np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8),
+        "actions_rps": np.asarray(policy.actions_rps, dtype=float),
+    }
+    if isinstance(policy, PolicyTable):
+        arrays |= {"keys": policy.keys.astype(np.int64), "probs": policy.probs.astype(float)}
+    else:
+        arrays |= {"offsets": policy.offsets, "weights": policy.weights, "bias": policy.bias}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("wb") as fh:
+        np.savez(fh, **arrays)  # type: ignore[arg-type]
+    tmp.replace(path)
+
+
+def export_path(path: Path) -> Path:
+    """The numpy export of a checkpoint: ``policy.pt`` → ``policy.npz`` beside it (``.npz`` as given)."""
+    return path if path.suffix == ".npz" else path.with_suffix(".npz")
+
+
+def load_policy(path: Path) -> Policy:
+    """Load a trained policy without torch: ``policy.npz``, or the ``.npz`` beside a ``policy.pt``.
+
+    Raises:
+        BadInput: a missing, unreadable or malformed file.
+    """
+    npz = export_path(Path(path))
+    if not npz.is_file():
+        raise BadInput(f"{path}: no exported policy {npz.name} beside it (cenav train writes one)")
+    try:
+        with np.load(npz, allow_pickle=False) as data:
+            header = json.loads(bytes(data["header"]).decode("utf-8"))
+            arrays = {k: data[k] for k in data.files if k != "header"}
+    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+        raise BadInput(f"{npz}: not a cenav policy file ({exc.__class__.__name__}: {exc})") from None
+    return _policy_from(header, arrays, npz)
+
+
+def _policy_from(header: dict[str, Any], arrays: dict[str, np.ndarray], source: Path) -> Policy:
+    if header.get("format") != FORMAT_VERSION:
+        raise BadInput(f"{source}: policy format {header.get('format')!r}, expected {FORMAT_VERSION}")
+    try:
+        spec = StateSpec.from_dict(header["spec"])
+        actions = np.asarray(arrays["actions_rps"], dtype=float)
+        if header["kind"] == "tabular":
+            keys, probs = np.asarray(arrays["keys"], dtype=np.int64), np.asarray(arrays["probs"], dtype=float)
+            shape_ok = probs.shape == (keys.size, spec.masters, actions.size) and bool(np.all(np.diff(keys) > 0))
+            if not shape_ok:
+                raise ValueError("keys/probs shapes or order")
+            return PolicyTable(spec, actions, keys, probs, header.get("meta", {}))
+        if header["kind"] == "factored":
+            return FactoredPolicy(
+                spec, actions, arrays["offsets"], arrays["weights"], arrays["bias"], header.get("meta", {})
+            )
+        raise ValueError(f"kind {header['kind']!r}")
+    except (KeyError, ValueError, TypeError) as exc:
+        raise BadInput(f"{source}: malformed policy ({exc})") from None
+
+
+def check_policy_fits(policy: Policy, problem: PlanningProblem) -> None:
+    """Raise ``BadInput`` if ``policy`` was trained for other agent counts, actions or mission length."""
+    spec, where = policy.spec, "--policy"
+    if spec.masters != len(problem.master_names) or spec.slaves != len(problem.slave_names):
+        raise BadInput(
+            f"{where}: trained for {spec.masters} masters and {spec.slaves} slaves; the scenario has "
+            f"{len(problem.master_names)} and {len(problem.slave_names)}"
+        )
+    if policy.actions_rps.shape != problem.actions_rps.shape or not np.allclose(
+        policy.actions_rps, problem.actions_rps
+    ):
+        raise BadInput(f"{where}: trained with actions {policy.actions_rps.tolist()} (scenario: mdp.actions_rps)")
+    if spec.time_bins > 1 and spec.steps != problem.steps:
+        raise BadInput(f"{where}: trained with time phases for {spec.steps} cycles; the scenario has {problem.steps}")
+
+
+def choose_actions(
+    policy: Policy, features: np.ndarray, rng: np.random.Generator | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Actions for feature vectors (..., F): greedy when ``rng`` is None, else sampled.
+
+    Returns:
+        ``(actions, probabilities)``: shapes (..., M) and (..., M, A) (the distribution they came from).
+    """
+    if isinstance(policy, PolicyTable):
+        keys = state_keys(features, policy.spec)
+        probs = policy.probabilities(keys)
+        if rng is None:
+            return policy.greedy(keys), probs
+    else:
+        probs = policy.probabilities_from_features(features)
+        if rng is None:
+            return np.argmax(probs, axis=-1), probs
+    cdf = np.cumsum(probs, axis=-1)
+    u = rng.random(cdf.shape[:-1])[..., None]
+    return np.minimum((u >= cdf).sum(axis=-1), cdf.shape[-1] - 1), probs
+
+
+@dataclass(frozen=True)
+class PolicyTrace:
+    """A policy rollout on the planned positions.
+
+    Attributes:
+        plan: Action indices, shape (N, M).
+        features: State features at nodes 0..N-1, shape (N, F).
+        probabilities: The distribution each action came from, shape (N, M, A).
+        visited: Whether the state at each node was in the table (always True for factored), shape (N,).
+    """
+
+    plan: np.ndarray
+    features: np.ndarray
+    probabilities: np.ndarray
+    visited: np.ndarray
+
+
+def policy_rollout(problem: PlanningProblem, policy: Policy, rng: np.random.Generator | None = None) -> PolicyTrace:
+    """Run ``policy`` on the planned (noise-free) positions: greedy, or sampled from ``rng``."""
+    check_policy_fits(policy, problem)
+    n, m = problem.steps, len(problem.master_names)
+    x, y = problem.master_starts_m[:, 0].copy(), problem.master_starts_m[:, 1].copy()
+    h = problem.master_headings_rad.astype(float).copy()
+    sx, sy = problem.slave_nodes_m[:, :, 0], problem.slave_nodes_m[:, :, 1]
+    plan = np.zeros((n, m), dtype=np.int64)
+    feats, probs, visited = [], [], np.ones(n, dtype=bool)
+    for k in range(n):
+        f = encode_features(x, y, h, sx[:, k], sy[:, k], k, policy.spec)
+        plan[k], p = choose_actions(policy, f, rng)
+        if isinstance(policy, PolicyTable):
+            visited[k] = bool(policy.rows(state_keys(f, policy.spec)) >= 0)
+        feats.append(f)
+        probs.append(p)
+        x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, problem.actions_rps[plan[k]], problem.dt_s)
+    return PolicyTrace(plan, np.stack(feats), np.stack(probs), visited)
+
+
+@register_planner("ce")
+class PolicyPlanner:
+    """The masters' trained CE policy, run on the planned positions (greedy by default).
+
+    Args:
+        policy: ``policy.pt`` (its ``policy.npz`` export is read, torch is not imported) or ``policy.npz``,
+            or an already loaded policy.
+        sampled: Draw each action from the policy with the planner's generator instead of the argmax.
+    """
+
+    def __init__(self, policy: Path | str | Policy, sampled: bool = False) -> None:
+        self.policy = policy if isinstance(policy, PolicyTable | FactoredPolicy) else load_policy(Path(policy))
+        self.sampled = sampled
+
+    def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
+        """The joint plan (N, M)."""
+        return policy_rollout(problem, self.policy, rng if self.sampled else None).plan

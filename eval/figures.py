@@ -1,0 +1,250 @@
+"""The paper's Figures 6–14 from a reproduction, as PNG (matplotlib, Agg backend).
+
+6–7: elite angle and distance cost per CE iteration; 8: the masters' planned tracks and the slaves' paths;
+9: master–slave ranges; 10: the angle each slave subtends between the masters; 11: the probability of the
+action the greedy policy takes; 12: dead-reckoned tracks; 13: cooperative (EKF) tracks; 14: position
+errors over time, dead reckoning against cooperative navigation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from agents.planners import PlanningProblem, master_tracks_m
+from agents.policy import PolicyTrace, StateSpec, pair_geometry
+from channel.messages import NodeRecord
+from eval.metrics import by_agent
+
+DPI = 110
+
+
+@dataclass(frozen=True)
+class FigureData:
+    """What the figures need.
+
+    Attributes:
+        histories: Per training seed, its ``training.csv`` rows (dicts of floats).
+        chosen_seed: The training seed whose policy is evaluated.
+        problem: The planning problem.
+        spec: The state encoding.
+        trace: The greedy policy's rollout (plan, features, probabilities).
+        records: Node records of one cooperative mission with the trained policy.
+        record_seed: That mission's noise seed.
+        errors_m: Method → position errors, shape (seeds, S, N), metres (at least ``dr`` and ``ce``).
+        slave_names: Slave names.
+        master_names: Master names.
+    """
+
+    histories: Mapping[int, Sequence[Mapping[str, float]]]
+    chosen_seed: int
+    problem: PlanningProblem
+    spec: StateSpec
+    trace: PolicyTrace
+    records: Sequence[NodeRecord]
+    record_seed: int
+    errors_m: Mapping[str, np.ndarray]
+    slave_names: Sequence[str]
+    master_names: Sequence[str]
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _cost_curves(data: FigureData, key: str, title: str, ylabel: str, path: Path, log: bool) -> Path:
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for seed, rows in sorted(data.histories.items()):
+        it = [r["iteration"] for r in rows]
+        val = [r[key] for r in rows]
+        chosen = seed == data.chosen_seed
+        ax.plot(it, val, lw=2.0 if chosen else 1.0, alpha=1.0 if chosen else 0.6,
+                label=f"seed {seed}" + (" (evaluated)" if chosen else ""))  # fmt: skip
+    if log:
+        ax.set_yscale("symlog", linthresh=1.0)
+    ax.set_xlabel("CE iteration")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fig_tracks_planned(data: FigureData, path: Path) -> Path:
+    """Fig. 8: the masters' tracks under the greedy policy and the slaves' planned paths."""
+    pos, _ = master_tracks_m(data.problem, data.trace.plan)
+    fig, ax = plt.subplots(figsize=(7, 6.5))
+    for j, name in enumerate(data.slave_names):
+        p = data.problem.slave_nodes_m[j]
+        ax.plot(p[:, 0], p[:, 1], "-", lw=1.5, label=f"{name} (planned)")
+        ax.plot(*p[0], "o", color=ax.lines[-1].get_color())
+    for i, name in enumerate(data.master_names):
+        ax.plot(pos[i, :, 0], pos[i, :, 1], "--", lw=1.8, label=f"{name} (CE)")
+        ax.plot(*pos[i, 0], "^", color=ax.lines[-1].get_color())
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title("Fig. 8: master tracks from the trained policy")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _geometry(data: FigureData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    pos, _ = master_tracks_m(data.problem, data.trace.plan)
+    s = data.problem.slave_nodes_m
+    ranges, cos_abs = pair_geometry(pos[:, :, 0].T, pos[:, :, 1].T, s[:, :, 0].T, s[:, :, 1].T, data.spec)
+    t = np.arange(data.problem.steps + 1) * data.problem.dt_s
+    return t, ranges, cos_abs
+
+
+def fig_ranges(data: FigureData, path: Path) -> Path:
+    """Fig. 9: every master–slave range, with the band [r_min, r_fit]."""
+    t, ranges, _ = _geometry(data)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for i, m in enumerate(data.master_names):
+        for j, s in enumerate(data.slave_names):
+            ax.plot(t, ranges[:, i, j], lw=1.2, label=f"{m}–{s}")
+    edges = data.spec.range_edges_m
+    ax.axhspan(edges[0], edges[-1], color="green", alpha=0.07, label="navigation band")
+    for e in edges:
+        ax.axhline(e, color="grey", ls=":", lw=1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("range (m)")
+    ax.set_title("Fig. 9: relative distance between masters and slaves")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, path)
+
+
+def fig_angles(data: FigureData, path: Path) -> Path:
+    """Fig. 10: the angle each slave subtends between the two masters (degrees)."""
+    t, ranges, cos_abs = _geometry(data)
+    pos, _ = master_tracks_m(data.problem, data.trace.plan)
+    s = data.problem.slave_nodes_m
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for p, (i, k) in enumerate(data.spec.pairs):
+        for j, name in enumerate(data.slave_names):
+            u = pos[i] - s[j]
+            v = pos[k] - s[j]
+            cos = np.sum(u * v, axis=-1) / np.maximum(ranges[:, i, j] * ranges[:, k, j], 1e-9)
+            label = name if len(data.spec.pairs) == 1 else f"{name} ({data.master_names[i]}, {data.master_names[k]})"
+            ax.plot(t, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), lw=1.2, label=label)
+        del p
+    ax.axhline(90.0, color="grey", ls=":", lw=1)
+    ax.set_ylim(0, 180)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("angle subtended (deg)")
+    ax.set_title("Fig. 10: measured angle between the masters at each slave")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def fig_action_probabilities(data: FigureData, path: Path) -> Path:
+    """Fig. 11: probability the policy gives the action each master takes, per node."""
+    probs = data.trace.probabilities  # (N, M, A)
+    taken = np.take_along_axis(probs, data.trace.plan[..., None], axis=-1)[..., 0]
+    t = np.arange(data.problem.steps) * data.problem.dt_s
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for i, name in enumerate(data.master_names):
+        ax.plot(t, taken[:, i], "o-", ms=2.5, lw=0.8, label=f"{name} (mean {taken[:, i].mean():.4f})")
+    ax.set_ylim(0, 1.05)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("probability of the chosen action")
+    ax.set_title("Fig. 11: probability of the master AUVs selecting their actions")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def _tracks(data: FigureData, field: str, title: str, path: Path) -> Path:
+    groups = by_agent(data.records)
+    fig, ax = plt.subplots(figsize=(7, 6.5))
+    for name in data.slave_names:
+        rows = groups.get(name, [])
+        true = np.array([r.true_m for r in rows])
+        est = np.array([getattr(r, field) for r in rows])
+        (line,) = ax.plot(true[:, 0], true[:, 1], "-", lw=1.8, label=f"{name} true")
+        ax.plot(est[:, 0], est[:, 1], "--", lw=1.2, color=line.get_color(), label=f"{name} {'DR' if field == 'dr_m' else 'EKF'}")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_title(f"{title} (noise seed {data.record_seed})")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def fig_errors(data: FigureData, path: Path) -> Path:
+    """Fig. 14: position error over time per slave: DR and cooperative (mean over seeds, 5–95 % band)."""
+    n = data.problem.steps
+    t = np.arange(1, n + 1) * data.problem.dt_s
+    fig, axes = plt.subplots(len(data.slave_names), 1, figsize=(7, 2.4 * len(data.slave_names)), sharex=True)
+    axes = np.atleast_1d(axes)
+    for j, (ax, name) in enumerate(zip(axes, data.slave_names, strict=True)):
+        for method, style in (("dr", "-"), ("ce", "-")):
+            if method not in data.errors_m:
+                continue
+            e = data.errors_m[method][:, j, :]
+            label = "DR" if method == "dr" else "cooperative (CE + EKF)"
+            (line,) = ax.plot(t, e.mean(axis=0), style, lw=1.5, label=label)
+            lo, hi = np.percentile(e, [5, 95], axis=0)
+            ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.15)
+        ax.set_ylabel(f"{name} error (m)")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(f"Fig. 14: localisation error (mean and 5–95 % over {len(next(iter(data.errors_m.values())))} seeds)")
+    axes[-1].set_xlabel("time (s)")
+    return _save(fig, path)
+
+
+def fig_methods(metrics: Mapping[str, object], path: Path) -> Path:
+    """Extra: average and maximum error per method and slave (mean over seeds, error bar = std)."""
+    methods = metrics["methods"]  # type: ignore[index]
+    names = list(methods)  # type: ignore[arg-type]
+    slaves = list(methods[names[0]]["slaves"])  # type: ignore[index]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    width = 0.8 / len(names)
+    for ax, key in zip(axes, ("avg_error_m", "max_error_m"), strict=True):
+        for i, m in enumerate(names):
+            vals = [methods[m]["slaves"][s][key] for s in slaves]  # type: ignore[index]
+            errs = [methods[m]["slaves"][s][key + "_std"] for s in slaves]  # type: ignore[index]
+            ax.bar(np.arange(len(slaves)) + i * width, vals, width, yerr=errs, label=m, capsize=2)
+        ax.set_xticks(np.arange(len(slaves)) + 0.4 - width / 2, slaves)
+        ax.set_yscale("log")
+        ax.set_ylabel(key.replace("_m", " (m)").replace("_", " "))
+        ax.grid(alpha=0.3, axis="y", which="both")
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Every method over the same noise seeds")
+    return _save(fig, path)
+
+
+def write_figures(data: FigureData, out_dir: Path) -> dict[str, Path]:
+    """Write Figs. 6–14 into ``out_dir``; return figure id → path."""
+    return {
+        "fig06": _cost_curves(data, "elite_angle_cost", "Fig. 6: cost of measured angle (elite mean)",
+                              "angle cost R¹", out_dir / "fig06_angle_cost.png", log=False),  # fmt: skip
+        "fig07": _cost_curves(data, "elite_distance_cost", "Fig. 7: cost of relative distance (elite mean)",
+                              "distance cost R²", out_dir / "fig07_distance_cost.png", log=True),  # fmt: skip
+        "fig08": fig_tracks_planned(data, out_dir / "fig08_trajectories.png"),
+        "fig09": fig_ranges(data, out_dir / "fig09_distances.png"),
+        "fig10": fig_angles(data, out_dir / "fig10_angles.png"),
+        "fig11": fig_action_probabilities(data, out_dir / "fig11_action_probabilities.png"),
+        "fig12": _tracks(data, "dr_m", "Fig. 12: dead-reckoned tracks of the slaves", out_dir / "fig12_dr_tracks.png"),
+        "fig13": _tracks(data, "nav_m", "Fig. 13: cooperative navigation tracks of the slaves",
+                         out_dir / "fig13_cooperative_tracks.png"),  # fmt: skip
+        "fig14": fig_errors(data, out_dir / "fig14_errors.png"),
+    }

@@ -1,0 +1,115 @@
+"""``cenav train``: files, atomic checkpoints, and resume == uninterrupted (also after a real SIGKILL)."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import pytest
+
+from agents.policy import load_policy
+from channel.errors import BadInput
+from eval.commands.train import training_job
+from eval.scenario import Scenario, parse_scenario
+from tests.conftest import REPO, SMALL_SCENARIO, run_cli
+from training.session import Session
+
+TRAINING = """
+[training]
+samples = 40
+elite = 6
+max_iterations = {iterations}
+checkpoint_every = {every}
+stop_patience = {patience}
+"""
+
+
+def _scenario(iterations: int = 20, every: int = 3, patience: int = 10, update: str = "counting") -> Scenario:
+    sc = parse_scenario(SMALL_SCENARIO + TRAINING.format(iterations=iterations, every=every, patience=patience))
+    return msgspec.structs.replace(sc, training=msgspec.structs.replace(sc.training, update=update))
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as fh:
+        return [{k: v for k, v in row.items() if k != "seconds"} for row in csv.DictReader(fh)]
+
+
+def _assert_same_outcome(a: Path, b: Path) -> None:
+    assert _rows(a / "training.csv") == _rows(b / "training.csv")
+    pa, pb = load_policy(a / "policy.pt"), load_policy(b / "policy.pt")
+    np.testing.assert_array_equal(pa.keys, pb.keys)  # type: ignore[union-attr]
+    np.testing.assert_array_equal(pa.probs, pb.probs)  # type: ignore[union-attr]
+
+
+class _Crash(Exception):
+    pass
+
+
+@pytest.mark.parametrize("update", ["counting", "gradient"])
+def test_resume_after_a_crash_equals_an_uninterrupted_run(tmp_path: Path, update: str) -> None:
+    sc = _scenario(update=update)
+    job = training_job(sc, [4])
+    Session(job, tmp_path / "whole").run(progress=False)
+
+    def crash(trainer: object) -> None:
+        if trainer.iteration == 8:  # type: ignore[attr-defined]
+            raise _Crash
+
+    with pytest.raises(_Crash):
+        Session(job, tmp_path / "cut").run(progress=False, callback=crash)
+    assert len(_rows(tmp_path / "cut" / "training.csv")) == 8  # the rows after the checkpoint at 6 ...
+    Session(job, tmp_path / "cut", resume=True).run(progress=False)
+    _assert_same_outcome(tmp_path / "whole", tmp_path / "cut")  # ... are recomputed identically
+
+
+def test_resume_refuses_another_config(tmp_path: Path) -> None:
+    Session(training_job(_scenario(), [4]), tmp_path).run(progress=False)
+    with pytest.raises(BadInput, match="another scenario, seed or config"):
+        Session(training_job(_scenario(), [5]), tmp_path, resume=True)
+    with pytest.raises(BadInput, match="no checkpoint"):
+        Session(training_job(_scenario(), [4]), tmp_path / "none", resume=True)
+
+
+def test_train_cli_writes_its_files(tmp_path: Path) -> None:
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(SMALL_SCENARIO + TRAINING.format(iterations=15, every=5, patience=10))
+    result = run_cli("train", str(scenario), "--out", str(tmp_path / "out"), "--seed", "2", "--no-progress")
+    assert result.returncode == 0, result.stderr
+    out = tmp_path / "out"
+    assert {p.name for p in out.iterdir()} >= {"policy.pt", "policy.npz", "training.csv", "training.json"}
+    with (out / "training.csv").open() as fh:
+        header = next(csv.reader(fh))
+    assert header == ["iteration", "eta", "elite_angle_cost", "elite_distance_cost", "best_cost", "seconds"]
+    assert not list(out.glob("*.tmp"))
+    run = run_cli("run", str(scenario), "--policy", str(out / "policy.pt"), "--out", str(tmp_path / "mission"))
+    assert run.returncode == 0, run.stderr
+    bad = run_cli("train", str(scenario), "--out", str(tmp_path / "fresh"), "--resume")
+    assert bad.returncode == 2 and "no checkpoint" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path: Path) -> None:
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(SMALL_SCENARIO + TRAINING.format(iterations=1500, every=40, patience=100_000))
+    out = tmp_path / "killed"
+    args = [sys.executable, "-m", "eval.cli", "train", str(scenario), "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "policy.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.005)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    resumed = run_cli("train", str(scenario), "--out", str(out), "--resume", "--no-progress")
+    assert resumed.returncode == 0, resumed.stderr
+    sc = parse_scenario(scenario.read_text())
+    Session(training_job(sc, [sc.seed]), tmp_path / "whole").run(progress=False)
+    _assert_same_outcome(tmp_path / "whole", out)

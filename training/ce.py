@@ -1,0 +1,380 @@
+"""The Cross-Entropy trainer of eqs. (19)–(27), for B independent runs at once.
+
+Per iteration m and run: draw L = ``samples`` trajectories from the policy (one torch generator per run
+draws every uniform of the iteration), cost them (18), sort stably (ties keep sample order, NaN counts as
++inf), take the ``elite`` cheapest, η_m = the elite's largest cost (21), then update the policy:
+
+* ``counting`` (eq. 25): for every state the elite visited, p ← μ₁·p + μ₂·N_sa/N_s per master, with
+  μ₁ = max(floor, start·decay^m) and μ₂ = 1 − μ₁ (SPEC: 0.05, 0.4, 0.99); other rows are untouched.
+* ``gradient``: ``gradient_steps`` Adam steps maximising the elite's mean log-likelihood, the same
+  cross-entropy objective, for any parametrisation (tabular logits or factored).
+
+A run stops when |η_m − η_{m−1}| ≤ ``stop_tolerance`` for ``stop_patience`` consecutive iterations
+(converged) or after ``max_iterations``; a stopped run is frozen while the others go on.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from agents.planners import PlanningProblem
+from agents.policy import Policy, StateSpec
+from channel.errors import BadInput
+from channel.seeding import child_seed_sequence
+from training.config import CostConfig, TrainingConfig
+from training.cost import ordered_sum
+from training.mdp import TorchEncoder, TorchProblem, torch_problem
+from training.policy import FactoredPolicy, TabularPolicy, TorchPolicy
+from training.rollout import Rollouts, node_costs_of, rollout, trajectory_costs, window_costs
+
+HISTORY_COLUMNS = ("iteration", "eta", "elite_angle_cost", "elite_distance_cost", "best_cost", "seconds")
+
+
+def smoothing(iteration: int, cfg: TrainingConfig) -> float:
+    """μ₁ of eq. (25) at iteration m (0-based): max(floor, start·decay^m)."""
+    return max(cfg.smoothing_floor, cfg.smoothing_start * cfg.smoothing_decay**iteration)
+
+
+def torch_seed(seed: int) -> int:
+    """The 64-bit torch seed of training run ``seed`` (derived with ``channel.seeding``)."""
+    return int(child_seed_sequence(seed, "trainer").generate_state(1, np.uint64)[0])
+
+
+def check_training_config(cfg: TrainingConfig) -> None:
+    """Raise ``BadInput`` for combinations the trainer cannot run."""
+    if cfg.policy == "factored" and cfg.update == "counting":
+        raise BadInput("training.update: the factored policy trains only with update = 'gradient'")
+    if cfg.elite > cfg.samples:
+        raise BadInput("training.elite: larger than training.samples")
+
+
+def elite_indices(costs: torch.Tensor, elite: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Indices (B, E) of the ``elite`` cheapest per run (stable: ties keep sample order) and η (B,)."""
+    clean = torch.nan_to_num(costs, nan=math.inf)
+    order = torch.sort(clean, dim=1, stable=True).indices[:, :elite]
+    return order, clean.gather(1, order[:, -1:]).squeeze(1)
+
+
+def make_policy(
+    spec: StateSpec, cfg: TrainingConfig, runs: int, n_actions: int, zero_action: int, device: torch.device
+) -> TorchPolicy:
+    """The policy ``cfg.policy`` / ``cfg.update`` ask for, in its initial (uniform) state."""
+    if cfg.policy == "factored":
+        return FactoredPolicy(spec, runs, n_actions, zero_action, device)
+    kind = "probs" if cfg.update == "counting" else "logits"
+    return TabularPolicy(spec, runs, n_actions, zero_action, kind, device=device)
+
+
+class CountingUpdate:
+    """Eq. (25) over the elite's visited states."""
+
+    def __call__(
+        self, policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
+    ) -> None:
+        """Update ``policy`` in place from elite keys (B, K) and actions (B, K, M)."""
+        policy.insert(states, active)
+        table = policy.table
+        b, rows, m, a = table.shape
+        row = policy.index.lookup(states)
+        keep = active.unsqueeze(1) & (row > 0)
+        flat_row = (row + policy.row_offset)[keep]
+        acts = actions[keep]
+        if flat_row.numel() == 0:
+            return
+        hits, inverse = torch.unique(flat_row, return_inverse=True)
+        n_s = torch.bincount(inverse, minlength=hits.numel()).to(table.dtype)
+        cell = (inverse.unsqueeze(1) * m + torch.arange(m, device=table.device)) * a + acts
+        n_sa = torch.bincount(cell.reshape(-1), minlength=hits.numel() * m * a).to(table.dtype)
+        freq = n_sa.view(-1, m, a) / n_s.view(-1, 1, 1)
+        flat = table.view(b * rows, m, a)
+        flat[hits] = mu1 * flat[hits] + (1.0 - mu1) * freq
+        policy.refresh(hits)
+
+    def state_dict(self) -> dict[str, Any]:
+        """No state."""
+        return {}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """No state."""
+
+
+class GradientUpdate:
+    """Adam on the elite's negative mean log-likelihood (tabular logits or factored)."""
+
+    def __init__(self, cfg: TrainingConfig) -> None:
+        self.cfg = cfg
+        self.optimizer: torch.optim.Adam | None = None
+        self._pending: dict[str, Any] | None = None
+
+    def _params(self, policy: TorchPolicy) -> list[torch.Tensor]:
+        if isinstance(policy, FactoredPolicy):
+            return policy.parameters()
+        return [policy.table]
+
+    def _sync(self, policy: TorchPolicy) -> None:
+        """(Re)build the optimiser when the tabular table grew, carrying its moments over (zero-padded)."""
+        params = self._params(policy)
+        for p in params:
+            p.requires_grad_(True)
+        if self.optimizer is not None and all(
+            p is q for p, q in zip(params, self.optimizer.param_groups[0]["params"], strict=True)
+        ):
+            return
+        old = self.optimizer.state_dict() if self.optimizer is not None else self._pending
+        self._pending = None
+        self.optimizer = torch.optim.Adam(params, lr=self.cfg.learning_rate)
+        if old is not None:
+            for i, p in enumerate(params):
+                for key, value in old["state"].get(i, {}).items():
+                    if torch.is_tensor(value) and value.dim() and value.shape != p.shape:
+                        pad = torch.zeros_like(p)
+                        pad[: value.shape[0], : value.shape[1]] = value
+                        old["state"][i][key] = pad
+            self.optimizer.load_state_dict(old)
+
+    def __call__(
+        self, policy: TorchPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
+    ) -> None:
+        """``gradient_steps`` Adam steps on the active runs (stopped runs are restored after each step)."""
+        policy.insert(states, active)
+        self._sync(policy)
+        assert self.optimizer is not None
+        params = self._params(policy)
+        weight = active.to(torch.float64)
+        for _ in range(self.cfg.gradient_steps):
+            frozen = [p.detach().clone() for p in params]
+            self.optimizer.zero_grad(set_to_none=True)
+            loss = -(weight * policy.log_likelihood(states, actions)).sum()
+            loss.backward()
+            self.optimizer.step()
+            with torch.no_grad():
+                for p, f in zip(params, frozen, strict=True):
+                    p[~active] = f[~active]
+                if isinstance(policy, TabularPolicy):
+                    p0 = params[0]
+                    p0[:, 0] = 0.0
+        policy.refresh()
+
+    def state_dict(self) -> dict[str, Any]:
+        """The optimiser state."""
+        return {"optimizer": self.optimizer.state_dict() if self.optimizer is not None else None}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore the optimiser state (applied when the optimiser is next built)."""
+        self.optimizer = None
+        self._pending = state.get("optimizer")
+
+
+@dataclass
+class RunStatus:
+    """Where one run stands.
+
+    Attributes:
+        seed: The run's training seed.
+        iterations: CE iterations done.
+        calm: Consecutive iterations with |η_m − η_{m−1}| ≤ tolerance.
+        last_eta: η of the last iteration.
+        stopped: Whether the run stopped.
+        converged: Whether it stopped by the stop rule (not the iteration cap).
+    """
+
+    seed: int
+    iterations: int = 0
+    calm: int = 0
+    last_eta: float = math.nan
+    stopped: bool = False
+    converged: bool = False
+
+
+class CETrainer:
+    """CE training of B runs (one per seed) of one planning problem.
+
+    Args:
+        problem: The planning problem (planned slave positions, master starts, actions).
+        spec: The state encoding.
+        cost: Cost parameters (16)–(18).
+        cfg: Trainer parameters.
+        seeds: One training seed per run.
+        device: Torch device (``"cpu"`` or ``"cuda"``).
+    """
+
+    def __init__(
+        self,
+        problem: PlanningProblem,
+        spec: StateSpec,
+        cost: CostConfig,
+        cfg: TrainingConfig,
+        seeds: Sequence[int],
+        device: torch.device | str = "cpu",
+    ) -> None:
+        check_training_config(cfg)
+        if not seeds:
+            raise BadInput("training: at least one seed")
+        self.device = torch.device(device)
+        self.numpy_problem, self.spec, self.cost, self.cfg = problem, spec, cost, cfg
+        self.problem: TorchProblem = torch_problem(problem, self.device)
+        self.encoder = TorchEncoder(spec, self.device)
+        self.runs = len(seeds)
+        self.policy = make_policy(
+            spec, cfg, self.runs, self.problem.n_actions, self.problem.zero_action, self.device
+        )
+        self.update: CountingUpdate | GradientUpdate = (
+            CountingUpdate() if cfg.update == "counting" else GradientUpdate(cfg)
+        )
+        self.status = [RunStatus(int(s)) for s in seeds]
+        self.generators = [torch.Generator(device=self.device).manual_seed(torch_seed(int(s))) for s in seeds]
+        self.history: list[list[dict[str, float]]] = [[] for _ in seeds]
+        self.iteration = 0
+
+    # ---- one iteration ------------------------------------------------------------------------------
+    @property
+    def active(self) -> torch.Tensor:
+        """Which runs still train, (B,) bool."""
+        return torch.tensor([not s.stopped for s in self.status], device=self.device)
+
+    @property
+    def done(self) -> bool:
+        """Whether every run stopped."""
+        return all(s.stopped for s in self.status)
+
+    def draw_uniforms(self) -> torch.Tensor:
+        """This iteration's uniforms (N, B, L, M), each run from its own generator (stopped runs: zeros)."""
+        n, l, m = self.problem.steps, self.cfg.samples, self.problem.masters
+        u = torch.zeros((n, self.runs, l, m), dtype=torch.float64, device=self.device)
+        for b, g in enumerate(self.generators):
+            if not self.status[b].stopped:
+                u[:, b] = torch.rand((n, l, m), generator=g, dtype=torch.float64, device=self.device)
+        return u
+
+    def sample(self) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
+        """L trajectories per run and their per-node angle and distance costs (N, B, L)."""
+        batch = rollout(self.problem, self.encoder, self.policy, self.runs, self.cfg.samples, self.draw_uniforms())
+        n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost)
+        return batch, n1, n2
+
+    def elite_samples(
+        self, batch: Rollouts, node_cost: torch.Tensor, elite: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The (state, action) samples the update counts: (B, K) states and (B, K, M) actions."""
+        if self.cfg.elite_window == 0:
+            return _gather_elite(batch.states, elite), _gather_elite(batch.actions, elite)
+        windowed = torch.nan_to_num(window_costs(node_cost, self.cfg.elite_window), nan=math.inf)
+        per_step = torch.sort(windowed, dim=2, stable=True).indices[:, :, : self.cfg.elite]  # (N, B, E)
+        idx = per_step.view(*per_step.shape, *([1] * (batch.states.dim() - 3)))
+        states = batch.states.gather(2, idx.expand(-1, -1, -1, *batch.states.shape[3:]))
+        actions = batch.actions.gather(2, per_step.unsqueeze(-1).expand(-1, -1, -1, batch.actions.shape[-1]))
+        b = self.runs
+        return (
+            states.movedim(1, 0).reshape(b, -1, *batch.states.shape[3:]),
+            actions.movedim(1, 0).reshape(b, -1, actions.shape[-1]),
+        )
+
+    def step(self) -> list[dict[str, float] | None]:
+        """One CE iteration for every active run; returns each run's history row (None if stopped)."""
+        start = time.perf_counter()
+        active = self.active
+        batch, n1, n2 = self.sample()
+        r1, r2 = ordered_sum(n1, torch, 0), ordered_sum(n2, torch, 0)
+        total = r1 + r2
+        elite, eta = elite_indices(total, self.cfg.elite)
+        states, actions = self.elite_samples(batch, n1 + n2, elite)
+        self.update(self.policy, states, actions, active, smoothing(self.iteration, self.cfg))  # type: ignore[arg-type]
+        e_r1 = ordered_sum(r1.gather(1, elite), torch, 1) / self.cfg.elite
+        e_r2 = ordered_sum(r2.gather(1, elite), torch, 1) / self.cfg.elite
+        best = torch.nan_to_num(total, nan=math.inf).min(dim=1).values
+        if self.device.type == "cuda":
+            torch.cuda.synchronize(self.device)
+        seconds = time.perf_counter() - start
+        rows: list[dict[str, float] | None] = []
+        for b, st in enumerate(self.status):
+            if st.stopped:
+                rows.append(None)
+                continue
+            row = {
+                "iteration": float(self.iteration),
+                "eta": float(eta[b]),
+                "elite_angle_cost": float(e_r1[b]),
+                "elite_distance_cost": float(e_r2[b]),
+                "best_cost": float(best[b]),
+                "seconds": seconds,
+            }
+            self._advance(st, row["eta"])
+            self.history[b].append(row)
+            rows.append(row)
+        self.iteration += 1
+        return rows
+
+    def _advance(self, st: RunStatus, eta: float) -> None:
+        calm = st.iterations > 0 and abs(eta - st.last_eta) <= self.cfg.stop_tolerance
+        st.calm = st.calm + 1 if calm else 0
+        st.last_eta, st.iterations = eta, st.iterations + 1
+        if st.calm >= self.cfg.stop_patience:
+            st.stopped, st.converged = True, True
+        elif st.iterations >= self.cfg.max_iterations:
+            st.stopped = True
+
+    def train(
+        self,
+        callback: Callable[[CETrainer, list[dict[str, float] | None]], None] | None = None,
+        max_iterations: int | None = None,
+    ) -> None:
+        """Iterate until every run stopped (or ``max_iterations`` more iterations); ``callback`` after each."""
+        done = 0
+        while not self.done and (max_iterations is None or done < max_iterations):
+            rows = self.step()
+            done += 1
+            if callback is not None:
+                callback(self, rows)
+
+    # ---- results ------------------------------------------------------------------------------------
+    def greedy(self) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
+        """The greedy trajectory of every run (L = 1) and its angle and distance cost (B, 1)."""
+        batch = rollout(self.problem, self.encoder, self.policy, self.runs, 1, None)
+        r1, r2 = trajectory_costs(self.problem, self.encoder, batch, self.cost)
+        return batch, r1, r2
+
+    def export(self, run: int, meta: dict[str, Any] | None = None) -> Policy:
+        """The torch-free policy of run ``run``."""
+        st = self.status[run]
+        info = {"seed": st.seed, "iterations": st.iterations, "converged": st.converged, **(meta or {})}
+        return self.policy.export(run, self.numpy_problem.actions_rps, info)
+
+    # ---- checkpoints --------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs to continue exactly."""
+        return {
+            "iteration": self.iteration,
+            "status": [vars(s).copy() for s in self.status],
+            "generators": [g.get_state() for g in self.generators],
+            "history": [list(h) for h in self.history],
+            "policy": self.policy.state_dict(),
+            "update": self.update.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore from ``state_dict`` (same problem, config and seeds)."""
+        seeds = [int(s["seed"]) for s in state["status"]]
+        if seeds != [s.seed for s in self.status]:
+            raise BadInput(f"--resume: the checkpoint trained seeds {seeds}, not {[s.seed for s in self.status]}")
+        self.iteration = int(state["iteration"])
+        self.status = [RunStatus(**s) for s in state["status"]]
+        for g, s in zip(self.generators, state["generators"], strict=True):
+            g.set_state(s.cpu() if self.device.type == "cpu" else s)
+        self.history = [list(h) for h in state["history"]]
+        self.policy.load_state_dict(state["policy"])
+        self.update.load_state_dict(state["update"])
+
+
+def _gather_elite(values: torch.Tensor, elite: torch.Tensor) -> torch.Tensor:
+    """Elite rows of (N, B, L, ...) values → (B, E·N, ...), trajectory-major."""
+    moved = values.movedim(0, 2)  # (B, L, N, ...)
+    idx = elite.view(*elite.shape, *([1] * (moved.dim() - 2))).expand(-1, -1, *moved.shape[2:])
+    picked = moved.gather(1, idx)  # (B, E, N, ...)
+    return picked.reshape(picked.shape[0], -1, *picked.shape[3:])

@@ -1,0 +1,94 @@
+"""The per-node planning cost of eqs. (16)–(18), as pure functions of ranges and angles.
+
+``xp`` is the array module (numpy by default, torch in the trainer); this module does not import torch.
+
+* Angle cost (16): R¹_k = Σ_slaves Σ_master pairs K·(1 − D) with
+  D = 2ζ|sin Δθ| / (ζ² + 1 + sqrt(ζ⁴ + 2ζ² cos 2Δθ + 1)), ζ = r(slave, master_i) / r(slave, master_j) and Δθ the
+  angle the slave subtends between the two masters.  D = 1 for ζ = 1 and Δθ = 90°, D = 0 when the slave is
+  collinear with the masters.  With two masters there is one pair, as in the paper; with one master there
+  is no pair and R¹ = 0.  D depends on Δθ only through |sin Δθ| and cos 2Δθ, so the folded angle serves.
+* Distance cost (17), summed over every master–slave pair: C¹·(e^(r_min − r) − 1) below r_min, 0 in
+  [r_min, r_fit), C²·(e^(r − r_fit) − 1) in [r_fit, r_max], and the value at the clip beyond r_max.  The
+  exponent is in metres and overflows (e^710 is inf in float64), so it is clipped at ``exponent_clip``
+  (default 50: e^50 ≈ 5.2e21, far above any angle cost, so any violation still dominates).  A NaN range
+  (a broken geometry) costs +inf.
+* Total (18): R_k = R¹_k + R²_k at nodes 1..N (after each move); a trajectory costs Σ_k R_k.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from training.config import CostConfig
+
+
+def ordered_sum(values: Any, xp: Any = np, axis: int = -1) -> Any:
+    """Sum over ``axis`` in index order (a running sum), so the result never depends on the batch layout."""
+    return xp.cumsum(values, axis).select(axis, -1) if xp is not np else np.cumsum(values, axis).take(-1, axis)
+
+
+def angle_quality(ratio: Any, cos_abs: Any, xp: Any = np) -> Any:
+    """D of eq. (16) from ζ = r_i/r_j and |cos Δθ| (elementwise, in [0, 1])."""
+    cos2 = cos_abs * cos_abs
+    sin_abs = xp.sqrt(xp.clip(1.0 - cos2, 0.0, 1.0))
+    z2 = ratio * ratio
+    root = xp.sqrt(xp.clip(z2 * z2 + 2.0 * z2 * (2.0 * cos2 - 1.0) + 1.0, 0.0, None))
+    return 2.0 * ratio * sin_abs / (z2 + 1.0 + root)
+
+
+def angle_cost(
+    ranges_m: Any,
+    cos_abs: Any,
+    pairs: tuple[tuple[int, int], ...],
+    k: float,
+    xp: Any = np,
+    quality: str = "paper",
+) -> Any:
+    """R¹ of eq. (16) per node: ``ranges_m`` (..., M, S), ``cos_abs`` (..., P, S) → (...).
+
+    ``quality`` is ``"paper"`` (eq. 16) or ``"sine"`` (D = |sin Δθ|).  A slave at zero range from a master
+    of the pair counts D = 0 (the geometry is degenerate).
+    """
+    if not pairs:
+        return ranges_m.sum(-1).sum(-1) * 0.0
+    i = [a for a, _ in pairs]
+    j = [b for _, b in pairs]
+    near, far = ranges_m[..., i, :], ranges_m[..., j, :]
+    ok = (near > 0.0) & (far > 0.0)
+    if quality == "sine":
+        d = xp.sqrt(xp.clip(1.0 - cos_abs * cos_abs, 0.0, 1.0))
+    else:
+        d = angle_quality(near / xp.where(ok, far, xp.ones_like(far)), cos_abs, xp)
+    d = xp.where(ok, d, xp.zeros_like(d))
+    return ordered_sum(ordered_sum(k * (1.0 - d), xp), xp)
+
+
+def distance_penalty(ranges_m: Any, cost: CostConfig, xp: Any = np) -> Any:
+    """R² of eq. (17) for every range, elementwise, with the exponent clipped at ``cost.exponent_clip``."""
+    close = ranges_m < cost.r_min_m
+    far = ranges_m >= cost.r_fit_m
+    zero = xp.zeros_like(ranges_m)
+    excess = xp.where(close, cost.r_min_m - ranges_m, xp.where(far, ranges_m - cost.r_fit_m, zero))
+    coef = xp.where(close, xp.full_like(ranges_m, cost.c1), xp.full_like(ranges_m, cost.c2))
+    out = coef * (xp.exp(xp.clip(excess, None, cost.exponent_clip)) - 1.0)
+    beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)
+    out = xp.where(ranges_m > cost.r_max_m, xp.full_like(ranges_m, beyond), out)
+    return xp.where(xp.isnan(ranges_m), xp.full_like(ranges_m, math.inf), out)  # a broken geometry
+
+
+def distance_cost(ranges_m: Any, cost: CostConfig, xp: Any = np) -> Any:
+    """R² of eq. (17) per node, summed over every master–slave pair: (..., M, S) → (...)."""
+    return ordered_sum(ordered_sum(distance_penalty(ranges_m, cost, xp), xp), xp)
+
+
+def node_costs(
+    ranges_m: Any, cos_abs: Any, pairs: tuple[tuple[int, int], ...], cost: CostConfig, xp: Any = np
+) -> tuple[Any, Any]:
+    """``(R¹, R²)`` per node; NaN (a broken geometry) becomes +inf so it never enters an elite."""
+    r1 = angle_cost(ranges_m, cos_abs, pairs, cost.k, xp, cost.angle_quality)
+    r2 = distance_cost(ranges_m, cost, xp)
+    inf = float("inf")
+    return xp.nan_to_num(r1, nan=inf, posinf=inf), xp.nan_to_num(r2, nan=inf, posinf=inf)

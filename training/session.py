@@ -1,0 +1,177 @@
+"""A training session on disk: the CE trainer plus ``training.csv``, ``policy.pt`` and ``policy.npz``.
+
+Layout of ``out_dir`` for B runs: ``policy.pt`` (the checkpoint of all runs), and per run ``training.csv``
+and ``policy.npz``: directly in ``out_dir`` when B = 1 (``cenav train``), else in ``out_dir/seed_<S>/``.
+The checkpoint is written every ``checkpoint_every`` iterations and at the end; the CSV is appended every
+iteration and cut back to the checkpoint on ``resume``, so a resumed run ends exactly like an
+uninterrupted one (only the ``seconds`` column differs).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from tqdm import tqdm
+
+from agents.planners import PlanningProblem
+from agents.policy import StateSpec, write_policy_npz
+from channel.errors import BadInput
+from training.ce import HISTORY_COLUMNS, CETrainer
+from training.checkpoint import load_checkpoint, save_checkpoint
+from training.config import CostConfig, TrainingConfig
+
+
+@dataclass(frozen=True)
+class TrainingJob:
+    """What to train.
+
+    Attributes:
+        problem: The planning problem.
+        spec: The state encoding.
+        cost: Cost parameters.
+        training: Trainer parameters.
+        seeds: One training seed per run.
+        provenance: Plain data identifying the job (scenario name and content); a resumed job must match.
+        device: Torch device.
+    """
+
+    problem: PlanningProblem
+    spec: StateSpec
+    cost: CostConfig
+    training: TrainingConfig
+    seeds: tuple[int, ...]
+    provenance: dict[str, Any] = field(default_factory=dict)
+    device: str = "cpu"
+
+
+def run_dir(out_dir: Path, job: TrainingJob, run: int) -> Path:
+    """Where run ``run``'s ``training.csv`` and ``policy.npz`` go."""
+    return out_dir if len(job.seeds) == 1 else out_dir / f"seed_{job.seeds[run]}"
+
+
+def _config(job: TrainingJob) -> dict[str, Any]:
+    import msgspec
+
+    return {
+        "spec": job.spec.to_dict(),
+        "cost": msgspec.to_builtins(job.cost),
+        "training": msgspec.to_builtins(job.training),
+        "seeds": list(job.seeds),
+        "provenance": job.provenance,
+    }
+
+
+class Session:
+    """Drives a ``CETrainer`` and keeps its files up to date."""
+
+    def __init__(self, job: TrainingJob, out_dir: Path, resume: bool = False) -> None:
+        if job.device == "cuda" and not torch.cuda.is_available():
+            raise BadInput("--device cuda: torch sees no CUDA device here")
+        self.job, self.out_dir = job, out_dir
+        self.trainer = CETrainer(job.problem, job.spec, job.cost, job.training, job.seeds, job.device)
+        self.checkpoint = out_dir / "policy.pt"
+        self.seconds = 0.0
+        if resume:
+            self._resume()
+        else:
+            self._start_csvs()
+
+    # ---- files --------------------------------------------------------------------------------------
+    def _csv(self, run: int) -> Path:
+        return run_dir(self.out_dir, self.job, run) / "training.csv"
+
+    def _start_csvs(self) -> None:
+        for b in range(self.trainer.runs):
+            path = self._csv(b)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with path.open("w", newline="", encoding="utf-8") as fh:
+                csv.writer(fh).writerow(HISTORY_COLUMNS)
+                for row in self.trainer.history[b]:
+                    csv.writer(fh).writerow([_fmt(row[c]) for c in HISTORY_COLUMNS])
+
+    def _append(self, rows: Sequence[dict[str, float] | None]) -> None:
+        for b, row in enumerate(rows):
+            if row is not None:
+                with self._csv(b).open("a", newline="", encoding="utf-8") as fh:
+                    csv.writer(fh).writerow([_fmt(row[c]) for c in HISTORY_COLUMNS])
+
+    def _resume(self) -> None:
+        payload = load_checkpoint(self.checkpoint, self.trainer.device)
+        if payload["config"] != _config(self.job):
+            raise BadInput(
+                f"--resume: {self.checkpoint} was trained with another scenario, seed or config; "
+                "start without --resume or use another --out"
+            )
+        self.trainer.load_state_dict(payload["trainer"])
+        self.seconds = float(payload["trainer"].get("seconds", 0.0))
+        self._start_csvs()  # cut back to the checkpoint; later rows are recomputed identically
+
+    def save(self) -> None:
+        """Write the checkpoint and every run's export."""
+        state = self.trainer.state_dict()
+        state["seconds"] = self.seconds
+        save_checkpoint(self.checkpoint, state, _config(self.job))
+        for b in range(self.trainer.runs):
+            write_policy_npz(self.trainer.export(b, self.job.provenance), run_dir(self.out_dir, self.job, b) / "policy.npz")
+
+    # ---- the loop -----------------------------------------------------------------------------------
+    def run(
+        self,
+        progress: bool = True,
+        callback: Callable[[CETrainer], None] | None = None,
+        desc: str = "train",
+    ) -> CETrainer:
+        """Train until every run stopped; checkpoint every ``checkpoint_every`` iterations and at the end."""
+        cfg, tr = self.job.training, self.trainer
+        every = cfg.checkpoint_every
+        with tqdm(total=cfg.max_iterations, initial=tr.iteration, desc=desc, unit="it", disable=not progress) as bar:
+            while not tr.done:
+                start = time.perf_counter()
+                rows = tr.step()
+                self._append(rows)
+                self.seconds += time.perf_counter() - start
+                live = [r for r in rows if r is not None]
+                if live:
+                    bar.set_postfix(eta=f"{min(r['eta'] for r in live):.4g}", runs=len(live), refresh=False)
+                bar.update()
+                if tr.iteration % every == 0 and not tr.done:
+                    self.save()
+                if callback is not None:
+                    callback(tr)
+        self.save()
+        self.write_summary()
+        return tr
+
+    def write_summary(self) -> dict[str, Any]:
+        """``training.json``: per run the stop reason, greedy costs and table size."""
+        batch, r1, r2 = self.trainer.greedy()
+        runs = []
+        for b, st in enumerate(self.trainer.status):
+            export = self.trainer.export(b)
+            runs.append(
+                {
+                    "seed": st.seed,
+                    "iterations": st.iterations,
+                    "converged": st.converged,
+                    "final_eta": st.last_eta,
+                    "greedy_angle_cost": float(r1[b, 0]),
+                    "greedy_distance_cost": float(r2[b, 0]),
+                    "visited_states": int(getattr(export, "keys", []).__len__()),
+                    "directory": str(run_dir(self.out_dir, self.job, b)),
+                }
+            )
+        summary = {"runs": runs, "seconds": self.seconds, "iterations": self.trainer.iteration, **_config(self.job)}
+        (self.out_dir / "training.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        self.greedy_plans = batch.actions[:, :, 0].cpu().numpy()
+        return summary
+
+
+def _fmt(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() and abs(value) < 2**53 else repr(float(value))

@@ -1,0 +1,101 @@
+"""Visited-state index of B independent training runs: state key → parameter row, in torch.
+
+Memory grows with the states the elites visit, never with the joint state space.  Rows are append-only
+(row 0 is the shared "never visited" row, rows 1.. are states in the order they were first seen), so the
+parameters and any optimiser state never move; a sorted copy of the keys answers look-ups with one
+batched ``searchsorted`` per rollout step.
+"""
+
+from __future__ import annotations
+
+import torch
+
+INF = float("inf")
+
+
+class VisitedIndex:
+    """Per-run sorted state keys and their rows.
+
+    Attributes:
+        sorted_keys: Shape (B, C+1), float64, ascending, padded with +inf (the last column always is).
+        sorted_rows: Shape (B, C+1), int64, the row of each sorted key (0 in the padding).
+        counts: Shape (B,), visited states per run.
+    """
+
+    def __init__(self, runs: int, capacity: int = 256, device: torch.device | str = "cpu") -> None:
+        self.sorted_keys = torch.full((runs, capacity + 1), INF, dtype=torch.float64, device=device)
+        self.sorted_rows = torch.zeros((runs, capacity + 1), dtype=torch.long, device=device)
+        self.counts = torch.zeros(runs, dtype=torch.long, device=device)
+
+    @property
+    def capacity(self) -> int:
+        """Rows available per run (row 0 excluded)."""
+        return int(self.sorted_keys.shape[1]) - 1
+
+    @property
+    def runs(self) -> int:
+        """Number of runs B."""
+        return int(self.sorted_keys.shape[0])
+
+    def lookup(self, keys: torch.Tensor) -> torch.Tensor:
+        """Rows of ``keys`` (B, K): the state's row, or 0 where it was never visited."""
+        pos = torch.searchsorted(self.sorted_keys, keys)
+        hit = self.sorted_keys.gather(1, pos) == keys
+        return torch.where(hit, self.sorted_rows.gather(1, pos), 0)
+
+    def insert(self, keys: torch.Tensor, active: torch.Tensor | None = None) -> int:
+        """Add the keys (B, K) not yet present (duplicates allowed) for the ``active`` runs.
+
+        Returns:
+            The capacity after the insertion (grown by doubling when needed); callers grow their
+            parameter tensors to ``capacity + 1`` rows.
+        """
+        cand, _ = keys.sort(dim=1)
+        dup = torch.zeros_like(cand, dtype=torch.bool)
+        dup[:, 1:] = cand[:, 1:] == cand[:, :-1]
+        pos = torch.searchsorted(self.sorted_keys, cand)
+        known = self.sorted_keys.gather(1, pos) == cand
+        drop = dup | known | ~torch.isfinite(cand)
+        if active is not None:
+            drop |= ~active.unsqueeze(1)
+        cand = torch.where(drop, INF, cand).sort(dim=1).values
+        fresh = torch.isfinite(cand)
+        n_new = fresh.sum(dim=1)
+        need = int((self.counts + n_new).max())
+        if need > self.capacity:
+            self._grow(need)
+        new_rows = torch.where(fresh, self.counts.unsqueeze(1) + torch.cumsum(fresh.long(), dim=1), 0)
+        merged_keys = torch.cat([self.sorted_keys[:, :-1], cand], dim=1)
+        merged_rows = torch.cat([self.sorted_rows[:, :-1], new_rows], dim=1)
+        order = torch.sort(merged_keys, dim=1, stable=True).indices[:, : self.capacity]
+        self.sorted_keys[:, :-1] = merged_keys.gather(1, order)
+        self.sorted_rows[:, :-1] = merged_rows.gather(1, order)
+        self.counts += n_new
+        return self.capacity
+
+    def _grow(self, need: int) -> None:
+        cap = self.capacity
+        while cap < need:
+            cap *= 2
+        extra = cap - self.capacity
+        b, dev = self.runs, self.sorted_keys.device
+        self.sorted_keys = torch.cat(
+            [self.sorted_keys, torch.full((b, extra), INF, dtype=torch.float64, device=dev)], dim=1
+        )
+        self.sorted_rows = torch.cat([self.sorted_rows, torch.zeros((b, extra), dtype=torch.long, device=dev)], dim=1)
+
+    def keys_of(self, run: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(keys, rows)`` of one run's visited states, keys ascending."""
+        n = int(self.counts[run])
+        return self.sorted_keys[run, :n].clone(), self.sorted_rows[run, :n].clone()
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Tensors for a checkpoint."""
+        return {"sorted_keys": self.sorted_keys, "sorted_rows": self.sorted_rows, "counts": self.counts}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore from ``state_dict``."""
+        dev = self.sorted_keys.device
+        self.sorted_keys = state["sorted_keys"].to(dev).clone()
+        self.sorted_rows = state["sorted_rows"].to(dev).clone()
+        self.counts = state["counts"].to(dev).clone()
