@@ -1,0 +1,260 @@
+"""``cenav reproduce``: train on the paper scenario, evaluate every method, write Table 3, Figs. 6–14, a report.
+
+Two trainings, batched over the training seeds:
+
+* the default variant (``--variant phase-window``) — what reaches the accuracy goal, see ``VARIANTS``;
+* ``table2`` — the paper's reading exactly as SPEC states it (Table 2 state, whole-trajectory elite,
+  μ₁ = max(0.05, 0.4·0.99^m)), for comparison (skipped with ``--no-compare``).
+
+The evaluated policy is the best converged run of the default variant (lowest greedy cost, distance cost
+0 first).  Every method runs over the same noise seeds (common random numbers).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import platform
+import resource
+import shutil
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from channel.errors import BadInput
+from eval.scenario import Scenario, with_override
+
+METHODS = ("dr", "ce", "straight", "zigzag", "random")
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A named set of scenario overrides for training.
+
+    Attributes:
+        name: The name ``--variant`` takes.
+        summary: One line for the report.
+        overrides: Dotted config key → value (``eval.scenario.with_override``).
+    """
+
+    name: str
+    summary: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+
+VARIANTS: dict[str, Variant] = {
+    "table2": Variant(
+        "table2",
+        "the paper's reading as SPEC states it: Table 2 state, elite = the 30 cheapest whole trajectories, "
+        "μ₁ = max(0.05, 0.4·0.99^m)",
+    ),
+    "phase-window": Variant(
+        "phase-window",
+        "Table 2 state plus the node index (mdp.time_bins = N), per-step elites over the 12 nodes each "
+        "action reaches first (training.elite_window = 12), μ₁ starting at 0.7 (training.smoothing_start)",
+        {"mdp.time_bins": "steps", "training.elite_window": 12, "training.smoothing_start": 0.7},
+    ),
+}
+DEFAULT_VARIANT = "phase-window"
+
+
+def apply_variant(scenario: Scenario, variant: Variant) -> Scenario:
+    """``scenario`` with the variant's overrides (the value ``"steps"`` stands for N)."""
+    for key, value in variant.overrides.items():
+        scenario = with_override(scenario, key, scenario.mission.steps if value == "steps" else value)
+    return scenario
+
+
+def variant_by_name(name: str) -> Variant:
+    """The variant ``name``; ``BadInput`` naming the known ones otherwise."""
+    if name not in VARIANTS:
+        raise BadInput(f"--variant {name!r}: not known (known: {', '.join(VARIANTS)})")
+    return VARIANTS[name]
+
+
+@dataclass
+class Stage:
+    """Wall time of each stage, for the report."""
+
+    seconds: dict[str, float] = field(default_factory=dict)
+
+    def timed(self, name: str, fn: Callable[[], Any]) -> Any:
+        """Run ``fn`` and record its wall time under ``name``."""
+        start = time.perf_counter()
+        out = fn()
+        self.seconds[name] = time.perf_counter() - start
+        return out
+
+
+def peak_memory_mib() -> dict[str, float]:
+    """Peak resident memory of this process and of its (finished) children, MiB."""
+    self_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    child_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {"this_process": self_kib / 1024.0, "largest_child": child_kib / 1024.0}
+
+
+def choose_run(runs: Sequence[Mapping[str, Any]]) -> int:
+    """Index of the run to evaluate: distance cost 0 first, then converged, then the lowest greedy cost."""
+
+    def key(i: int) -> tuple[int, int, float]:
+        r = runs[i]
+        total = r["greedy_angle_cost"] + r["greedy_distance_cost"]
+        return (0 if r["greedy_distance_cost"] == 0 else 1, 0 if r["converged"] else 1, total)
+
+    return min(range(len(runs)), key=key)
+
+
+def train_variant(
+    scenario: Scenario, seeds: Sequence[int], out_dir: Path, device: str, progress: bool, desc: str
+) -> dict[str, Any]:
+    """Train ``seeds`` batched into ``out_dir``; return ``training.json``'s content plus histories."""
+    from eval.commands.train import training_job
+    from training.session import Session
+
+    session = Session(training_job(scenario, list(seeds), device), out_dir)
+    trainer = session.run(progress=progress, desc=desc)
+    summary = session.write_summary()
+    summary["histories"] = {st.seed: trainer.history[b] for b, st in enumerate(trainer.status)}
+    summary["greedy_plans"] = session.greedy_plans
+    return summary
+
+
+def ship_policy(training_dir: Path, summary: Mapping[str, Any], run: int, dest: Path, stem: str) -> Path:
+    """Copy run ``run``'s export to ``dest/<stem>.npz`` and write its own single-run ``dest/<stem>.pt``."""
+    from training.checkpoint import load_checkpoint, save_checkpoint, single_run_state
+
+    src = Path(summary["runs"][run]["directory"]) / "policy.npz"
+    shutil.copyfile(src, dest / f"{stem}.npz")
+    payload = load_checkpoint(training_dir / "policy.pt")
+    config = dict(payload["config"])
+    config["seeds"] = [config["seeds"][run]]
+    save_checkpoint(dest / f"{stem}.pt", single_run_state(payload["trainer"], run), config)
+    return dest / f"{stem}.pt"
+
+
+def mission_errors(scenario: Scenario, policy: Path, seeds: Sequence[int]) -> tuple[dict[str, np.ndarray], Any]:
+    """Per-node errors (seeds, S, N) of the cooperative run and of its dead reckoning; the first run's records."""
+    from eval.methods import make_method
+    from eval.metrics import by_agent, position_errors_m
+    from eval.mission import run_inproc
+
+    method = make_method("ce", scenario, policy)
+    ce, dr, first = [], [], None
+    for seed in seeds:
+        result = run_inproc(scenario, method, seed)
+        first = first or result
+        groups = by_agent(result.records)
+        ce.append([position_errors_m(groups[s.name]) for s in scenario.slaves])
+        dr.append([position_errors_m(groups[s.name], "dr_m") for s in scenario.slaves])
+    return {"ce": np.array(ce), "dr": np.array(dr)}, first
+
+
+def reproduce(
+    out: Path,
+    *,
+    seeds: int = 30,
+    train_seeds: int = 3,
+    variant: str = DEFAULT_VARIANT,
+    compare: bool = True,
+    jobs: int | None = None,
+    device: str = "cpu",
+    progress: bool = True,
+    scenario_name: str = "paper",
+    max_iterations: int | None = None,
+) -> dict[str, Any]:
+    """Run the whole reproduction into ``out``; return the metrics.json content."""
+    from agents.planners import planning_problem
+    from agents.policy import load_policy, policy_rollout, state_spec
+    from eval.figures import FigureData, fig_methods, write_figures
+    from eval.montecarlo import evaluate, seed_list, write_eval_outputs
+    from eval.reproduce_report import write_report, write_table3
+    from eval.scenario import load_scenario
+
+    start = time.perf_counter()
+    stages = Stage()
+    chosen_variant = variant_by_name(variant)
+    base = load_scenario(scenario_name)
+    if max_iterations is not None:
+        base = with_override(base, "training.max_iterations", max_iterations)
+    out.mkdir(parents=True, exist_ok=True)
+    train_list = [base.seed + i for i in range(train_seeds)]
+    trained = apply_variant(base, chosen_variant)
+    main = stages.timed(
+        f"train {chosen_variant.name}",
+        lambda: train_variant(trained, train_list, out / "training", device, progress, f"train {chosen_variant.name}"),
+    )
+    run = choose_run(main["runs"])
+    policy = ship_policy(out / "training", main, run, out, "policy")
+    reference: dict[str, Any] | None = None
+    ref_policy: Path | None = None
+    if compare and chosen_variant.name != "table2":
+        ref_scenario = apply_variant(base, VARIANTS["table2"])
+        reference = stages.timed(
+            "train table2",
+            lambda: train_variant(ref_scenario, train_list, out / "training_table2", device, progress, "train table2"),
+        )
+        ref_policy = ship_policy(out / "training_table2", reference, choose_run(reference["runs"]), out, "policy_table2")
+    noise_seeds = seed_list(base, seeds)
+    metrics = stages.timed("evaluate", lambda: evaluate(base, list(METHODS), noise_seeds, policy, jobs, progress))
+    if ref_policy is not None:
+        ref = stages.timed("evaluate table2", lambda: evaluate(base, ["ce"], noise_seeds, ref_policy, jobs, progress))
+        metrics["methods"]["ce_table2"] = ref["methods"]["ce"]
+    errors, first = stages.timed("error curves", lambda: mission_errors(base, policy, noise_seeds))
+    problem = planning_problem(base.mission, base.masters, base.slaves, base.mdp)
+    loaded = load_policy(policy)
+    trace = policy_rollout(problem, loaded)
+    data = FigureData(
+        histories=main["histories"],
+        chosen_seed=main["runs"][run]["seed"],
+        problem=problem,
+        spec=loaded.spec,
+        trace=trace,
+        records=first.records,
+        record_seed=first.seed,
+        errors_m=errors,
+        slave_names=[s.name for s in base.slaves],
+        master_names=[m.name for m in base.masters],
+    )
+    figures = stages.timed("figures", lambda: write_figures(data, out / "figures"))
+    figures["methods"] = fig_methods(metrics, out / "figures" / "methods.png")
+    metrics["reproduce"] = {
+        "variant": {"name": chosen_variant.name, "summary": chosen_variant.summary,
+                    "overrides": dict(chosen_variant.overrides)},  # fmt: skip
+        "training": _training_block(main, run),
+        "reference_table2": _training_block(reference, choose_run(reference["runs"])) if reference else None,
+        "greedy_plan_check": bool(np.array_equal(trace.plan, main["greedy_plans"][:, run])),
+        "spec": state_spec(trained.mdp, len(base.masters), len(base.slaves), base.mission.steps).to_dict(),
+        "stage_seconds": stages.seconds,
+        "total_seconds": time.perf_counter() - start,
+        "peak_memory_mib": peak_memory_mib(),
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "command": {"seeds": seeds, "train_seeds": train_seeds, "variant": variant, "compare": compare,
+                    "device": device, "jobs": jobs},  # fmt: skip
+    }
+    write_eval_outputs(metrics, out)
+    write_table3(metrics, out / "table3.md")
+    write_report(metrics, figures, out)
+    metrics["reproduce"]["total_seconds"] = time.perf_counter() - start
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=True) + "\n", encoding="utf-8")
+    return metrics
+
+
+def _training_block(summary: Mapping[str, Any] | None, run: int) -> dict[str, Any] | None:
+    if summary is None:
+        return None
+    runs = summary["runs"]
+    ok = [r["converged"] and r["greedy_distance_cost"] == 0 for r in runs]
+    return {
+        "runs": runs,
+        "evaluated_seed": runs[run]["seed"],
+        "converged_with_zero_distance_cost": int(sum(ok)),
+        "iterations": summary["iterations"],
+        "seconds": summary["seconds"],
+        "mean_iteration_ms": 1e3 * summary["seconds"] / max(summary["iterations"], 1),
+        "config": {"training": summary["training"], "cost": summary["cost"], "spec": summary["spec"]},
+        "finite_eta": all(math.isfinite(r["final_eta"]) for r in runs),
+    }

@@ -1,0 +1,181 @@
+"""The reproduction's Markdown: ``table3.md`` (the paper's Table 3 beside ours) and ``report.md``."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+# Table 3 of the paper: slave → (average DR, max DR, average cooperative, max cooperative), metres.
+PAPER_TABLE3: dict[str, tuple[float, float, float, float]] = {
+    "slave1": (160.8, 314.1, 33.48, 65.15),
+    "slave2": (167.8, 324.8, 25.14, 66.62),
+    "slave3": (168.9, 336.8, 49.82, 142.2),
+}
+GOAL_AVG_M, GOAL_MAX_M = 12.0, 40.0
+
+
+def _pm(entry: Mapping[str, Any], key: str) -> str:
+    return f"{entry[key]:.1f} ± {entry[key + '_std']:.1f}"
+
+
+def table3_markdown(metrics: Mapping[str, Any]) -> str:
+    """Table 3 of the paper beside the reproduction (mean ± std over the noise seeds)."""
+    methods = metrics["methods"]
+    n = len(metrics["seeds"])
+    lines = [
+        "# Table 3: positioning error of DR and cooperative navigation (metres)",
+        "",
+        f"Paper beside this reproduction: mean ± std over {n} noise seeds of each run's average and maximum "
+        "error over nodes 1..N; DR is dead reckoning alone, CN the on-board EKF with the trained CE policy "
+        "(the same noise draws for both).",
+        "",
+        "| Slave | DR avg paper | DR avg ours | DR max paper | DR max ours | CN avg paper | CN avg ours "
+        "| CN max paper | CN max ours |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for slave, ce in methods["ce"]["slaves"].items():
+        dr = methods["dr"]["slaves"][slave]
+        paper = PAPER_TABLE3.get(slave, (float("nan"),) * 4)
+        lines.append(
+            f"| {slave} | {paper[0]:.1f} | {_pm(dr, 'avg_error_m')} | {paper[1]:.1f} | {_pm(dr, 'max_error_m')} | "
+            f"{paper[2]:.2f} | {_pm(ce, 'avg_error_m')} | {paper[3]:.1f} | {_pm(ce, 'max_error_m')} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write_table3(metrics: Mapping[str, Any], path: Path) -> None:
+    """Write ``table3.md``."""
+    path.write_text(table3_markdown(metrics), encoding="utf-8")
+
+
+def goal_lines(metrics: Mapping[str, Any]) -> list[str]:
+    """One line per slave: the accuracy goal and how ``ce`` compares with the baselines."""
+    methods = metrics["methods"]
+    out = []
+    for slave, ce in methods["ce"]["slaves"].items():
+        base = {m: methods[m]["slaves"][slave]["avg_error_m"] for m in ("straight", "zigzag", "random") if m in methods}
+        beats = all(ce["avg_error_m"] < v for v in base.values())
+        ok = ce["avg_error_m"] <= GOAL_AVG_M and ce["max_error_m"] <= GOAL_MAX_M
+        out.append(
+            f"- {slave}: average {ce['avg_error_m']:.1f} m (goal ≤ {GOAL_AVG_M:g}), maximum {ce['max_error_m']:.1f} m "
+            f"(goal ≤ {GOAL_MAX_M:g}) — {'met' if ok else 'NOT met'}; "
+            f"{'better than' if beats else 'not better than all of'} "
+            + ", ".join(f"{m} {v:.1f} m" for m, v in base.items())
+        )
+    return out
+
+
+def _methods_table(metrics: Mapping[str, Any]) -> str:
+    lines = [
+        "| method | slave | avg error (m) | max error (m) | RMS error (m) | PCRLB (m) | lost tracks |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for method, data in metrics["methods"].items():
+        for slave, e in data["slaves"].items():
+            lines.append(
+                f"| {method} | {slave} | {_pm(e, 'avg_error_m')} | {_pm(e, 'max_error_m')} | {_pm(e, 'rms_error_m')} "
+                f"| {e['pcrlb_m']:.1f} | {e['lost_tracks']}/{e['runs']} |"
+            )
+    return "\n".join(lines)
+
+
+def _training_table(block: Mapping[str, Any]) -> str:
+    lines = [
+        "| training seed | iterations | stop | final η | greedy angle cost | greedy distance cost | visited states |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in block["runs"]:
+        mark = " (evaluated)" if r["seed"] == block["evaluated_seed"] else ""
+        lines.append(
+            f"| {r['seed']}{mark} | {r['iterations']} | {'stop rule' if r['converged'] else 'iteration cap'} | "
+            f"{r['final_eta']:.6g} | {r['greedy_angle_cost']:.6g} | {r['greedy_distance_cost']:.6g} | "
+            f"{r['visited_states']} |"
+        )
+    return "\n".join(lines)
+
+
+def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out_dir: Path) -> str:
+    """The report: what ran, training, the plan, navigation accuracy, every figure embedded."""
+    rep = metrics["reproduce"]
+    train = rep["training"]
+    fig = {k: Path(v).relative_to(out_dir).as_posix() for k, v in figures.items()}
+    stage = ", ".join(f"{k} {v:.1f} s" for k, v in rep["stage_seconds"].items())
+    mem = rep["peak_memory_mib"]
+    parts = [
+        "# cenav reproduction of “Cooperative Navigation Based on Cross Entropy: Dual Leaders”",
+        "",
+        f"Scenario `{metrics['scenario']}`, {len(metrics['seeds'])} noise seeds, "
+        f"{len(train['runs'])} training seeds (batched).  Wall time {rep['total_seconds']:.0f} s ({stage}); "
+        f"peak memory {mem['this_process']:.0f} MiB (largest worker {mem['largest_child']:.0f} MiB).",
+        "",
+        f"Trained variant **{rep['variant']['name']}**: {rep['variant']['summary']}.",
+        "",
+        "## Accuracy goal (mean over noise seeds)",
+        "",
+        *goal_lines(metrics),
+        "",
+        "## Table 3",
+        "",
+        table3_markdown(metrics).split("\n", 2)[2],
+        "## Training",
+        "",
+        f"{train['converged_with_zero_distance_cost']} of {len(train['runs'])} training seeds met the stop rule "
+        f"(|η_m − η_(m−1)| ≤ 1 for 10 iterations) with a greedy policy that keeps every master–slave range in "
+        f"[100, 700] m; mean iteration {train['mean_iteration_ms']:.1f} ms for the batch.",
+        "",
+        _training_table(train),
+        "",
+        f"![Fig. 6]({fig['fig06']})",
+        "",
+        f"![Fig. 7]({fig['fig07']})",
+        "",
+    ]
+    ref = rep.get("reference_table2")
+    if ref:
+        ce_ref = metrics["methods"].get("ce_table2", {}).get("slaves", {})
+        accuracy = "; ".join(f"{s} avg {e['avg_error_m']:.1f} m, max {e['max_error_m']:.1f} m" for s, e in ce_ref.items())
+        parts += [
+            "### The paper's reading as SPEC states it (`table2`)",
+            "",
+            f"{ref['converged_with_zero_distance_cost']} of {len(ref['runs'])} seeds met the stop rule with distance "
+            f"cost 0 ({ref['iterations']} iterations, {ref['seconds']:.0f} s).  Evaluated as `ce_table2`: {accuracy}.",
+            "",
+            _training_table(ref),
+            "",
+        ]
+    parts += [
+        "## The trained plan",
+        "",
+        f"Greedy policy rolled out on the planned positions (numpy planner and torch rollout agree: "
+        f"{rep['greedy_plan_check']}).",
+        "",
+        f"![Fig. 8]({fig['fig08']})",
+        "",
+        f"![Fig. 9]({fig['fig09']})",
+        "",
+        f"![Fig. 10]({fig['fig10']})",
+        "",
+        f"![Fig. 11]({fig['fig11']})",
+        "",
+        "## Navigation",
+        "",
+        f"![Fig. 12]({fig['fig12']})",
+        "",
+        f"![Fig. 13]({fig['fig13']})",
+        "",
+        f"![Fig. 14]({fig['fig14']})",
+        "",
+        "## Every method",
+        "",
+        _methods_table(metrics),
+        "",
+        f"![methods]({fig['methods']})",
+        "",
+    ]
+    return "\n".join(parts)
+
+
+def write_report(metrics: Mapping[str, Any], figures: Mapping[str, Path], out_dir: Path) -> None:
+    """Write ``report.md`` into ``out_dir``."""
+    (out_dir / "report.md").write_text(report_markdown(metrics, figures, out_dir), encoding="utf-8")
