@@ -152,10 +152,11 @@ def pair_geometry(
     Returns:
         ``(ranges_m, cos_abs)`` of shapes (..., M, S) and (..., P, S); cos_abs = |u·v| / (|u||v|) with u, v
         the vectors from the slave to the two masters (0, i.e. 90°, when a master sits on the slave).
+        Ranges are sqrt(dx² + dy²) (the torch encoder computes the very same IEEE operations).
     """
     dx = master_x_m[..., :, None] - slave_x_m[..., None, :]
     dy = master_y_m[..., :, None] - slave_y_m[..., None, :]
-    ranges = np.hypot(dx, dy)
+    ranges = np.sqrt(dx * dx + dy * dy)
     i = [a for a, _ in spec.pairs]
     j = [b for _, b in spec.pairs]
     dot = dx[..., i, :] * dx[..., j, :] + dy[..., i, :] * dy[..., j, :]

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -69,8 +70,8 @@ def _cost_curves(data: FigureData, key: str, title: str, ylabel: str, path: Path
         it = [r["iteration"] for r in rows]
         val = [r[key] for r in rows]
         chosen = seed == data.chosen_seed
-        ax.plot(it, val, lw=2.0 if chosen else 1.0, alpha=1.0 if chosen else 0.6,
-                label=f"seed {seed}" + (" (evaluated)" if chosen else ""))  # fmt: skip
+        label = f"seed {seed}" + (" (evaluated)" if chosen else "")
+        ax.plot(it, val, lw=2.0 if chosen else 1.0, alpha=1.0 if chosen else 0.6, label=label)
     if log:
         ax.set_yscale("symlog", linthresh=1.0)
     ax.set_xlabel("CE iteration")
@@ -130,18 +131,17 @@ def fig_ranges(data: FigureData, path: Path) -> Path:
 
 def fig_angles(data: FigureData, path: Path) -> Path:
     """Fig. 10: the angle each slave subtends between the two masters (degrees)."""
-    t, ranges, cos_abs = _geometry(data)
+    t, ranges, _ = _geometry(data)
     pos, _ = master_tracks_m(data.problem, data.trace.plan)
     s = data.problem.slave_nodes_m
     fig, ax = plt.subplots(figsize=(7, 4))
-    for p, (i, k) in enumerate(data.spec.pairs):
+    for i, k in data.spec.pairs:
         for j, name in enumerate(data.slave_names):
             u = pos[i] - s[j]
             v = pos[k] - s[j]
             cos = np.sum(u * v, axis=-1) / np.maximum(ranges[:, i, j] * ranges[:, k, j], 1e-9)
             label = name if len(data.spec.pairs) == 1 else f"{name} ({data.master_names[i]}, {data.master_names[k]})"
             ax.plot(t, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), lw=1.2, label=label)
-        del p
     ax.axhline(90.0, color="grey", ls=":", lw=1)
     ax.set_ylim(0, 180)
     ax.set_xlabel("time (s)")
@@ -211,17 +211,17 @@ def fig_errors(data: FigureData, path: Path) -> Path:
     return _save(fig, path)
 
 
-def fig_methods(metrics: Mapping[str, object], path: Path) -> Path:
+def fig_methods(metrics: Mapping[str, Any], path: Path) -> Path:
     """Extra: average and maximum error per method and slave (mean over seeds, error bar = std)."""
-    methods = metrics["methods"]  # type: ignore[index]
-    names = list(methods)  # type: ignore[arg-type]
-    slaves = list(methods[names[0]]["slaves"])  # type: ignore[index]
+    methods = metrics["methods"]
+    names = list(methods)
+    slaves = list(methods[names[0]]["slaves"])
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     width = 0.8 / len(names)
     for ax, key in zip(axes, ("avg_error_m", "max_error_m"), strict=True):
         for i, m in enumerate(names):
-            vals = [methods[m]["slaves"][s][key] for s in slaves]  # type: ignore[index]
-            errs = [methods[m]["slaves"][s][key + "_std"] for s in slaves]  # type: ignore[index]
+            vals = [methods[m]["slaves"][s][key] for s in slaves]
+            errs = [methods[m]["slaves"][s][key + "_std"] for s in slaves]
             ax.bar(np.arange(len(slaves)) + i * width, vals, width, yerr=errs, label=m, capsize=2)
         ax.set_xticks(np.arange(len(slaves)) + 0.4 - width / 2, slaves)
         ax.set_yscale("log")
@@ -234,17 +234,18 @@ def fig_methods(metrics: Mapping[str, object], path: Path) -> Path:
 
 def write_figures(data: FigureData, out_dir: Path) -> dict[str, Path]:
     """Write Figs. 6–14 into ``out_dir``; return figure id → path."""
+    fig6 = ("elite_angle_cost", "Fig. 6: cost of measured angle (elite mean)", "angle cost R¹")
+    fig7 = ("elite_distance_cost", "Fig. 7: cost of relative distance (elite mean)", "distance cost R²")
     return {
-        "fig06": _cost_curves(data, "elite_angle_cost", "Fig. 6: cost of measured angle (elite mean)",
-                              "angle cost R¹", out_dir / "fig06_angle_cost.png", log=False),  # fmt: skip
-        "fig07": _cost_curves(data, "elite_distance_cost", "Fig. 7: cost of relative distance (elite mean)",
-                              "distance cost R²", out_dir / "fig07_distance_cost.png", log=True),  # fmt: skip
+        "fig06": _cost_curves(data, *fig6, out_dir / "fig06_angle_cost.png", log=False),
+        "fig07": _cost_curves(data, *fig7, out_dir / "fig07_distance_cost.png", log=True),
         "fig08": fig_tracks_planned(data, out_dir / "fig08_trajectories.png"),
         "fig09": fig_ranges(data, out_dir / "fig09_distances.png"),
         "fig10": fig_angles(data, out_dir / "fig10_angles.png"),
         "fig11": fig_action_probabilities(data, out_dir / "fig11_action_probabilities.png"),
         "fig12": _tracks(data, "dr_m", "Fig. 12: dead-reckoned tracks of the slaves", out_dir / "fig12_dr_tracks.png"),
-        "fig13": _tracks(data, "nav_m", "Fig. 13: cooperative navigation tracks of the slaves",
-                         out_dir / "fig13_cooperative_tracks.png"),  # fmt: skip
+        "fig13": _tracks(
+            data, "nav_m", "Fig. 13: cooperative navigation tracks of the slaves", out_dir / "fig13_cooperative_tracks.png"
+        ),
         "fig14": fig_errors(data, out_dir / "fig14_errors.png"),
     }

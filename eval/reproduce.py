@@ -222,8 +222,11 @@ def reproduce(
     figures = stages.timed("figures", lambda: write_figures(data, out / "figures"))
     figures["methods"] = fig_methods(metrics, out / "figures" / "methods.png")
     metrics["reproduce"] = {
-        "variant": {"name": chosen_variant.name, "summary": chosen_variant.summary,
-                    "overrides": dict(chosen_variant.overrides)},  # fmt: skip
+        "variant": {
+            "name": chosen_variant.name,
+            "summary": chosen_variant.summary,
+            "overrides": dict(chosen_variant.overrides),
+        },
         "training": _training_block(main, run),
         "reference_table2": _training_block(reference, choose_run(reference["runs"])) if reference else None,
         "greedy_plan_check": bool(np.array_equal(trace.plan, main["greedy_plans"][:, run])),
@@ -232,8 +235,14 @@ def reproduce(
         "total_seconds": time.perf_counter() - start,
         "peak_memory_mib": peak_memory_mib(),
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
-        "command": {"seeds": seeds, "train_seeds": train_seeds, "variant": variant, "compare": compare,
-                    "device": device, "jobs": jobs},  # fmt: skip
+        "command": {
+            "seeds": seeds,
+            "train_seeds": train_seeds,
+            "variant": variant,
+            "compare": compare,
+            "device": device,
+            "jobs": jobs,
+        },
     }
     write_eval_outputs(metrics, out)
     write_table3(metrics, out / "table3.md")

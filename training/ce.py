@@ -246,16 +246,20 @@ class CETrainer:
 
     def draw_uniforms(self) -> torch.Tensor:
         """This iteration's uniforms (N, B, L, M), each run from its own generator (stopped runs: zeros)."""
-        n, l, m = self.problem.steps, self.cfg.samples, self.problem.masters
-        u = torch.zeros((n, self.runs, l, m), dtype=torch.float64, device=self.device)
+        n, samples, m = self.problem.steps, self.cfg.samples, self.problem.masters
+        u = torch.empty((n, self.runs, samples, m), dtype=torch.float64, device=self.device)
         for b, g in enumerate(self.generators):
-            if not self.status[b].stopped:
-                u[:, b] = torch.rand((n, l, m), generator=g, dtype=torch.float64, device=self.device)
+            if self.status[b].stopped:
+                u[:, b] = 0.0
+            else:
+                u[:, b] = torch.rand((n, samples, m), generator=g, dtype=torch.float64, device=self.device)
         return u
 
     def sample(self) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
         """L trajectories per run and their per-node angle and distance costs (N, B, L)."""
-        batch = rollout(self.problem, self.encoder, self.policy, self.runs, self.cfg.samples, self.draw_uniforms())
+        batch = rollout(
+            self.problem, self.encoder, self.policy, self.runs, self.cfg.samples, self.draw_uniforms(), False
+        )
         n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost)
         return batch, n1, n2
 

@@ -10,8 +10,8 @@
 * Distance cost (17), summed over every master–slave pair: C¹·(e^(r_min − r) − 1) below r_min, 0 in
   [r_min, r_fit), C²·(e^(r − r_fit) − 1) in [r_fit, r_max], and the value at the clip beyond r_max.  The
   exponent is in metres and overflows (e^710 is inf in float64), so it is clipped at ``exponent_clip``
-  (default 50: e^50 ≈ 5.2e21, far above any angle cost, so any violation still dominates).  A NaN range
-  (a broken geometry) costs +inf.
+  (default 50: e^50 ≈ 5.2e21, far above any angle cost, so any violation still dominates).  A node whose
+  cost is NaN (a broken geometry: a NaN range, a master on a slave) costs +inf.
 * Total (18): R_k = R¹_k + R²_k at nodes 1..N (after each move); a trajectory costs Σ_k R_k.
 """
 
@@ -26,7 +26,17 @@ from training.config import CostConfig
 
 
 def ordered_sum(values: Any, xp: Any = np, axis: int = -1) -> Any:
-    """Sum over ``axis`` in index order (a running sum), so the result never depends on the batch layout."""
+    """Sum over ``axis`` in index order, so the result never depends on the batch layout.
+
+    Short axes (≤ 16) are added slice by slice; longer ones take the last entry of a running sum.
+    """
+    n = values.shape[axis]
+    if n <= 16:
+        take = (lambda i: values.select(axis, i)) if xp is not np else (lambda i: np.take(values, i, axis))
+        out = take(0)
+        for i in range(1, n):
+            out = out + take(i)
+        return out
     return xp.cumsum(values, axis).select(axis, -1) if xp is not np else np.cumsum(values, axis).take(-1, axis)
 
 
@@ -39,6 +49,14 @@ def angle_quality(ratio: Any, cos_abs: Any, xp: Any = np) -> Any:
     return 2.0 * ratio * sin_abs / (z2 + 1.0 + root)
 
 
+def _pair_ranges(ranges_m: Any, pairs: tuple[tuple[int, int], ...]) -> tuple[Any, Any]:
+    """Ranges to the first and second master of every pair, (..., P, S) (views for a single pair)."""
+    if len(pairs) == 1:
+        i, j = pairs[0]
+        return ranges_m[..., i : i + 1, :], ranges_m[..., j : j + 1, :]
+    return ranges_m[..., [a for a, _ in pairs], :], ranges_m[..., [b for _, b in pairs], :]
+
+
 def angle_cost(
     ranges_m: Any,
     cos_abs: Any,
@@ -49,34 +67,33 @@ def angle_cost(
 ) -> Any:
     """R¹ of eq. (16) per node: ``ranges_m`` (..., M, S), ``cos_abs`` (..., P, S) → (...).
 
-    ``quality`` is ``"paper"`` (eq. 16) or ``"sine"`` (D = |sin Δθ|).  A slave at zero range from a master
-    of the pair counts D = 0 (the geometry is degenerate).
+    ``quality`` is ``"paper"`` (eq. 16) or ``"sine"`` (D = |sin Δθ|).  A master sitting on a slave (range 0)
+    makes ζ infinite or zero and the cost NaN, which ``node_costs`` turns into +inf.
     """
     if not pairs:
         return ranges_m.sum(-1).sum(-1) * 0.0
-    i = [a for a, _ in pairs]
-    j = [b for _, b in pairs]
-    near, far = ranges_m[..., i, :], ranges_m[..., j, :]
-    ok = (near > 0.0) & (far > 0.0)
     if quality == "sine":
         d = xp.sqrt(xp.clip(1.0 - cos_abs * cos_abs, 0.0, 1.0))
     else:
-        d = angle_quality(near / xp.where(ok, far, xp.ones_like(far)), cos_abs, xp)
-    d = xp.where(ok, d, xp.zeros_like(d))
+        near, far = _pair_ranges(ranges_m, pairs)
+        d = angle_quality(near / far, cos_abs, xp)
     return ordered_sum(ordered_sum(k * (1.0 - d), xp), xp)
 
 
 def distance_penalty(ranges_m: Any, cost: CostConfig, xp: Any = np) -> Any:
-    """R² of eq. (17) for every range, elementwise, with the exponent clipped at ``cost.exponent_clip``."""
-    close = ranges_m < cost.r_min_m
-    far = ranges_m >= cost.r_fit_m
-    zero = xp.zeros_like(ranges_m)
-    excess = xp.where(close, cost.r_min_m - ranges_m, xp.where(far, ranges_m - cost.r_fit_m, zero))
-    coef = xp.where(close, xp.full_like(ranges_m, cost.c1), xp.full_like(ranges_m, cost.c2))
+    """R² of eq. (17) for every range, elementwise, with the exponent clipped at ``cost.exponent_clip``.
+
+    The excess beyond the band is (r_min − r)⁺ + (r − r_fit)⁺ (at most one is positive); NaN stays NaN.
+    """
+    excess = xp.clip(cost.r_min_m - ranges_m, 0.0, None) + xp.clip(ranges_m - cost.r_fit_m, 0.0, None)
+    coef: Any = cost.c1
+    if cost.c1 != cost.c2:
+        coef = xp.where(ranges_m < cost.r_min_m, xp.full_like(ranges_m, cost.c1), xp.full_like(ranges_m, cost.c2))
     out = coef * (xp.exp(xp.clip(excess, None, cost.exponent_clip)) - 1.0)
-    beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)
-    out = xp.where(ranges_m > cost.r_max_m, xp.full_like(ranges_m, beyond), out)
-    return xp.where(xp.isnan(ranges_m), xp.full_like(ranges_m, math.inf), out)  # a broken geometry
+    if math.isfinite(cost.r_max_m):
+        beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)
+        out = xp.where(ranges_m > cost.r_max_m, xp.full_like(ranges_m, beyond), out)
+    return out
 
 
 def distance_cost(ranges_m: Any, cost: CostConfig, xp: Any = np) -> Any:
@@ -87,7 +104,7 @@ def distance_cost(ranges_m: Any, cost: CostConfig, xp: Any = np) -> Any:
 def node_costs(
     ranges_m: Any, cos_abs: Any, pairs: tuple[tuple[int, int], ...], cost: CostConfig, xp: Any = np
 ) -> tuple[Any, Any]:
-    """``(R¹, R²)`` per node; NaN (a broken geometry) becomes +inf so it never enters an elite."""
+    """``(R¹, R²)`` per node; NaN (a broken geometry, e.g. a NaN range) becomes +inf so it never enters an elite."""
     r1 = angle_cost(ranges_m, cos_abs, pairs, cost.k, xp, cost.angle_quality)
     r2 = distance_cost(ranges_m, cost, xp)
     inf = float("inf")

@@ -99,12 +99,22 @@ class TorchEncoder:
         self.heading_scale = spec.heading_bins / (2.0 * math.pi)
 
     def geometry(
-        self, x_m: torch.Tensor, y_m: torch.Tensor, slave_x_m: torch.Tensor, slave_y_m: torch.Tensor
+        self,
+        x_m: torch.Tensor,
+        y_m: torch.Tensor,
+        slave_x_m: torch.Tensor,
+        slave_y_m: torch.Tensor,
+        out: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(ranges (..., M, S), cos_abs (..., P, S))`` as in ``agents.policy.pair_geometry``."""
+        """``(ranges (..., M, S), cos_abs (..., P, S))`` as in ``agents.policy.pair_geometry``.
+
+        ``out`` receives the two results (preallocated rollout buffers) when given.
+        """
         dx = x_m.unsqueeze(-1) - slave_x_m.unsqueeze(-2)
         dy = y_m.unsqueeze(-1) - slave_y_m.unsqueeze(-2)
-        ranges = torch.hypot(dx, dy)
+        square = dx * dx
+        square += dy * dy
+        ranges = torch.sqrt(square, out=None if out is None else out[0])
         if self.single_pair is not None:  # the common case (two masters): views instead of gathers
             i, j = self.single_pair
             dot = dx[..., i : i + 1, :] * dx[..., j : j + 1, :] + dy[..., i : i + 1, :] * dy[..., j : j + 1, :]
@@ -113,13 +123,18 @@ class TorchEncoder:
             pi, pj = self.pair_i, self.pair_j
             dot = dx[..., pi, :] * dx[..., pj, :] + dy[..., pi, :] * dy[..., pj, :]
             norm = ranges[..., pi, :] * ranges[..., pj, :]
-        return ranges, dot.abs() / norm.clamp_min(DISTANCE_FLOOR_M)
+        return ranges, torch.div(dot.abs_(), norm.clamp_min_(DISTANCE_FLOOR_M), out=None if out is None else out[1])
 
     def bins(
         self, x_m: torch.Tensor, y_m: torch.Tensor, heading_rad: torch.Tensor, sx: torch.Tensor, sy: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Heading (..., M), range (..., M·S) and angle (..., P·S) bins, int64."""
-        ranges, cos_abs = self.geometry(x_m, y_m, sx, sy)
+        return self.bins_of(heading_rad, *self.geometry(x_m, y_m, sx, sy))
+
+    def bins_of(
+        self, heading_rad: torch.Tensor, ranges: torch.Tensor, cos_abs: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The bins of ``bins`` from headings and an already computed geometry."""
         lead = ranges.shape[:-2]
         hb = torch.remainder(torch.floor(heading_rad * self.heading_scale).long(), self.spec.heading_bins)
         rb = torch.bucketize(ranges, self.range_edges, right=True).reshape(*lead, -1)
@@ -136,7 +151,13 @@ class TorchEncoder:
         step: int,
     ) -> torch.Tensor:
         """Feature vectors (..., F), int64, equal to ``agents.policy.encode_features``."""
-        hb, rb, ab = self.bins(x_m, y_m, heading_rad, sx, sy)
+        return self.features_of(heading_rad, *self.geometry(x_m, y_m, sx, sy), step)
+
+    def features_of(
+        self, heading_rad: torch.Tensor, ranges: torch.Tensor, cos_abs: torch.Tensor, step: int
+    ) -> torch.Tensor:
+        """``features`` from headings and an already computed geometry."""
+        hb, rb, ab = self.bins_of(heading_rad, ranges, cos_abs)
         parts = [hb, rb, ab]
         if self.spec.time_bins > 1:
             parts.append(torch.full_like(hb[..., :1], phase(step, self.spec)))
@@ -152,7 +173,11 @@ class TorchEncoder:
         step: int,
     ) -> torch.Tensor:
         """Joint state keys (...), float64 holding exact integers, equal to ``agents.policy.state_keys``."""
-        hb, rb, ab = self.bins(x_m, y_m, heading_rad, sx, sy)
+        return self.keys_of(heading_rad, *self.geometry(x_m, y_m, sx, sy), step)
+
+    def keys_of(self, heading_rad: torch.Tensor, ranges: torch.Tensor, cos_abs: torch.Tensor, step: int) -> torch.Tensor:
+        """``keys`` from headings and an already computed geometry."""
+        hb, rb, ab = self.bins_of(heading_rad, ranges, cos_abs)
         key = hb.to(DTYPE) @ self.w_heading + rb.to(DTYPE) @ self.w_range
         if ab.shape[-1]:
             key = key + ab.to(DTYPE) @ self.w_angle

@@ -58,6 +58,9 @@ class TabularPolicy:
         self.index = VisitedIndex(runs, capacity, self.device)
         fill = 1.0 / n_actions if parametrisation == "probs" else 0.0
         self.table = torch.full((runs, capacity + 1, self.masters, n_actions), fill, dtype=DTYPE, device=self.device)
+        self.cdf_flat = torch.empty(0, dtype=DTYPE, device=self.device)
+        self.row_offset = torch.zeros((runs, 1), dtype=torch.long, device=self.device)
+        self._greedy: torch.Tensor | None = None
         self.refresh()
 
     # ---- parameters -----------------------------------------------------------------------------------
@@ -76,7 +79,7 @@ class TabularPolicy:
             if self.parametrisation != "probs":
                 probs = torch.softmax(probs, dim=-1)
             self.cdf_flat[flat_rows] = _cdf(probs).reshape(flat_rows.shape[0], -1)
-        self._greedy: torch.Tensor | None = None
+        self._greedy = None
 
     @property
     def greedy_flat(self) -> torch.Tensor:
@@ -180,10 +183,10 @@ class FactoredPolicy:
 
     def logits(self, features: torch.Tensor) -> torch.Tensor:
         """Logits (B, L, M, A) of features (B, L, F)."""
-        b, l, f = features.shape
+        b, samples, f = features.shape
         idx = (features + self.offsets + self.row_offset).reshape(-1)
         flat = self.table.reshape(-1, self.masters * self.n_actions).index_select(0, idx)
-        summed = flat.view(b, l, f, self.masters, self.n_actions).sum(dim=2)
+        summed = flat.view(b, samples, f, self.masters, self.n_actions).sum(dim=2)
         return summed + self.bias.unsqueeze(1)
 
     def act(self, state: torch.Tensor, uniforms: torch.Tensor | None) -> torch.Tensor:

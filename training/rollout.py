@@ -18,6 +18,8 @@ from training.cost import node_costs, ordered_sum
 from training.mdp import TorchEncoder, TorchProblem
 from training.policy import TorchPolicy
 
+CACHE_ELEMENTS = 1 << 17  # geometry elements costed per pass (about 1 MiB of float64)
+
 
 @dataclass(frozen=True)
 class Rollouts:
@@ -28,6 +30,8 @@ class Rollouts:
         actions: Action indices (N, B, L, M).
         x_m, y_m: Master positions at nodes 0..N, (N+1, B, L, M).
         heading_rad: Master headings at nodes 0..N, (N+1, B, L, M).
+        ranges_m: Master–slave ranges at nodes 0..N, (N+1, B·L, M, S) (computed once, for states and costs).
+        cos_abs: |cos| of the angle each slave subtends between each master pair, (N+1, B·L, P, S).
     """
 
     states: torch.Tensor
@@ -35,6 +39,8 @@ class Rollouts:
     x_m: torch.Tensor
     y_m: torch.Tensor
     heading_rad: torch.Tensor
+    ranges_m: torch.Tensor
+    cos_abs: torch.Tensor
 
 
 def rollout(
@@ -44,35 +50,49 @@ def rollout(
     runs: int,
     samples: int,
     uniforms: torch.Tensor | None,
+    keep_positions: bool = True,
 ) -> Rollouts:
-    """Roll out ``samples`` trajectories per run; sampled with ``uniforms`` (N, B, L, M), greedy if None."""
-    b, l, m, n = runs, samples, problem.masters, problem.steps
-    t = b * l
+    """Roll out ``samples`` trajectories per run; sampled with ``uniforms`` (N, B, L, M), greedy if None.
+
+    The geometry of every node is written once into preallocated buffers and serves both the states and
+    the costs; ``keep_positions=False`` (training) skips keeping the master tracks (``x_m`` … are empty).
+    """
+    b, m, n = runs, problem.masters, problem.steps
+    t = b * samples
+    dev, s, p = problem.start_x_m.device, problem.slaves, len(encoder.spec.pairs)
+    ranges = torch.empty((n + 1, t, m, s), dtype=torch.float64, device=dev)
+    cosines = torch.empty((n + 1, t, p, s), dtype=torch.float64, device=dev)
     x = problem.start_x_m.expand(t, m).clone()
     y = problem.start_y_m.expand(t, m).clone()
     h = problem.heading_rad.expand(t, m).clone()
     xs, ys, hs, states, actions = [x], [y], [h], [], []
     for k in range(n):
-        sx, sy = problem.slave_x_m[k], problem.slave_y_m[k]
+        r, c = encoder.geometry(x, y, problem.slave_x_m[k], problem.slave_y_m[k], out=(ranges[k], cosines[k]))
         if policy.needs == "keys":
-            state = encoder.keys(x, y, h, sx, sy, k).view(b, l)
+            state = encoder.keys_of(h, r, c, k).view(b, samples)
         else:
-            state = encoder.features(x, y, h, sx, sy, k).view(b, l, -1)
+            state = encoder.features_of(h, r, c, k).view(b, samples, -1)
         u = None if uniforms is None else uniforms[k].view(t, m)
         a = policy.act(state, u)
         x, y, h = advance_pose(x, y, h, problem.speed_mps, problem.actions_rps.take(a), problem.dt_s, xp=torch)
-        xs.append(x)
-        ys.append(y)
-        hs.append(h)
+        if keep_positions:
+            xs.append(x)
+            ys.append(y)
+            hs.append(h)
         states.append(state)
-        actions.append(a.view(b, l, m))
-    shape = (n + 1, b, l, m)
+        actions.append(a.view(b, samples, m))
+    encoder.geometry(x, y, problem.slave_x_m[n], problem.slave_y_m[n], out=(ranges[n], cosines[n]))
+    shape = (n + 1, b, samples, m) if keep_positions else (0, b, samples, m)
+    if not keep_positions:
+        xs = ys = hs = [torch.empty(shape, dtype=torch.float64, device=dev)]
     return Rollouts(
         torch.stack(states),
         torch.stack(actions),
         torch.stack(xs).view(shape),
         torch.stack(ys).view(shape),
         torch.stack(hs).view(shape),
+        ranges,
+        cosines,
     )
 
 
@@ -80,11 +100,16 @@ def node_costs_of(
     problem: TorchProblem, encoder: TorchEncoder, batch: Rollouts, cost: CostConfig
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Angle and distance cost R¹_k, R²_k at nodes k = 1..N of every trajectory, each (N, B, L)."""
-    sx = problem.slave_x_m[1:].view(problem.steps, 1, 1, -1)
-    sy = problem.slave_y_m[1:].view(problem.steps, 1, 1, -1)
-    ranges, cos_abs = encoder.geometry(batch.x_m[1:], batch.y_m[1:], sx, sy)
-    r1, r2 = node_costs(ranges, cos_abs, encoder.spec.pairs, cost, xp=torch)
-    return r1, r2
+    n, shape = problem.steps, batch.actions.shape[:3]
+    per_node = batch.ranges_m[0].numel()
+    chunk = max(1, CACHE_ELEMENTS // max(per_node, 1))  # nodes per pass, so each pass stays in cache
+    r1 = torch.empty((n, shape[1] * shape[2]), dtype=torch.float64, device=batch.ranges_m.device)
+    r2 = torch.empty_like(r1)
+    for lo in range(1, n + 1, chunk):
+        hi = min(lo + chunk, n + 1)
+        a, d = node_costs(batch.ranges_m[lo:hi], batch.cos_abs[lo:hi], encoder.spec.pairs, cost, xp=torch)
+        r1[lo - 1 : hi - 1], r2[lo - 1 : hi - 1] = a, d
+    return r1.view(shape), r2.view(shape)
 
 
 def trajectory_costs(

@@ -1,0 +1,114 @@
+"""CE training speed at paper scale, and convergence over many training seeds.
+
+Speed: for B ∈ {1, 8, 64} batched runs and 1 and 2 torch threads, the wall time of a whole CE iteration
+(sample L = 300 trajectories of N = 100 nodes per run, cost them, select the elite, update) and the
+trajectory-steps per second, counting B·L·N·M per iteration (M = 2 masters), on the paper scenario.
+
+    python benchmarks/bench_training.py                       # speed table (CPU)
+    python benchmarks/bench_training.py --device cuda          # the same on a GPU, if torch sees one
+    python benchmarks/bench_training.py --convergence 10       # 10 training seeds of each variant
+
+The target (SPEC §5) is ≥ 10 M trajectory-steps/s on the 2-core CPU, i.e. ≤ 6 ms per CE iteration.
+The machine load (``os.getloadavg``) is printed beside every figure: re-run when it is high.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import torch
+
+from agents.planners import planning_problem
+from agents.policy import state_spec
+from eval.reproduce import VARIANTS, apply_variant
+from eval.scenario import Scenario, load_scenario
+from training.ce import CETrainer
+
+
+def trainer_for(scenario: Scenario, runs: int, device: str) -> CETrainer:
+    """A fresh trainer of ``runs`` seeds on ``scenario``."""
+    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
+    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
+    return CETrainer(problem, spec, scenario.cost, scenario.training, list(range(runs)), device)
+
+
+def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> list[float]:
+    """Seconds of each of ``iterations`` CE iterations after ``warmup`` ones (stopped runs keep sampling)."""
+    for _ in range(warmup):
+        trainer.step()
+    out = []
+    for _ in range(iterations):
+        for st in trainer.status:  # keep every run sampling so the batch stays B wide
+            st.stopped = False
+        start = time.perf_counter()
+        trainer.step()
+        if trainer.device.type == "cuda":
+            torch.cuda.synchronize()
+        out.append(time.perf_counter() - start)
+    return out
+
+
+def speed(variant: str, device: str, batches: list[int], threads: list[int], iterations: int) -> None:
+    """Print the speed table of one variant."""
+    sc = apply_variant(load_scenario("paper"), VARIANTS[variant])
+    n, samples, m = sc.mission.steps, sc.training.samples, len(sc.masters)
+    print(f"variant {variant}: L={samples}, N={n}, M={m}, device {device}")
+    print("| threads | B | ms / iteration (median) | ms / iteration per run | M trajectory-steps/s | load |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    for t in threads:
+        torch.set_num_threads(t)
+        for b in batches:
+            trainer = trainer_for(sc, b, device)
+            its = max(3, iterations // b) if device == "cpu" else iterations
+            times = time_iterations(trainer, warmup=20 if b <= 8 else 8, iterations=its)
+            med = statistics.median(times)
+            rate = b * samples * n * m / med / 1e6
+            print(f"| {t} | {b} | {1e3 * med:.1f} | {1e3 * med / b:.2f} | {rate:.1f} | {os.getloadavg()[0]:.2f} |")
+
+
+def convergence(variant: str, seeds: int, device: str) -> None:
+    """Train ``seeds`` seeds of a variant (batched) and print how many converged with distance cost 0."""
+    sc = apply_variant(load_scenario("paper"), VARIANTS[variant])
+    trainer = trainer_for(sc, seeds, device)
+    start = time.perf_counter()
+    trainer.train()
+    seconds = time.perf_counter() - start
+    _, r1, r2 = trainer.greedy()
+    ok = 0
+    print(f"variant {variant}: {seeds} seeds batched, {trainer.iteration} iterations, {seconds:.1f} s")
+    print("| seed | iterations | stop rule | greedy angle cost | greedy distance cost |")
+    print("| --- | --- | --- | --- | --- |")
+    for b, st in enumerate(trainer.status):
+        good = st.converged and float(r2[b, 0]) == 0.0
+        ok += good
+        print(f"| {st.seed} | {st.iterations} | {st.converged} | {float(r1[b, 0]):.1f} | {float(r2[b, 0]):.3g} |")
+    print(f"converged with distance cost 0: {ok}/{seeds}")
+
+
+def main() -> None:
+    """Parse flags and run."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--variant", action="append", choices=sorted(VARIANTS), help="default: every variant")
+    p.add_argument("--batches", default="1,8,64")
+    p.add_argument("--threads", default="1,2")
+    p.add_argument("--iterations", type=int, default=40, help="timed iterations at B = 1 (fewer for larger B)")
+    p.add_argument("--convergence", type=int, metavar="SEEDS", help="convergence study instead of speed")
+    args = p.parse_args()
+    variants = args.variant or sorted(VARIANTS)
+    print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load {os.getloadavg()}")
+    if args.device == "cuda":
+        print(f"GPU: {torch.cuda.get_device_name()}")
+    for v in variants:
+        if args.convergence:
+            convergence(v, args.convergence, args.device)
+        else:
+            batches = [int(b) for b in args.batches.split(",")]
+            speed(v, args.device, batches, [int(t) for t in args.threads.split(",")], args.iterations)
+
+
+if __name__ == "__main__":
+    main()

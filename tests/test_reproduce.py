@@ -1,0 +1,100 @@
+"""``cenav reproduce`` end to end (few seeds and iterations), its files and its bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.policy import PolicyTable, load_policy
+from eval.reproduce import VARIANTS, apply_variant, choose_run
+from eval.reproduce_report import PAPER_TABLE3
+from eval.scenario import Scenario
+from tests.conftest import run_cli
+
+FIGURES = (
+    "fig06_angle_cost.png", "fig07_distance_cost.png", "fig08_trajectories.png", "fig09_distances.png",
+    "fig10_angles.png", "fig11_action_probabilities.png", "fig12_dr_tracks.png", "fig13_cooperative_tracks.png",
+    "fig14_errors.png",
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def reproduction(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("reproduction")
+    result = run_cli(
+        "reproduce", "--out", str(out), "--seeds", "2", "--train-seeds", "2", "--max-iterations", "4",
+        "--jobs", "1", "--no-progress",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "slave3" in result.stdout and "done in" in result.stdout
+    return out
+
+
+def test_metrics_follow_the_spec_schema(reproduction: Path) -> None:
+    metrics = json.loads((reproduction / "metrics.json").read_text())
+    assert metrics["scenario"] == "paper" and metrics["seeds"] == [0, 1]
+    assert set(metrics["methods"]) == {"dr", "ce", "straight", "zigzag", "random", "ce_table2"}
+    for method in metrics["methods"].values():
+        assert set(method["slaves"]) == {"slave1", "slave2", "slave3"}
+        for entry in method["slaves"].values():
+            for key in ("avg_error_m", "max_error_m", "rms_error_m", "pcrlb_m"):
+                assert np.isfinite(entry[key]) and entry[key] >= 0.0
+    rep = metrics["reproduce"]
+    assert rep["variant"]["name"] == "phase-window" and rep["greedy_plan_check"] is True
+    assert len(rep["training"]["runs"]) == 2 and rep["reference_table2"] is not None
+    assert rep["peak_memory_mib"]["this_process"] > 0 and rep["total_seconds"] > 0
+
+
+def test_table3_sets_the_paper_beside_ours(reproduction: Path) -> None:
+    table = (reproduction / "table3.md").read_text()
+    for slave, values in PAPER_TABLE3.items():
+        row = next(line for line in table.splitlines() if line.startswith(f"| {slave} |"))
+        for v in values:
+            assert f"{v:.1f}" in row or f"{v:.2f}" in row
+        assert len(re.findall(r"\d+\.\d ± \d+\.\d", row)) == 4
+
+
+def test_figures_exist_and_the_report_embeds_them(reproduction: Path) -> None:
+    report = (reproduction / "report.md").read_text()
+    for name in FIGURES:
+        path = reproduction / "figures" / name
+        assert path.is_file() and path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"](figures/{name})" in report
+    for slave in ("slave1", "slave2", "slave3"):
+        assert f"- {slave}: average" in report
+
+
+def test_the_shipped_policy_loads_without_torch_and_evaluates(reproduction: Path, tmp_path: Path) -> None:
+    policy = load_policy(reproduction / "policy.pt")
+    assert isinstance(policy, PolicyTable) and policy.spec.time_bins == 100
+    assert (reproduction / "training" / "seed_0" / "training.csv").is_file()
+    result = run_cli("eval", "paper", "--policy", str(reproduction / "policy.pt"), "--methods", "ce", "--seeds", "1",
+                     "--jobs", "1", "--out", str(tmp_path), "--no-progress")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+
+
+def test_unknown_variant_is_bad_input(tmp_path: Path) -> None:
+    result = run_cli("reproduce", "--out", str(tmp_path), "--variant", "nope")
+    assert result.returncode == 2 and "--variant 'nope'" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_variants_apply_to_the_scenario(paper: Scenario) -> None:
+    sc = apply_variant(paper, VARIANTS["phase-window"])
+    assert sc.mdp.time_bins == paper.mission.steps and sc.training.elite_window == 12
+    assert sc.training.smoothing_start == 0.7 and sc.cost == paper.cost
+    assert apply_variant(paper, VARIANTS["table2"]) == paper
+
+
+def test_choose_run_prefers_feasible_then_converged_then_cheap() -> None:
+    runs = [
+        {"converged": True, "greedy_distance_cost": 5.0, "greedy_angle_cost": 1.0},
+        {"converged": False, "greedy_distance_cost": 0.0, "greedy_angle_cost": 9.0},
+        {"converged": True, "greedy_distance_cost": 0.0, "greedy_angle_cost": 7.0},
+        {"converged": True, "greedy_distance_cost": 0.0, "greedy_angle_cost": 8.0},
+    ]
+    assert choose_run(runs) == 2
+    assert choose_run(runs[:2]) == 1
