@@ -41,10 +41,11 @@ def make_method(name: str, scenario: Scenario, policy: Path | None = None) -> Me
         b = scenario.baselines
         planner = resolve_planner("zigzag")(b.zigzag_course_deg, b.zigzag_amplitude_deg, b.zigzag_leg_steps)
         return Method(name, planner, scenario.filter.kind)
-    if name == "ce":
+    if name in ("ce", "ce-sampled"):  # ce-sampled draws each action from the policy instead of the argmax
         if policy is None:
-            raise BadInput("--methods ce: needs --policy FILE (a trained policy.pt or its exported .npz)")
-        return Method(name, resolve_planner("ce")(policy=policy), scenario.filter.kind)
+            raise BadInput(f"--methods {name}: needs --policy FILE (a trained policy.pt or its exported .npz)")
+        planner = resolve_planner("ce")(policy=policy, sampled=name == "ce-sampled")
+        return Method(name, planner, scenario.filter.kind)
     return Method(name, resolve_planner(name)(), scenario.filter.kind)
 
 

@@ -193,3 +193,16 @@ def test_agents_policy_does_not_import_torch() -> None:
     code = "import sys, agents.policy, agents.registry; agents.registry.resolve_planner('ce'); print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_ce_sampled_method_draws_from_the_policy(paper: Scenario, tmp_path: Path) -> None:
+    from eval.methods import make_method
+
+    rng = np.random.default_rng(8)
+    keys = np.unique(rng.integers(0, PAPER_SPEC.size, size=500))
+    write_policy_npz(_table(keys.tolist(), rng.dirichlet(np.ones(7), size=(keys.size, 2))), tmp_path / "policy.npz")
+    greedy = make_method("ce", paper, tmp_path / "policy.npz")
+    sampled = make_method("ce-sampled", paper, tmp_path / "policy.npz")
+    assert not greedy.planner.sampled and sampled.planner.sampled  # type: ignore[attr-defined]
+    with pytest.raises(BadInput, match="ce-sampled: needs --policy"):
+        make_method("ce-sampled", paper)

@@ -127,3 +127,48 @@ def test_stop_rule_and_greedy_export_agree_with_the_numpy_planner() -> None:
 def test_factored_needs_the_gradient_update() -> None:
     with pytest.raises(BadInput, match="factored"):
         _trainer(_small(policy="factored"), [0])
+
+
+THREE_MASTERS = """
+name = "three"
+seed = 1
+
+[mission]
+steps = 15
+dt = 10.0
+
+[[slaves]]
+name = "s1"
+start = [0.0, 0.0]
+heading_deg = 30.0
+path = { kind = "waypoints", points = [[200.0, 100.0], [300.0, 300.0]] }
+
+[[masters]]
+name = "a"
+start = [-200.0, 0.0]
+
+[[masters]]
+name = "b"
+start = [200.0, -100.0]
+
+[[masters]]
+name = "c"
+start = [0.0, 250.0]
+heading_deg = 0.0
+
+[training]
+samples = 40
+elite = 5
+max_iterations = 12
+"""
+
+
+def test_other_agent_counts_train_and_plan_without_code_change() -> None:
+    sc = parse_scenario(THREE_MASTERS)
+    trainer = _trainer(sc, [3], time_bins=3)
+    assert len(trainer.spec.pairs) == 3
+    trainer.train()
+    batch, _, _ = trainer.greedy()
+    trace = policy_rollout(trainer.numpy_problem, trainer.export(0))
+    assert trace.plan.shape == (15, 3)
+    np.testing.assert_array_equal(trace.plan, batch.actions[:, 0, 0].numpy())

@@ -113,3 +113,14 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path: Path) -> Non
     sc = parse_scenario(scenario.read_text())
     Session(training_job(sc, [sc.seed]), tmp_path / "whole").run(progress=False)
     _assert_same_outcome(tmp_path / "whole", out)
+
+
+def test_cuda_without_a_gpu_is_bad_input(tmp_path: Path) -> None:
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a GPU is present")
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(SMALL_SCENARIO)
+    result = run_cli("train", str(scenario), "--out", str(tmp_path / "o"), "--device", "cuda")
+    assert result.returncode == 2 and "--device cuda" in result.stderr and "Traceback" not in result.stderr
