@@ -7,6 +7,8 @@ trajectory-steps per second, counting B·L·N·M per iteration (M = 2 masters), 
     python benchmarks/bench_training.py                       # speed table (CPU)
     python benchmarks/bench_training.py --device cuda          # the same on a GPU, if torch sees one
     python benchmarks/bench_training.py --convergence 10       # 10 training seeds of each variant
+    python benchmarks/bench_training.py --convergence 10 --variant table2 --set mdp.time_bins=100
+                                                               # ... of a variant with extra overrides (ablations)
 
 The target (SPEC §5) is ≥ 10 M trajectory-steps/s on the 2-core CPU, i.e. ≤ 6 ms per CE iteration.
 The machine load (``os.getloadavg``) is printed beside every figure: re-run when it is high.
@@ -24,8 +26,17 @@ import torch
 from agents.planners import planning_problem
 from agents.policy import state_spec
 from eval.reproduce import VARIANTS, apply_variant
-from eval.scenario import Scenario, load_scenario
+from eval.scenario import Scenario, load_scenario, parse_override_values, with_override
 from training.ce import CETrainer
+
+
+def scenario_of(variant: str, overrides: list[str]) -> Scenario:
+    """The paper scenario with the variant's and the extra ``KEY=VALUE`` overrides."""
+    sc = apply_variant(load_scenario("paper"), VARIANTS[variant])
+    for item in overrides:
+        key, _, value = item.partition("=")
+        sc = with_override(sc, key, parse_override_values(value)[0])
+    return sc
 
 
 def trainer_for(scenario: Scenario, runs: int, device: str) -> CETrainer:
@@ -51,9 +62,9 @@ def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> list[fl
     return out
 
 
-def speed(variant: str, device: str, batches: list[int], threads: list[int], iterations: int) -> None:
+def speed(variant: str, device: str, batches: list[int], threads: list[int], iterations: int, sets: list[str]) -> None:
     """Print the speed table of one variant."""
-    sc = apply_variant(load_scenario("paper"), VARIANTS[variant])
+    sc = scenario_of(variant, sets)
     n, samples, m = sc.mission.steps, sc.training.samples, len(sc.masters)
     print(f"variant {variant}: L={samples}, N={n}, M={m}, device {device}")
     print("| threads | B | ms / iteration (median) | ms / iteration per run | M trajectory-steps/s | load |")
@@ -69,16 +80,16 @@ def speed(variant: str, device: str, batches: list[int], threads: list[int], ite
             print(f"| {t} | {b} | {1e3 * med:.1f} | {1e3 * med / b:.2f} | {rate:.1f} | {os.getloadavg()[0]:.2f} |")
 
 
-def convergence(variant: str, seeds: int, device: str) -> None:
+def convergence(variant: str, seeds: int, device: str, sets: list[str]) -> None:
     """Train ``seeds`` seeds of a variant (batched) and print how many converged with distance cost 0."""
-    sc = apply_variant(load_scenario("paper"), VARIANTS[variant])
+    sc = scenario_of(variant, sets)
     trainer = trainer_for(sc, seeds, device)
     start = time.perf_counter()
     trainer.train()
     seconds = time.perf_counter() - start
     _, r1, r2 = trainer.greedy()
     ok = 0
-    print(f"variant {variant}: {seeds} seeds batched, {trainer.iteration} iterations, {seconds:.1f} s")
+    print(f"variant {variant} {' '.join(sets)}: {seeds} seeds batched, {trainer.iteration} iterations, {seconds:.1f} s")
     print("| seed | iterations | stop rule | greedy angle cost | greedy distance cost |")
     print("| --- | --- | --- | --- | --- |")
     for b, st in enumerate(trainer.status):
@@ -97,6 +108,7 @@ def main() -> None:
     p.add_argument("--threads", default="1,2")
     p.add_argument("--iterations", type=int, default=40, help="timed iterations at B = 1 (fewer for larger B)")
     p.add_argument("--convergence", type=int, metavar="SEEDS", help="convergence study instead of speed")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra scenario override")
     args = p.parse_args()
     variants = args.variant or sorted(VARIANTS)
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load {os.getloadavg()}")
@@ -104,10 +116,10 @@ def main() -> None:
         print(f"GPU: {torch.cuda.get_device_name()}")
     for v in variants:
         if args.convergence:
-            convergence(v, args.convergence, args.device)
+            convergence(v, args.convergence, args.device, args.set)
         else:
             batches = [int(b) for b in args.batches.split(",")]
-            speed(v, args.device, batches, [int(t) for t in args.threads.split(",")], args.iterations)
+            speed(v, args.device, batches, [int(t) for t in args.threads.split(",")], args.iterations, args.set)
 
 
 if __name__ == "__main__":

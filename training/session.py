@@ -21,7 +21,7 @@ import torch
 from tqdm import tqdm
 
 from agents.planners import PlanningProblem
-from agents.policy import StateSpec, write_policy_npz
+from agents.policy import PolicyTable, StateSpec, write_policy_npz
 from channel.errors import BadInput
 from training.ce import HISTORY_COLUMNS, CETrainer
 from training.checkpoint import load_checkpoint, save_checkpoint
@@ -163,7 +163,7 @@ class Session:
                     "final_eta": st.last_eta,
                     "greedy_angle_cost": float(r1[b, 0]),
                     "greedy_distance_cost": float(r2[b, 0]),
-                    "visited_states": int(getattr(export, "keys", []).__len__()),
+                    "visited_states": len(export.keys) if isinstance(export, PolicyTable) else 0,
                     "directory": str(run_dir(self.out_dir, self.job, b)),
                 }
             )
