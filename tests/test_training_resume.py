@@ -124,3 +124,17 @@ def test_cuda_without_a_gpu_is_bad_input(tmp_path: Path) -> None:
     scenario.write_text(SMALL_SCENARIO)
     result = run_cli("train", str(scenario), "--out", str(tmp_path / "o"), "--device", "cuda")
     assert result.returncode == 2 and "--device cuda" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_train_cli_applies_a_variant(tmp_path: Path) -> None:
+    import json
+
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(SMALL_SCENARIO)
+    out = tmp_path / "o"
+    result = run_cli("train", str(scenario), "--out", str(out), "--variant", "phase-window", "--max-iterations", "3",
+                     "--no-progress")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "training.json").read_text())
+    assert summary["spec"]["time_bins"] == 12 and summary["training"]["elite_window"] == 12
+    assert summary["iterations"] == 3

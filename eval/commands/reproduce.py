@@ -26,7 +26,9 @@ def register(sub: Any) -> None:
     p.add_argument("--jobs", type=positive_int, help="evaluation worker processes (default: one per core)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="torch device for training")
     p.add_argument("--threads", type=positive_int, help="torch CPU threads for training")
-    p.add_argument("--scenario", default="paper", help=argparse.SUPPRESS)
+    p.add_argument(
+        "--scenario", default="paper", help="scenario to reproduce on (default paper; Table 3's paper column is paper's)"
+    )
     p.add_argument("--max-iterations", type=positive_int, help="cap CE iterations (quick looks; default the config's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)

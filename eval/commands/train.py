@@ -1,4 +1,4 @@
-"""``cenav train SCENARIO --out DIR [--seed S] [--resume] [--device cpu|cuda] [--threads N]``."""
+"""``cenav train SCENARIO --out DIR [--seed S] [--resume] [--variant V] [--device cpu|cuda] [--threads N]``."""
 
 from __future__ import annotations
 
@@ -18,6 +18,10 @@ def register(sub: Any) -> None:
     p.add_argument("--resume", action="store_true", help="continue from DIR/policy.pt")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="torch device (default cpu)")
     p.add_argument("--threads", type=positive_int, help="torch CPU threads (default: torch's choice)")
+    p.add_argument(
+        "--variant",
+        help="apply a named set of overrides first: phase-window (what cenav reproduce trains) or table2 (none)",
+    )
     p.add_argument("--max-iterations", type=positive_int, help="override training.max_iterations")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -46,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
     from training.session import Session
 
     scenario = load_scenario(args.scenario)
+    if args.variant:
+        from eval.reproduce import apply_variant, variant_by_name
+
+        scenario = apply_variant(scenario, variant_by_name(args.variant))
     if args.max_iterations:
         scenario = msgspec.structs.replace(
             scenario, training=msgspec.structs.replace(scenario.training, max_iterations=args.max_iterations)
