@@ -117,7 +117,7 @@ def train_variant(
 
     session = Session(training_job(scenario, list(seeds), device), out_dir)
     trainer = session.run(progress=progress, desc=desc)
-    summary = session.write_summary()
+    summary = dict(session.summary)
     summary["histories"] = {st.seed: trainer.history[b] for b, st in enumerate(trainer.status)}
     summary["greedy_plans"] = session.greedy_plans
     return summary

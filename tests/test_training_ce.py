@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -172,3 +173,15 @@ def test_other_agent_counts_train_and_plan_without_code_change() -> None:
     trace = policy_rollout(trainer.numpy_problem, trainer.export(0))
     assert trace.plan.shape == (15, 3)
     np.testing.assert_array_equal(trace.plan, batch.actions[:, 0, 0].numpy())
+
+
+def test_factored_policy_exports_and_plans_like_the_trainer(tmp_path: Path) -> None:
+    from agents.policy import FactoredPolicy, load_policy, write_policy_npz
+
+    trainer = _trainer(_small(update="gradient", policy="factored", learning_rate=0.3), [2], time_bins=3)
+    trainer.train(max_iterations=6)
+    write_policy_npz(trainer.export(0), tmp_path / "policy.npz")
+    policy = load_policy(tmp_path / "policy.npz")
+    assert isinstance(policy, FactoredPolicy)
+    batch, _, _ = trainer.greedy()
+    np.testing.assert_array_equal(policy_rollout(trainer.numpy_problem, policy).plan, batch.actions[:, 0, 0].numpy())

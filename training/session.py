@@ -78,6 +78,7 @@ class Session:
         self.trainer = CETrainer(job.problem, job.spec, job.cost, job.training, job.seeds, job.device)
         self.checkpoint = out_dir / "policy.pt"
         self.seconds = 0.0
+        self.summary: dict[str, Any] = {}
         if resume:
             self._resume()
         else:
@@ -146,7 +147,7 @@ class Session:
                 if callback is not None:
                     callback(tr)
         self.save()
-        self.write_summary()
+        self.summary = self.write_summary()
         return tr
 
     def write_summary(self) -> dict[str, Any]:

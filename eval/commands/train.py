@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     session = Session(training_job(scenario, [seed], args.device), out, resume=args.resume)
     trainer = session.run(progress=not args.no_progress)
     st = trainer.status[0]
-    summary = session.write_summary()["runs"][0]
+    summary = session.summary["runs"][0]
     how = "converged (stop rule)" if st.converged else "stopped at the iteration cap"
     print(
         f"{scenario.name}, seed {seed}: {how} after {st.iterations} iterations, eta {st.last_eta:.6g}; "
