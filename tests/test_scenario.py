@@ -106,3 +106,18 @@ def test_embedded_name_or_file(small_file: Path) -> None:
     assert load_scenario(small_file).name == "small"
     with pytest.raises(BadInput, match="no such scenario file"):
         load_scenario("papr")
+
+
+def test_the_readme_scenario_example_is_valid() -> None:
+    import re
+    import tomllib
+
+    from eval.scenario import from_dict
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"## Scenario format.*?```toml\n(.*?)```", readme, re.S)
+    assert block is not None
+    example, paper = from_dict(tomllib.loads(block.group(1)), "README.md"), load_scenario("paper")
+    for table in ("mission", "channel", "filter", "noise", "mdp", "cost", "training", "baselines"):
+        assert getattr(example, table) == getattr(paper, table), table  # the documented defaults are the real ones
+    assert example.slaves[0] == paper.slaves[0] and example.masters[0] == paper.masters[0]
