@@ -118,6 +118,7 @@ def test_the_readme_scenario_example_is_valid() -> None:
     block = re.search(r"## Scenario format.*?```toml\n(.*?)```", readme, re.S)
     assert block is not None
     example, paper = from_dict(tomllib.loads(block.group(1)), "README.md"), load_scenario("paper")
+    # the documented defaults are the real ones
     for table in ("mission", "channel", "filter", "noise", "mdp", "cost", "training", "baselines"):
-        assert getattr(example, table) == getattr(paper, table), table  # the documented defaults are the real ones
+        assert getattr(example, table) == getattr(paper, table), table
     assert example.slaves[0] == paper.slaves[0] and example.masters[0] == paper.masters[0]

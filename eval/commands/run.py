@@ -61,7 +61,9 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario)
     if args.method and args.policy and args.method not in ("ce", "ce-sampled"):
-        raise BadInput(f"--policy: only the ce and ce-sampled methods take a policy (got --method {args.method})")
+        raise BadInput(
+            f"--policy: only the ce and ce-sampled methods take a policy (got --method {args.method})"
+        )
     name = args.method or ("ce" if args.policy else "straight")
     seed = scenario.seed if args.seed is None else args.seed
     args.out.mkdir(parents=True, exist_ok=True)
