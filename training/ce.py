@@ -32,7 +32,7 @@ from training.config import CostConfig, TrainingConfig
 from training.cost import ordered_sum
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import FactoredPolicy, TabularPolicy, TorchPolicy
-from training.rollout import Rollouts, node_costs_of, rollout, trajectory_costs, window_costs
+from training.rollout import RolloutBuffers, Rollouts, node_costs_of, rollout, trajectory_costs, window_costs
 
 HISTORY_COLUMNS = ("iteration", "eta", "elite_angle_cost", "elite_distance_cost", "best_cost", "seconds")
 
@@ -232,6 +232,7 @@ class CETrainer:
         self.generators = [torch.Generator(device=self.device).manual_seed(torch_seed(int(s))) for s in seeds]
         self.history: list[list[dict[str, float]]] = [[] for _ in seeds]
         self.iteration = 0
+        self._buffers: RolloutBuffers | None = None
 
     # ---- one iteration ------------------------------------------------------------------------------
     @property
@@ -255,10 +256,22 @@ class CETrainer:
                 u[:, b] = torch.rand((n, samples, m), generator=g, dtype=torch.float64, device=self.device)
         return u
 
-    def sample(self) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
-        """L trajectories per run and their per-node angle and distance costs (N, B, L)."""
+    def sample(self, reuse: bool = False) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
+        """L trajectories per run and their per-node angle and distance costs (N, B, L).
+
+        ``reuse`` (``step``) rolls out into the trainer's buffers, which the next such call overwrites.
+        """
+        if reuse and self._buffers is None:
+            self._buffers = RolloutBuffers(self.problem, self.encoder, self.runs, self.cfg.samples)
         batch = rollout(
-            self.problem, self.encoder, self.policy, self.runs, self.cfg.samples, self.draw_uniforms(), False
+            self.problem,
+            self.encoder,
+            self.policy,
+            self.runs,
+            self.cfg.samples,
+            self.draw_uniforms(),
+            False,
+            self._buffers if reuse else None,
         )
         n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost)
         return batch, n1, n2
@@ -284,7 +297,7 @@ class CETrainer:
         """One CE iteration for every active run; returns each run's history row (None if stopped)."""
         start = time.perf_counter()
         active = self.active
-        batch, n1, n2 = self.sample()
+        batch, n1, n2 = self.sample(reuse=True)
         r1, r2 = ordered_sum(n1, torch, 0), ordered_sum(n2, torch, 0)
         total = r1 + r2
         elite, eta = elite_indices(total, self.cfg.elite)

@@ -184,3 +184,115 @@ class TorchEncoder:
         if self.w_time:
             key = key + phase(step, self.spec) * self.w_time
         return key
+
+    def workspace(self, trajectories: int) -> StepWorkspace:
+        """Preallocated buffers for the rollout step of ``trajectories`` trajectories (see ``StepWorkspace``)."""
+        return StepWorkspace(self, trajectories)
+
+
+class StepWorkspace:
+    """One rollout step's geometry and state keys with few tensor operations, into preallocated buffers.
+
+    Master tensors are (T, M, 1) here, so that they broadcast against a node's slave positions (S,)
+    without views.  ``geometry`` computes what ``TorchEncoder.geometry`` computes, operation for
+    operation; ``keys`` what ``TorchEncoder.keys_of`` computes (both tested bit-identical), but with the
+    bins as comparisons instead of ``bucketize`` and the mixed-radix key as one matrix-vector product:
+    a range bin is the number of edges ≤ r and an angle bin the number of |cos| thresholds ≥ |cos|
+    (``bucketize(…, right=True)`` for finite values — the geometry is finite: the norm is floored), so
+    every bin bit is a 0/1 column of one float64 matrix ``z`` whose weight is its feature's radix weight.
+    Every product and partial sum is an integer below 2^53 (``StateSpec.check``), so the product is
+    exact in any summation order.
+    """
+
+    def __init__(self, encoder: TorchEncoder, trajectories: int) -> None:
+        spec, t = encoder.spec, trajectories
+        dev = encoder.range_edges.device
+        m, s, p = spec.masters, spec.slaves, len(spec.pairs)
+        er, ea = encoder.range_edges.numel(), encoder.neg_cos_edges.numel()
+        self.encoder = encoder
+        self.dx = torch.empty((t, m, s), dtype=DTYPE, device=dev)
+        self.dy = torch.empty_like(self.dx)
+        self.square = torch.empty_like(self.dx)
+        self.square_y = torch.empty_like(self.dx)
+        self.dot = torch.empty((t, p, s), dtype=DTYPE, device=dev)
+        self.dot_y = torch.empty_like(self.dot)
+        self.norm = torch.empty_like(self.dot)
+        if encoder.single_pair is not None:
+            i, j = encoder.single_pair
+            self.pair_views: tuple[torch.Tensor, ...] | None = (
+                self.dx[:, i : i + 1], self.dx[:, j : j + 1], self.dy[:, i : i + 1], self.dy[:, j : j + 1]
+            )
+        else:
+            self.pair_views = None
+        self.z_heading = torch.zeros((t, m, 1), dtype=DTYPE, device=dev)
+        self.z_range = torch.zeros((t, m, s, er), dtype=DTYPE, device=dev)
+        self.z_angle = torch.zeros((t, p, s, ea), dtype=DTYPE, device=dev)
+        self.z_heading_2d, self.z_range_2d = self.z_heading.view(t, m), self.z_range.view(t, -1)
+        self.z_angle_2d = self.z_angle.view(t, -1)
+        self.scaled = torch.empty((t, m, 1), dtype=DTYPE, device=dev)
+        self.turns = torch.empty_like(self.scaled)
+        self.range_edges = encoder.range_edges  # a range counts the edges ≤ it
+        self.cos_thresholds = -encoder.neg_cos_edges  # an angle counts the thresholds ≥ its |cos| (exact negation)
+        self.w_heading = encoder.w_heading.contiguous()
+        self.w_range = encoder.w_range.view(m, s, 1).expand(m, s, er).reshape(-1).contiguous()
+        self.w_angle = encoder.w_angle.view(p, s, 1).expand(p, s, ea).reshape(-1).contiguous()
+        self.heading_bins = float(spec.heading_bins)
+
+    def geometry(
+        self, x_m: torch.Tensor, y_m: torch.Tensor, slave_x_m: torch.Tensor, slave_y_m: torch.Tensor,
+        ranges: torch.Tensor, cos_abs: torch.Tensor,
+    ) -> None:
+        """Write ``TorchEncoder.geometry`` of masters (T, M, 1) and slaves (S,) into ``ranges`` (T, M, S), ``cos_abs`` (T, P, S)."""
+        enc = self.encoder
+        dx, dy, square = self.dx, self.dy, self.square
+        torch.sub(x_m, slave_x_m, out=dx)
+        torch.sub(y_m, slave_y_m, out=dy)
+        torch.mul(dx, dx, out=square)
+        torch.mul(dy, dy, out=self.square_y)
+        square += self.square_y
+        torch.sqrt(square, out=ranges)
+        if self.pair_views is not None:
+            dxi, dxj, dyi, dyj = self.pair_views
+            i, j = enc.single_pair  # type: ignore[misc]
+            ri, rj = ranges[:, i : i + 1], ranges[:, j : j + 1]
+        else:
+            pi, pj = enc.pair_i, enc.pair_j
+            dxi, dxj, dyi, dyj = dx[:, pi], dx[:, pj], dy[:, pi], dy[:, pj]
+            ri, rj = ranges[:, pi], ranges[:, pj]
+        torch.mul(dxi, dxj, out=self.dot)
+        torch.mul(dyi, dyj, out=self.dot_y)
+        self.dot += self.dot_y
+        torch.mul(ri, rj, out=self.norm)
+        torch.div(self.dot.abs_(), self.norm.clamp_min_(DISTANCE_FLOOR_M), out=cos_abs)
+
+    def keys(
+        self, heading_rad: torch.Tensor, ranges_4d: torch.Tensor, cos_4d: torch.Tensor, offset: torch.Tensor,
+        out: torch.Tensor,
+    ) -> None:
+        """Write the state keys of ``TorchEncoder.keys_of`` into ``out`` (T,).
+
+        Args:
+            heading_rad: Master headings (T, M, 1).
+            ranges_4d: Ranges (T, M, S, 1) (a view of the geometry).
+            cos_4d: |cos| (T, P, S, 1).
+            offset: The phase term of the key, a 0-d float64 tensor (``phase_offset``).
+            out: Keys (T,), float64.
+        """
+        q, turns = self.scaled, self.turns
+        torch.mul(heading_rad, self.encoder.heading_scale, out=q)
+        q.floor_()  # the unwrapped heading bin q, an integer
+        torch.div(q, self.heading_bins, out=turns)  # q mod H = q − H·floor(q / H), exact for |q| < 2^40
+        turns.floor_()
+        torch.add(q, turns, alpha=-self.heading_bins, out=self.z_heading)
+        torch.ge(ranges_4d, self.range_edges, out=self.z_range)
+        torch.le(cos_4d, self.cos_thresholds, out=self.z_angle)
+        torch.addmv(offset, self.z_heading_2d, self.w_heading, out=out)
+        torch.addmv(out, self.z_range_2d, self.w_range, out=out)
+        if self.w_angle.numel():
+            torch.addmv(out, self.z_angle_2d, self.w_angle, out=out)
+
+    def phase_offset(self, step: int) -> torch.Tensor:
+        """The key's phase term at ``step`` (0 without time bins), a 0-d float64 tensor."""
+        enc = self.encoder
+        value = phase(step, enc.spec) * enc.w_time if enc.w_time else 0.0
+        return torch.tensor(value, dtype=DTYPE, device=self.scaled.device)

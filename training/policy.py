@@ -117,6 +117,15 @@ class TabularPolicy:
         cdf = self.cdf_flat.index_select(0, rows).view(rows.shape[0], self.masters, self.n_actions)
         return sample_from_cdf(cdf, uniforms)
 
+    def act_into(self, state: torch.Tensor, uniforms: torch.Tensor | None, out: torch.Tensor) -> None:
+        """``act`` written into ``out`` (B·L, M, 1); ``uniforms`` (B·L, M, 1) or None (greedy)."""
+        rows = self.flat_rows(state)
+        if uniforms is None:
+            out.copy_(self.greedy_flat.index_select(0, rows).unsqueeze(-1))
+            return
+        cdf = self.cdf_flat.index_select(0, rows).view(rows.shape[0], self.masters, self.n_actions)
+        torch.searchsorted(cdf, uniforms, right=True, out=out)
+
     def probabilities(self, state: torch.Tensor) -> torch.Tensor:
         """Action distributions (B, L, M, A) of state keys (B, L)."""
         rows = self.index.lookup(state)

@@ -16,7 +16,7 @@ from agents.kinematics import advance_pose
 from training.config import CostConfig
 from training.cost import node_costs, ordered_sum
 from training.mdp import TorchEncoder, TorchProblem
-from training.policy import TorchPolicy
+from training.policy import TabularPolicy, TorchPolicy
 
 CACHE_ELEMENTS = 1 << 17  # geometry elements costed per pass (about 1 MiB of float64)
 
@@ -43,6 +43,30 @@ class Rollouts:
     cos_abs: torch.Tensor
 
 
+class RolloutBuffers:
+    """The per-node buffers of a tabular rollout of T trajectories, reusable from one CE iteration to the next.
+
+    Reusing them spares the page faults of freshly mapped memory (at B = 64 the geometry alone is ~140 MB);
+    a ``Rollouts`` built on them is valid only until the next rollout into the same buffers.
+    """
+
+    def __init__(self, problem: TorchProblem, encoder: TorchEncoder, runs: int, samples: int) -> None:
+        n, t, m, s = problem.steps, runs * samples, problem.masters, problem.slaves
+        dev, p = problem.start_x_m.device, len(encoder.spec.pairs)
+        self.shape = (runs, samples)
+        self.ranges = torch.empty((n + 1, t, m, s), dtype=torch.float64, device=dev)
+        self.cosines = torch.empty((n + 1, t, p, s), dtype=torch.float64, device=dev)
+        self.states = torch.empty((n, t), dtype=torch.float64, device=dev)
+        self.actions = torch.empty((n, t, m, 1), dtype=torch.long, device=dev)
+        self.workspace = encoder.workspace(t)
+        self.ranges_4d = self.ranges.unsqueeze(-1).unbind(0)
+        self.cos_4d = self.cosines.unsqueeze(-1).unbind(0)
+        self.node_ranges, self.node_cosines = self.ranges.unbind(0), self.cosines.unbind(0)
+        self.node_states, self.node_keys = self.states.unbind(0), self.states.view(n, runs, samples).unbind(0)
+        self.node_actions = self.actions.unbind(0)
+        self.offsets = [self.workspace.phase_offset(k) for k in range(n)]
+
+
 def rollout(
     problem: TorchProblem,
     encoder: TorchEncoder,
@@ -51,12 +75,19 @@ def rollout(
     samples: int,
     uniforms: torch.Tensor | None,
     keep_positions: bool = True,
+    buffers: RolloutBuffers | None = None,
 ) -> Rollouts:
     """Roll out ``samples`` trajectories per run; sampled with ``uniforms`` (N, B, L, M), greedy if None.
 
     The geometry of every node is written once into preallocated buffers and serves both the states and
     the costs; ``keep_positions=False`` (training) skips keeping the master tracks (``x_m`` … are empty).
+    A tabular policy's rollout writes into ``buffers`` when given (of B·L trajectories; see
+    ``RolloutBuffers``), into fresh ones otherwise.
     """
+    if isinstance(policy, TabularPolicy):
+        if buffers is None or buffers.shape != (runs, samples):
+            buffers = RolloutBuffers(problem, encoder, runs, samples)
+        return _rollout_keys(problem, policy, runs, samples, uniforms, keep_positions, buffers)
     b, m, n = runs, problem.masters, problem.steps
     t = b * samples
     dev, s, p = problem.start_x_m.device, problem.slaves, len(encoder.spec.pairs)
@@ -88,6 +119,60 @@ def rollout(
     return Rollouts(
         torch.stack(states),
         torch.stack(actions),
+        torch.stack(xs).view(shape),
+        torch.stack(ys).view(shape),
+        torch.stack(hs).view(shape),
+        ranges,
+        cosines,
+    )
+
+
+def _rollout_keys(
+    problem: TorchProblem,
+    policy: TabularPolicy,
+    runs: int,
+    samples: int,
+    uniforms: torch.Tensor | None,
+    keep_positions: bool,
+    buf: RolloutBuffers,
+) -> Rollouts:
+    """``rollout`` of a tabular policy: the same trajectories with fewer tensor operations per step.
+
+    Master tensors are kept as (T, M, 1) and every per-node quantity goes into preallocated buffers
+    (``training.mdp.StepWorkspace``: geometry and keys tested bit-identical to ``TorchEncoder``); the move
+    is still ``advance_pose(..., xp=torch)``.
+    """
+    b, m, n = runs, problem.masters, problem.steps
+    t = b * samples
+    dev, ws = problem.start_x_m.device, buf.workspace
+    ranges, cosines, states, actions = buf.ranges, buf.cosines, buf.states, buf.actions
+    ranges_4d, cos_4d, offsets = buf.ranges_4d, buf.cos_4d, buf.offsets
+    node_ranges, node_cosines, node_states = buf.node_ranges, buf.node_cosines, buf.node_states
+    x = problem.start_x_m.view(m, 1).expand(t, m, 1).clone()
+    y = problem.start_y_m.view(m, 1).expand(t, m, 1).clone()
+    h = problem.heading_rad.view(m, 1).expand(t, m, 1).clone()
+    speed = problem.speed_mps.view(m, 1)
+    rates, dt = problem.actions_rps, problem.dt_s
+    slave_x, slave_y = problem.slave_x_m.unbind(0), problem.slave_y_m.unbind(0)
+    u_steps = None if uniforms is None else uniforms.view(n, t, m, 1).unbind(0)
+    xs, ys, hs = [x], [y], [h]
+    for k in range(n):
+        ws.geometry(x, y, slave_x[k], slave_y[k], node_ranges[k], node_cosines[k])
+        ws.keys(h, ranges_4d[k], cos_4d[k], offsets[k], node_states[k])
+        a = buf.node_actions[k]
+        policy.act_into(buf.node_keys[k], None if u_steps is None else u_steps[k], a)
+        x, y, h = advance_pose(x, y, h, speed, rates.take(a), dt, xp=torch)
+        if keep_positions:
+            xs.append(x)
+            ys.append(y)
+            hs.append(h)
+    ws.geometry(x, y, slave_x[n], slave_y[n], node_ranges[n], node_cosines[n])
+    shape = (n + 1, b, samples, m) if keep_positions else (0, b, samples, m)
+    if not keep_positions:
+        xs = ys = hs = [torch.empty(shape, dtype=torch.float64, device=dev)]
+    return Rollouts(
+        states.view(n, b, samples),
+        actions.view(n, b, samples, m),
         torch.stack(xs).view(shape),
         torch.stack(ys).view(shape),
         torch.stack(hs).view(shape),
