@@ -260,20 +260,23 @@ class CETrainer:
         """L trajectories per run and their per-node angle and distance costs (N, B, L).
 
         ``reuse`` (``step``) rolls out into the trainer's buffers, which the next such call overwrites.
+        Everything here runs in ``torch.inference_mode`` (less dispatch per tensor operation); the results
+        are inference tensors, read (never modified in place) by the update.
         """
-        if reuse and self._buffers is None:
-            self._buffers = RolloutBuffers(self.problem, self.encoder, self.runs, self.cfg.samples)
-        batch = rollout(
-            self.problem,
-            self.encoder,
-            self.policy,
-            self.runs,
-            self.cfg.samples,
-            self.draw_uniforms(),
-            False,
-            self._buffers if reuse else None,
-        )
-        n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost)
+        with torch.inference_mode():
+            if reuse and self._buffers is None:
+                self._buffers = RolloutBuffers(self.problem, self.encoder, self.runs, self.cfg.samples)
+            batch = rollout(
+                self.problem,
+                self.encoder,
+                self.policy,
+                self.runs,
+                self.cfg.samples,
+                self.draw_uniforms(),
+                False,
+                self._buffers if reuse else None,
+            )
+            n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost)
         return batch, n1, n2
 
     def elite_samples(

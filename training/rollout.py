@@ -18,7 +18,7 @@ from training.cost import node_costs, ordered_sum
 from training.mdp import TorchEncoder, TorchProblem
 from training.policy import TabularPolicy, TorchPolicy
 
-CACHE_ELEMENTS = 1 << 17  # geometry elements costed per pass (about 1 MiB of float64)
+CACHE_ELEMENTS = 1 << 15  # geometry elements costed per pass (256 KiB of float64: stays in cache)
 
 
 @dataclass(frozen=True)
