@@ -146,3 +146,18 @@ def test_reused_buffers_give_the_same_rollouts_as_fresh_ones(paper: Scenario) ->
         assert torch.equal(reused.ranges_m, fresh.ranges_m) and torch.equal(reused.cos_abs, fresh.cos_abs)
     other = rollout(tp, enc, _policy(spec, 1, 7), 1, 3, u[:, :1, :3], buffers=buffers)  # another shape: fresh buffers
     assert other.ranges_m.data_ptr() != buffers.ranges.data_ptr()
+
+
+def test_uniforms_drawn_into_a_reused_buffer_equal_fresh_draws(paper: Scenario) -> None:
+    from agents.policy import state_spec
+    from training.ce import CETrainer
+
+    problem = planning_problem(paper.mission, paper.masters, paper.slaves, paper.mdp)
+    spec = state_spec(paper.mdp, len(paper.masters), len(paper.slaves), paper.mission.steps)
+    a, b = (CETrainer(problem, spec, paper.cost, paper.training, [3, 4]) for _ in range(2))
+    a.status[1].stopped = b.status[1].stopped = True
+    buffer = torch.full((problem.steps, 2, paper.training.samples, 2), 7.0, dtype=torch.float64)
+    for _ in range(2):
+        fresh, reused = a.draw_uniforms(), b.draw_uniforms(buffer)
+        assert reused.data_ptr() == buffer.data_ptr() and torch.equal(fresh, reused)
+        assert torch.equal(fresh[:, 1], torch.zeros_like(fresh[:, 1]))

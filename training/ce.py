@@ -94,7 +94,8 @@ class CountingUpdate:
         n_sa = torch.bincount(cell.reshape(-1), minlength=hits.numel() * m * a).to(table.dtype)
         freq = n_sa.view(-1, m, a) / n_s.view(-1, 1, 1)
         flat = table.view(b * rows, m, a)
-        flat[hits] = mu1 * flat[hits] + (1.0 - mu1) * freq
+        kept = flat[hits].mul_(mu1)  # μ₁·p + μ₂·freq, in place on the gathered rows
+        flat[hits] = kept.add_(freq.mul_(1.0 - mu1))
         policy.refresh(hits)
 
     def state_dict(self) -> dict[str, Any]:
@@ -233,6 +234,7 @@ class CETrainer:
         self.history: list[list[dict[str, float]]] = [[] for _ in seeds]
         self.iteration = 0
         self._buffers: RolloutBuffers | None = None
+        self._uniforms: torch.Tensor | None = None
 
     # ---- one iteration ------------------------------------------------------------------------------
     @property
@@ -245,15 +247,20 @@ class CETrainer:
         """Whether every run stopped."""
         return all(s.stopped for s in self.status)
 
-    def draw_uniforms(self) -> torch.Tensor:
-        """This iteration's uniforms (N, B, L, M), each run from its own generator (stopped runs: zeros)."""
+    def draw_uniforms(self, out: torch.Tensor | None = None) -> torch.Tensor:
+        """This iteration's uniforms (N, B, L, M), each run from its own generator (stopped runs: zeros).
+
+        ``out`` (N, B, L, M) receives them when given (the trainer reuses one buffer across iterations).
+        """
         n, samples, m = self.problem.steps, self.cfg.samples, self.problem.masters
-        u = torch.empty((n, self.runs, samples, m), dtype=torch.float64, device=self.device)
+        shape = (n, self.runs, samples, m)
+        u = torch.empty(shape, dtype=torch.float64, device=self.device) if out is None else out
+        draw = torch.empty((n, samples, m), dtype=torch.float64, device=self.device)
         for b, g in enumerate(self.generators):
             if self.status[b].stopped:
                 u[:, b] = 0.0
             else:
-                u[:, b] = torch.rand((n, samples, m), generator=g, dtype=torch.float64, device=self.device)
+                u[:, b] = torch.rand((n, samples, m), generator=g, dtype=torch.float64, device=self.device, out=draw)
         return u
 
     def sample(self, reuse: bool = False) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
@@ -266,13 +273,18 @@ class CETrainer:
         with torch.inference_mode():
             if reuse and self._buffers is None:
                 self._buffers = RolloutBuffers(self.problem, self.encoder, self.runs, self.cfg.samples)
+                self._uniforms = torch.empty(
+                    (self.problem.steps, self.runs, self.cfg.samples, self.problem.masters),
+                    dtype=torch.float64,
+                    device=self.device,
+                )
             batch = rollout(
                 self.problem,
                 self.encoder,
                 self.policy,
                 self.runs,
                 self.cfg.samples,
-                self.draw_uniforms(),
+                self.draw_uniforms(self._uniforms if reuse else None),
                 False,
                 self._buffers if reuse else None,
             )
