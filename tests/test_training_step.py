@@ -161,3 +161,21 @@ def test_uniforms_drawn_into_a_reused_buffer_equal_fresh_draws(paper: Scenario) 
         fresh, reused = a.draw_uniforms(), b.draw_uniforms(buffer)
         assert reused.data_ptr() == buffer.data_ptr() and torch.equal(fresh, reused)
         assert torch.equal(fresh[:, 1], torch.zeros_like(fresh[:, 1]))
+
+
+def test_merge_sorted_equals_a_stable_sort_of_the_concatenation() -> None:
+    from training.table import merge_sorted
+
+    g = torch.Generator().manual_seed(8)
+    for c, k in ((1, 1), (16, 5), (300, 40), (64, 200)):
+        pool = torch.randperm(4 * (c + k), generator=g)[: 2 * (c + k)].double().view(2, -1)
+        old = torch.sort(pool[:, :c], dim=1).values
+        new = torch.sort(pool[:, c:], dim=1).values
+        old[:, c - c // 3 :] = torch.inf  # padding, as in the visited index
+        new[0, k - k // 2 :] = torch.inf
+        rows_old = torch.where(torch.isfinite(old), torch.randint(1, 99, old.shape, generator=g), 0)
+        rows_new = torch.where(torch.isfinite(new), torch.randint(1, 99, new.shape, generator=g), 0)
+        keys_cat, rows_cat = torch.cat([old, new], 1), torch.cat([rows_old, rows_new], 1)
+        order = torch.sort(keys_cat, dim=1, stable=True).indices
+        keys, rows = merge_sorted(old, rows_old, new, rows_new)
+        assert torch.equal(keys, keys_cat.gather(1, order)) and torch.equal(rows, rows_cat.gather(1, order))

@@ -65,11 +65,10 @@ class VisitedIndex:
         if need > self.capacity:
             self._grow(need)
         new_rows = torch.where(fresh, self.counts.unsqueeze(1) + torch.cumsum(fresh.long(), dim=1), 0)
-        merged_keys = torch.cat([self.sorted_keys[:, :-1], cand], dim=1)
-        merged_rows = torch.cat([self.sorted_rows[:, :-1], new_rows], dim=1)
-        order = torch.sort(merged_keys, dim=1, stable=True).indices[:, : self.capacity]
-        self.sorted_keys[:, :-1] = merged_keys.gather(1, order)
-        self.sorted_rows[:, :-1] = merged_rows.gather(1, order)
+        keys_now, rows_now = self.sorted_keys[:, :-1], self.sorted_rows[:, :-1]
+        merged_keys, merged_rows = merge_sorted(keys_now, rows_now, cand, new_rows)
+        keys_now.copy_(merged_keys[:, : self.capacity])
+        rows_now.copy_(merged_rows[:, : self.capacity])
         self.counts += n_new
         return self.capacity
 
@@ -99,3 +98,30 @@ class VisitedIndex:
         self.sorted_keys = state["sorted_keys"].to(dev).clone()
         self.sorted_rows = state["sorted_rows"].to(dev).clone()
         self.counts = state["counts"].to(dev).clone()
+
+
+def merge_sorted(
+    keys: torch.Tensor, rows: torch.Tensor, new_keys: torch.Tensor, new_rows: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Merge two per-row ascending key arrays (B, C) and (B, K) with their rows, without sorting.
+
+    The result is what a stable sort of the concatenation gives (``keys`` first among equal keys): a new
+    key lands at its index plus the number of old keys ≤ it, an old key at its index plus the number of
+    new keys < it (together a permutation of the slots).
+    """
+    b, c = keys.shape
+    k = new_keys.shape[1]
+    old_le = torch.searchsorted(keys.contiguous(), new_keys, right=True)  # old keys ≤ each new key
+    at_new = old_le + torch.arange(k, device=keys.device)
+    # new keys < old key i  ⇔  (old keys ≤ that new key) ≤ i: a running count of old_le's values
+    hist = torch.zeros((b, c + 1), dtype=torch.long, device=keys.device)
+    hist.scatter_add_(1, old_le, torch.ones_like(old_le))
+    at_old = torch.cumsum(hist[:, :c], dim=1)
+    at_old += torch.arange(c, device=keys.device)
+    merged_keys = torch.empty((b, c + k), dtype=keys.dtype, device=keys.device)
+    merged_rows = torch.empty((b, c + k), dtype=rows.dtype, device=rows.device)
+    merged_keys.scatter_(1, at_old, keys)
+    merged_keys.scatter_(1, at_new, new_keys)
+    merged_rows.scatter_(1, at_old, rows)
+    merged_rows.scatter_(1, at_new, new_rows)
+    return merged_keys, merged_rows
