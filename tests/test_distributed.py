@@ -197,27 +197,41 @@ def _rogue(endpoint: str, run_id: str, stop: Any, sent: Any) -> None:
     session.close()
 
 
-def test_a_rogue_publisher_on_the_run_keys_changes_nothing(paper: Scenario, tmp_path: Path) -> None:
-    scenario = with_override(paper, "mission.steps", 250)
+def _rogue_run(paper: Scenario, out: Path, steps: int) -> tuple[int, dict[str, dict[str, int]]]:
+    """One distributed run with a rogue beside it; asserts it equals in-process; returns what was rejected."""
+    scenario = with_override(paper, "mission.steps", steps)
     endpoint, run_id = loopback_endpoint(), "roguetest"
     ctx = multiprocessing.get_context("spawn")
     stop, sent = ctx.Event(), ctx.Value("i", 0)
     rogue = ctx.Process(target=_rogue, args=(endpoint, run_id, stop, sent), daemon=True)
     rogue.start()
     try:
-        result = run_distributed(scenario, "random", 2, tmp_path, listen=endpoint, run_id=run_id, mode="router")
+        result = run_distributed(scenario, "random", 2, out, listen=endpoint, run_id=run_id, mode="router")
     finally:
         stop.set()
         rogue.join(10)
     expected = run_inproc(scenario, make_method("random", scenario), 2)
     assert result.records == expected.records and result.deliveries == expected.deliveries
-    rejected = json.loads((tmp_path / "distributed.json").read_text())["rejected"]
-    total = sum(sum(c.values()) for c in rejected.values())
-    assert sent.value > 0 and total > 0
-    assert {"mac", "liveliness"} <= set(rejected["coordinator"]), rejected
-    for agent in ("master1", "slave3"):
-        assert rejected[agent].get("mac", 0) > 0, rejected
-    assert any(c.get("replay", 0) > 0 for c in rejected.values()), rejected
+    return int(sent.value), json.loads((out / "distributed.json").read_text())["rejected"]
+
+
+def _rogue_was_rejected_everywhere(sent: int, rejected: dict[str, dict[str, int]]) -> bool:
+    return (
+        sent > 0
+        and {"mac", "liveliness"} <= set(rejected["coordinator"])
+        and all(rejected[agent].get("mac", 0) > 0 for agent in ("master1", "slave3"))
+        and any(c.get("replay", 0) > 0 for c in rejected.values())
+    )
+
+
+def test_a_rogue_publisher_on_the_run_keys_changes_nothing(paper: Scenario, tmp_path: Path) -> None:
+    # The results must equal in-process on every try; the rogue must also have been seen and rejected
+    # everywhere, which takes it time to connect: on a loaded machine a longer mission gives it that time.
+    for attempt, steps in enumerate((250, 1000)):
+        sent, rejected = _rogue_run(paper, tmp_path / f"try{attempt}", steps)
+        if _rogue_was_rejected_everywhere(sent, rejected):
+            break
+    assert _rogue_was_rejected_everywhere(sent, rejected), (sent, rejected)
 
 
 # --- multi-host building blocks -----------------------------------------------------------------
