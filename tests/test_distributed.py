@@ -11,6 +11,8 @@ import json
 import multiprocessing
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -39,7 +41,9 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def _when_up(out: Path, action: Callable[[dict[str, int]], None], timeout_s: float = 60.0) -> threading.Thread:
+def _when_up(
+    out: Path, action: Callable[[dict[str, int]], None], timeout_s: float = 60.0
+) -> threading.Thread:
     """Run ``action(processes)`` as soon as ``out/processes.json`` appears."""
 
     def watch() -> None:
@@ -89,7 +93,11 @@ def test_distributed_equals_inproc_and_leaves_nothing_running(paper: Scenario, t
 
 def test_distributed_equals_inproc_with_the_acoustic_channel(paper: Scenario, tmp_path: Path) -> None:
     scenario = with_override(paper, "mission.steps", 40)
-    for key, value in (("channel.kind", "acoustic"), ("channel.loss.model", "bernoulli"), ("channel.loss.probability", 0.3)):
+    for key, value in (
+        ("channel.kind", "acoustic"),
+        ("channel.loss.model", "bernoulli"),
+        ("channel.loss.probability", 0.3),
+    ):
         scenario = with_override(scenario, key, value)
     result = run_distributed(scenario, "random", 11, tmp_path)
     expected = run_inproc(scenario, make_method("random", scenario), 11)
@@ -315,20 +323,20 @@ def test_agent_endpoint_errors_are_one_line_exit_2(args: list[str], needle: str)
 def test_agent_without_a_token_is_bad_input() -> None:
     env_had = os.environ.pop("CENAV_RUN_TOKEN", None)
     try:
-        result = run_cli("agent", "--scenario", "paper", "--name", "slave1", "--connect", "tcp/127.0.0.1:7447")
+        result = run_cli(
+            "agent", "--scenario", "paper", "--name", "slave1", "--connect", "tcp/127.0.0.1:7447"
+        )
     finally:
         if env_had is not None:
             os.environ["CENAV_RUN_TOKEN"] = env_had
     assert result.returncode == 2 and "CENAV_RUN_TOKEN" in result.stderr
 
 
-def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
-    import subprocess
-    import sys
-
-    scenario = tmp_path / "long.toml"
+def _start_long_cenav_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path, dict[str, int]]:
+    """Start ``cenav run --mode distributed`` on a 5000-cycle paper mission; wait until every process is up."""
     from eval.scenario import load_scenario, to_toml
 
+    scenario = tmp_path / "long.toml"
     scenario.write_text(to_toml(with_override(load_scenario("paper"), "mission.steps", 5000)))
     out = tmp_path / "out"
     launcher = subprocess.Popen(
@@ -340,7 +348,11 @@ def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
     deadline = time.monotonic() + 60
     while not (out / "processes.json").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
-    procs = _processes(out)
+    return launcher, out, _processes(out)
+
+
+def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
+    launcher, out, procs = _start_long_cenav_run(tmp_path)
     time.sleep(0.3)
     launcher.send_signal(signal.SIGINT)
     _, stderr = launcher.communicate(timeout=30)
@@ -349,7 +361,9 @@ def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
     assert not any(_alive(pid) for pid in procs.values())
     from channel.zenoh_link import CoordinatorResult
 
-    partial = msgspec.msgpack.decode((out / "distributed" / "result.msgpack").read_bytes(), type=CoordinatorResult)
+    partial = msgspec.msgpack.decode(
+        (out / "distributed" / "result.msgpack").read_bytes(), type=CoordinatorResult
+    )
     assert partial.status == "failed" and "interrupted" in partial.message and partial.records
     assert (out / "distributed" / "trace.csv").exists()
 
@@ -365,24 +379,7 @@ def test_cenav_run_distributed_writes_the_inproc_trace_and_metrics(tmp_path: Pat
 
 
 def test_cenav_run_with_a_killed_agent_exits_1_naming_it_and_saves_the_partial_trace(tmp_path: Path) -> None:
-    import subprocess
-    import sys
-
-    from eval.scenario import load_scenario, to_toml
-
-    scenario = tmp_path / "long.toml"
-    scenario.write_text(to_toml(with_override(load_scenario("paper"), "mission.steps", 5000)))
-    out = tmp_path / "out"
-    launcher = subprocess.Popen(
-        [sys.executable, "-m", "eval.cli", "run", str(scenario), "--mode", "distributed", "--out", str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.monotonic() + 60
-    while not (out / "processes.json").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    procs = _processes(out)
+    launcher, out, procs = _start_long_cenav_run(tmp_path)
     time.sleep(0.5)
     os.kill(procs["slave1"], signal.SIGKILL)
     killed = time.monotonic()
