@@ -14,6 +14,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
+import msgspec
 from tqdm import tqdm
 
 from eval.methods import Method, make_method
@@ -22,11 +23,16 @@ from eval.mission import run_inproc
 from eval.scenario import Scenario, from_dict, to_dict
 
 RunMetrics = dict[str, dict[str, float]]
-_METHOD_CACHE: dict[tuple[str, str, str | None], Method] = {}
+_METHOD_CACHE: dict[tuple[str, bytes, str | None], Method] = {}
 
 
 def _cached_method(name: str, scenario: Scenario, policy: Path | None) -> Method:
-    key = (name, scenario.name, str(policy) if policy else None)
+    """The method, built once per worker for each (name, whole scenario, policy).
+
+    The key holds the whole scenario, not its name: a sweep evaluates variants of one scenario that may
+    change a planner's parameters (e.g. ``baselines.zigzag_leg_steps``).
+    """
+    key = (name, msgspec.msgpack.encode(scenario), str(policy) if policy else None)
     if key not in _METHOD_CACHE:
         _METHOD_CACHE[key] = make_method(name, scenario, policy)
     return _METHOD_CACHE[key]

@@ -92,3 +92,15 @@ def test_run_metrics_schema(paper) -> None:  # type: ignore[no-untyped-def]
     metrics = run_metrics(result.records, paper)
     assert set(metrics) == {"slave1", "slave2", "slave3"}
     assert {"avg_error_m", "max_error_m", "rms_error_m", "pcrlb_m"} <= set(metrics["slave1"])
+
+
+def test_evaluation_sees_every_variant_of_a_scenario(paper) -> None:  # type: ignore[no-untyped-def]
+    from eval.scenario import with_override
+
+    short = with_override(paper, "mission.steps", 30)
+    legs = [with_override(short, "baselines.zigzag_leg_steps", n) for n in (5, 10)]
+    results = [evaluate(sc, ["zigzag"], [0], jobs=1, progress=False) for sc in legs]
+    expected = [run_metrics(run_inproc(sc, make_method("zigzag", sc), 0).records, sc) for sc in legs]
+    for got, want in zip(results, expected, strict=True):
+        assert got["methods"]["zigzag"]["slaves"]["slave2"]["avg_error_m"] == want["slave2"]["avg_error_m"]
+    assert expected[0] != expected[1]
