@@ -1,4 +1,4 @@
-"""The fast tabular rollout step (``StepWorkspace``, ``RolloutBuffers``) against the plain torch encoder path."""
+"""The fast torch rollout step (``StepWorkspace``, ``RolloutBuffers``) against the plain torch encoder path."""
 
 from __future__ import annotations
 
@@ -126,11 +126,12 @@ def test_tabular_rollout_is_bit_identical_to_the_plain_step(paper: Scenario, tim
     tp, enc = torch_problem(problem), TorchEncoder(spec)
     pol = _policy(spec, runs=2, seed=3)
     u = torch.rand((problem.steps, 2, 6, 2), generator=torch.Generator().manual_seed(4), dtype=torch.float64)
-    _equal(rollout(tp, enc, pol, 2, 6, u), _reference_rollout(tp, enc, pol, 2, 6, u))
-    _equal(rollout(tp, enc, pol, 2, 1, None), _reference_rollout(tp, enc, pol, 2, 1, None))
+    _equal(rollout(tp, enc, pol, 2, 6, u, engine="torch"), _reference_rollout(tp, enc, pol, 2, 6, u))
+    _equal(rollout(tp, enc, pol, 2, 1, None, engine="torch"), _reference_rollout(tp, enc, pol, 2, 1, None))
 
 
-def test_reused_buffers_give_the_same_rollouts_as_fresh_ones(paper: Scenario) -> None:
+@pytest.mark.parametrize("engine", ["torch", "kernel"])
+def test_reused_buffers_give_the_same_rollouts_as_fresh_ones(paper: Scenario, engine: str) -> None:
     problem = planning_problem(paper.mission, paper.masters, paper.slaves, paper.mdp)
     spec = StateSpec(masters=2, slaves=3)
     tp, enc = torch_problem(problem), TorchEncoder(spec)
@@ -138,13 +139,13 @@ def test_reused_buffers_give_the_same_rollouts_as_fresh_ones(paper: Scenario) ->
     for seed in (5, 6):
         pol = _policy(spec, runs=2, seed=seed)
         u = torch.rand((problem.steps, 2, 4, 2), generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-        reused = rollout(tp, enc, pol, 2, 4, u, keep_positions=False, buffers=buffers)
-        fresh = rollout(tp, enc, pol, 2, 4, u, keep_positions=True)
+        reused = rollout(tp, enc, pol, 2, 4, u, keep_positions=False, buffers=buffers, engine=engine)
+        fresh = rollout(tp, enc, pol, 2, 4, u, keep_positions=True, engine=engine)
         assert reused.ranges_m.data_ptr() == buffers.ranges.data_ptr()
         for a, b in ((reused.states, fresh.states), (reused.actions, fresh.actions)):
             assert torch.equal(a, b)
         assert torch.equal(reused.ranges_m, fresh.ranges_m) and torch.equal(reused.cos_abs, fresh.cos_abs)
-    other = rollout(tp, enc, _policy(spec, 1, 7), 1, 3, u[:, :1, :3], buffers=buffers)  # another shape: fresh buffers
+    other = rollout(tp, enc, _policy(spec, 1, 7), 1, 3, u[:, :1, :3], buffers=buffers, engine=engine)  # fresh buffers
     assert other.ranges_m.data_ptr() != buffers.ranges.data_ptr()
 
 

@@ -1,24 +1,30 @@
 """Batched rollouts: L trajectories of each of B runs at once, on the planned slave positions.
 
 Each step encodes the state of every trajectory (``training.mdp.TorchEncoder``), lets the policy act and
-moves the masters with ``agents.kinematics.advance_pose(..., xp=torch)`` — the very equation the agent
-cores and ``agents.planners.master_tracks_m`` use.  Costs (eqs. 16–18) are computed afterwards for all
-nodes at once.
+moves the masters with ``agents.kinematics.advance_pose`` — the very equation the agent cores and
+``agents.planners.master_tracks_m`` use.  Costs (eqs. 16–18) are computed afterwards for all nodes at once.
+
+Two engines roll out a tabular policy: ``torch`` (tensor operations step by step; any device) and
+``kernel`` (``training.kernel``: one compiled loop per trajectory, CPU only, several times faster at paper
+scale because it pays no per-operation dispatch).  ``auto`` takes the kernel on the CPU.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from agents.kinematics import advance_pose
+from agents.policy import DISTANCE_FLOOR_M
 from training.config import CostConfig
 from training.cost import node_costs, ordered_sum
 from training.mdp import TorchEncoder, TorchProblem
 from training.policy import TabularPolicy, TorchPolicy
 
 CACHE_ELEMENTS = 1 << 15  # geometry elements costed per pass (256 KiB of float64: stays in cache)
+ENGINES = ("auto", "kernel", "torch")
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,8 @@ class RolloutBuffers:
         self.node_states, self.node_keys = self.states.unbind(0), self.states.view(n, runs, samples).unbind(0)
         self.node_actions = self.actions.unbind(0)
         self.offsets = [self.workspace.phase_offset(k) for k in range(n)]
+        self.track = torch.empty((n + 1, t, 3, m), dtype=torch.float64, device=dev)
+        self.kernel_args: tuple[object, ...] | None = None
 
 
 def rollout(
@@ -76,17 +84,26 @@ def rollout(
     uniforms: torch.Tensor | None,
     keep_positions: bool = True,
     buffers: RolloutBuffers | None = None,
+    engine: str = "auto",
 ) -> Rollouts:
     """Roll out ``samples`` trajectories per run; sampled with ``uniforms`` (N, B, L, M), greedy if None.
 
     The geometry of every node is written once into preallocated buffers and serves both the states and
     the costs; ``keep_positions=False`` (training) skips keeping the master tracks (``x_m`` … are empty).
     A tabular policy's rollout writes into ``buffers`` when given (of B·L trajectories; see
-    ``RolloutBuffers``), into fresh ones otherwise.
+    ``RolloutBuffers``), into fresh ones otherwise, with ``engine`` (see the module docstring; a factored
+    policy always takes the torch path).
     """
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
     if isinstance(policy, TabularPolicy):
         if buffers is None or buffers.shape != (runs, samples):
             buffers = RolloutBuffers(problem, encoder, runs, samples)
+        cpu = problem.start_x_m.device.type == "cpu"
+        if engine == "kernel" or (engine == "auto" and cpu):
+            if not cpu:
+                raise ValueError("engine 'kernel' runs on the CPU only")
+            return _rollout_kernel(problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers)
         return _rollout_keys(problem, policy, runs, samples, uniforms, keep_positions, buffers)
     b, m, n = runs, problem.masters, problem.steps
     t = b * samples
@@ -178,6 +195,63 @@ def _rollout_keys(
         torch.stack(hs).view(shape),
         ranges,
         cosines,
+    )
+
+
+def _kernel_constants(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBuffers) -> tuple[object, ...]:
+    """The kernel's read-only arguments before the policy's (numpy views, built once per buffers)."""
+    from training import kernel
+
+    if buf.kernel_args is None:
+        v = kernel.as_numpy
+        start = torch.stack([problem.start_x_m, problem.start_y_m, problem.heading_rad])
+        buf.kernel_args = (
+            v(start), v(problem.speed_mps), v(problem.actions_rps), problem.dt_s,
+            v(problem.slave_x_m.contiguous()), v(problem.slave_y_m.contiguous()),
+            v(encoder.pair_i), v(encoder.pair_j), v(buf.workspace.range_edges), v(buf.workspace.cos_thresholds.contiguous()),
+            encoder.heading_scale, float(encoder.spec.heading_bins),
+            v(encoder.w_heading.contiguous()), v(encoder.w_range.contiguous()), v(encoder.w_angle.contiguous()),
+            v(torch.stack(buf.offsets)) if buf.offsets else np.zeros(0),
+        )  # fmt: skip
+    return buf.kernel_args
+
+
+def _rollout_kernel(
+    problem: TorchProblem,
+    encoder: TorchEncoder,
+    policy: TabularPolicy,
+    runs: int,
+    samples: int,
+    uniforms: torch.Tensor | None,
+    keep_positions: bool,
+    buf: RolloutBuffers,
+) -> Rollouts:
+    """``rollout`` of a tabular policy with the compiled CPU loop of ``training.kernel``."""
+    from training import kernel
+
+    b, m, n = runs, problem.masters, problem.steps
+    t = b * samples
+    v = kernel.as_numpy
+    kernel.set_threads(torch.get_num_threads())
+    rows = policy.cdf_flat.shape[0]
+    greedy = policy.greedy_flat if uniforms is None else policy.row_offset.new_zeros((0, m))  # unread when sampling
+    u = np.zeros((0, t, m)) if uniforms is None else v(uniforms.contiguous()).reshape(n, t, m)
+    track = buf.track if keep_positions else buf.track[:0]
+    kernel.run_rollout(
+        *_kernel_constants(problem, encoder, buf),
+        v(policy.index.sorted_keys), v(policy.index.sorted_rows),
+        v(policy.cdf_flat).reshape(rows, m, problem.n_actions), v(greedy), u, samples, DISTANCE_FLOOR_M,
+        v(buf.ranges), v(buf.cosines), v(buf.states), v(buf.actions).reshape(n, t, m), v(track),
+    )  # fmt: skip
+    shape = (n + 1, b, samples, m) if keep_positions else (0, b, samples, m)
+    return Rollouts(
+        buf.states.view(n, b, samples),
+        buf.actions.view(n, b, samples, m),
+        track[:, :, 0].reshape(shape),
+        track[:, :, 1].reshape(shape),
+        track[:, :, 2].reshape(shape),
+        buf.ranges,
+        buf.cosines,
     )
 
 

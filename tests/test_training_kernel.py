@@ -1,0 +1,150 @@
+"""The compiled CPU rollout (``training.kernel``) against the numpy agent equations and the torch engine."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from agents.kinematics import advance_pose
+from agents.planners import PlanningProblem, planning_problem
+from agents.policy import StateSpec, encode_features, pair_geometry, state_keys
+from eval.scenario import Scenario
+from training.mdp import TorchEncoder, torch_problem
+from training.policy import TabularPolicy
+from training.rollout import Rollouts, rollout
+
+RUNS, SAMPLES, ACTIONS = 2, 24, 7
+
+
+def _problem(paper: Scenario, actions: int = ACTIONS) -> PlanningProblem:
+    problem = planning_problem(paper.mission, paper.masters, paper.slaves, paper.mdp)
+    rates = np.linspace(-0.05, 0.05, actions)
+    return replace(problem, actions_rps=rates)
+
+
+def _visited_policy(problem: PlanningProblem, spec: StateSpec, seed: int) -> TabularPolicy:
+    """A policy whose table holds the states a uniform policy visits (so most look-ups hit), Dirichlet rows."""
+    tp, enc = torch_problem(problem), TorchEncoder(spec)
+    pol = TabularPolicy(spec, RUNS, ACTIONS, ACTIONS // 2)
+    g = torch.Generator().manual_seed(seed)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, spec.masters), generator=g, dtype=torch.float64)
+    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="torch")
+    keys = batch.states.movedim(0, 2).reshape(RUNS, -1)
+    pol.insert(keys.contiguous(), torch.ones(RUNS, dtype=torch.bool))
+    dirichlet = torch.distributions.Dirichlet(torch.ones(ACTIONS, dtype=torch.float64))
+    torch.manual_seed(seed)
+    pol.table = dirichlet.sample(pol.table.shape[:3])
+    pol.refresh()
+    return pol
+
+
+def _numpy_rollout(
+    problem: PlanningProblem, spec: StateSpec, pol: TabularPolicy, samples: int, u: torch.Tensor | None
+) -> dict[str, np.ndarray]:
+    """Every trajectory stepped with the agents' numpy equations; rows and CDFs read from the torch table."""
+    t, m, n = RUNS * samples, spec.masters, problem.steps
+    x = np.tile(problem.master_starts_m[:, 0], (t, 1))
+    y = np.tile(problem.master_starts_m[:, 1], (t, 1))
+    h = np.tile(problem.master_headings_rad.astype(float), (t, 1))
+    sx, sy = problem.slave_nodes_m[:, :, 0], problem.slave_nodes_m[:, :, 1]
+    cdf = pol.cdf_flat.numpy().reshape(-1, m, ACTIONS)
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("states", "actions", "x", "y", "h", "ranges", "cos")}
+    for k in range(n + 1):
+        ranges, cos_abs = pair_geometry(x, y, sx[:, k], sy[:, k], spec)
+        out["ranges"].append(ranges)
+        out["cos"].append(cos_abs)
+        for name, value in (("x", x), ("y", y), ("h", h)):
+            out[name].append(value)
+        if k == n:
+            break
+        keys = state_keys(encode_features(x, y, h, sx[:, k], sy[:, k], k, spec), spec)
+        rows = pol.flat_rows(torch.as_tensor(keys, dtype=torch.float64).view(RUNS, samples)).numpy()
+        if u is None:
+            a = pol.greedy_flat.numpy()[rows]
+        else:
+            a = (cdf[rows] <= u[k].reshape(t, m, 1).numpy()).sum(axis=-1)  # searchsorted(right=True)
+        out["states"].append(keys.astype(float))
+        out["actions"].append(a)
+        x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, problem.actions_rps[a], problem.dt_s)
+    return {k: np.stack(v) for k, v in out.items()}
+
+
+def _as_numpy(batch: Rollouts, samples: int) -> dict[str, np.ndarray]:
+    t = RUNS * samples
+    n1 = batch.ranges_m.shape[0]
+    return {
+        "states": batch.states.reshape(-1, t).numpy(),
+        "actions": batch.actions.reshape(-1, t, batch.actions.shape[-1]).numpy(),
+        "x": batch.x_m.reshape(n1, t, -1).numpy(),
+        "y": batch.y_m.reshape(n1, t, -1).numpy(),
+        "h": batch.heading_rad.reshape(n1, t, -1).numpy(),
+        "ranges": batch.ranges_m.numpy(),
+        "cos": batch.cos_abs.numpy(),
+    }
+
+
+@pytest.mark.parametrize("time_bins", [1, 100])
+@pytest.mark.parametrize("sampled", [True, False])
+def test_kernel_rollout_is_bit_identical_to_the_numpy_agent_equations(
+    paper: Scenario, time_bins: int, sampled: bool
+) -> None:
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3, time_bins=time_bins, steps=problem.steps)
+    pol = _visited_policy(problem, spec, seed=11 + time_bins)
+    samples = SAMPLES if sampled else 1
+    g = torch.Generator().manual_seed(12)
+    u = torch.rand((problem.steps, RUNS, samples, 2), generator=g, dtype=torch.float64) if sampled else None
+    got = _as_numpy(rollout(torch_problem(problem), TorchEncoder(spec), pol, RUNS, samples, u, engine="kernel"), samples)
+    ref = _numpy_rollout(problem, spec, pol, samples, u)
+    for name in ref:
+        assert got[name].shape == ref[name].shape, name
+        np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
+    hit = pol.index.lookup(torch.as_tensor(ref["states"]).T.reshape(RUNS, -1)) > 0
+    assert 0.01 < hit.double().mean() < 0.99  # the table is exercised: hits and misses both
+
+
+def test_kernel_and_torch_engines_agree(paper: Scenario) -> None:
+    """The engines differ only in cos/sin's last bit (torch's vectorised ones): the same states and actions."""
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3, time_bins=10, steps=problem.steps)
+    pol = _visited_policy(problem, spec, seed=5)
+    tp, enc = torch_problem(problem), TorchEncoder(spec)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    a = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel")
+    b = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="torch")
+    assert torch.equal(a.states, b.states) and torch.equal(a.actions, b.actions)
+    torch.testing.assert_close(a.x_m, b.x_m, rtol=0, atol=1e-9)
+    torch.testing.assert_close(a.ranges_m, b.ranges_m, rtol=0, atol=1e-9)
+
+
+def test_kernel_handles_other_agent_counts_and_bins(paper: Scenario) -> None:
+    """Three masters (three pairs), one slave, other bins: the kernel follows the spec, not the paper's sizes."""
+    problem = _problem(paper)
+    base = problem.master_starts_m
+    problem = replace(
+        problem,
+        master_names=("m1", "m2", "m3"),
+        master_starts_m=np.vstack([base, base[:1] + np.array([150.0, -80.0])]),
+        master_headings_rad=np.append(problem.master_headings_rad, 1.0),
+        master_speeds_mps=np.append(problem.master_speeds_mps, 2.0),
+        slave_names=problem.slave_names[:1],
+        slave_nodes_m=problem.slave_nodes_m[:1],
+    )
+    spec = StateSpec(masters=3, slaves=1, heading_bins=8, range_edges_m=(50.0, 300.0, 900.0), time_bins=4, steps=problem.steps)
+    pol = _visited_policy(problem, spec, seed=9)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, 3), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    got = _as_numpy(rollout(torch_problem(problem), TorchEncoder(spec), pol, RUNS, SAMPLES, u, engine="kernel"), SAMPLES)
+    ref = _numpy_rollout(problem, spec, pol, SAMPLES, u)
+    for name in ref:
+        np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
+
+
+def test_engine_is_checked(paper: Scenario) -> None:
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3)
+    pol = TabularPolicy(spec, 1, ACTIONS, 3)
+    with pytest.raises(ValueError, match="engine"):
+        rollout(torch_problem(problem), TorchEncoder(spec), pol, 1, 1, None, engine="numba")

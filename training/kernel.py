@@ -1,0 +1,177 @@
+"""The CPU rollout of a tabular policy as one compiled loop (numba): every trajectory walks its N nodes alone.
+
+On the CPU an eager torch rollout pays a few microseconds of dispatch for each of the ~40 tensor operations
+of a step, whatever the batch; at paper scale (L = 300) that overhead is most of a CE iteration.  Here each
+trajectory is one thread-parallel iteration that computes, per node and in scalars:
+
+* the geometry of ``agents.policy.pair_geometry`` (ranges sqrt(dx² + dy²) and |cos| of every master pair);
+* the state key of ``training.mdp.StepWorkspace.keys`` (bins as comparisons, the mixed-radix sum of exact
+  integers in float64);
+* the row of the key in the run's sorted visited keys (``training.table.VisitedIndex.lookup``: a left
+  binary search, row 0 when absent);
+* the action: the inverse-CDF sample of ``training.policy.sample_from_cdf`` (the number of CDF entries
+  ≤ u), or the greedy action of the row;
+* the move, with ``agents.kinematics.advance_pose`` itself, compiled.
+
+Every operation is the IEEE operation its reference performs (no fast-math, no contraction into FMA), and
+cos/sin are the C library's, as in numpy: the trajectories are bit-identical to the numpy agent cores'
+(``tests/test_training_kernel.py``).  Torch's vectorised cos/sin differ from the C library's in the last
+bit for about 0.2 % of arguments, so a CPU rollout here and a torch one (``--device cuda``) agree to the
+ulp, not bit for bit; each is deterministic for a seed.
+
+The arrays are numpy views of the trainer's torch tensors (no copies); numba's ``workqueue`` threading
+layer runs ``torch.get_num_threads()`` threads, so it never fights torch's OpenMP pool.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numba
+import numpy as np
+
+from agents.kinematics import advance_pose
+
+setattr(numba.config, "THREADING_LAYER", "workqueue")  # noqa: B010 - numba.config is dynamic
+
+_advance = numba.njit(cache=True)(advance_pose)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _row_of(sorted_keys: Any, sorted_rows: Any, run: int, key: float) -> int:
+    """``VisitedIndex.lookup`` of one key: left binary search in the run's keys, row 0 when absent."""
+    lo, hi = 0, sorted_keys.shape[1]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if sorted_keys[run, mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < sorted_keys.shape[1] and sorted_keys[run, lo] == key:
+        return sorted_rows[run, lo]
+    return 0
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def rollout_tabular(
+    start: Any,
+    speed: Any,
+    rates: Any,
+    dt: float,
+    slave_x: Any,
+    slave_y: Any,
+    pair_i: Any,
+    pair_j: Any,
+    range_edges: Any,
+    cos_thresholds: Any,
+    heading_scale: float,
+    heading_bins: float,
+    w_heading: Any,
+    w_range: Any,
+    w_angle: Any,
+    offsets: Any,
+    sorted_keys: Any,
+    sorted_rows: Any,
+    cdf: Any,
+    greedy: Any,
+    uniforms: Any,
+    samples: int,
+    floor_m: float,
+    ranges_out: Any,
+    cos_out: Any,
+    states_out: Any,
+    actions_out: Any,
+    track_out: Any,
+) -> None:
+    """Roll out T = B·L trajectories of N nodes (see the module docstring).
+
+    Args:
+        start: Master start poses (3, M): x, y, heading.
+        speed, rates, dt: Master speeds (M,), turn rates (A,), cycle length.
+        slave_x, slave_y: Planned slave positions at nodes 0..N, (N+1, S).
+        pair_i, pair_j: The master pairs (P,).
+        range_edges, cos_thresholds: Range edges (Er,); |cos| thresholds (Ea,) of the angle bins.
+        heading_scale, heading_bins: Heading bins per radian; H.
+        w_heading, w_range, w_angle: Radix weights (M,), (M·S,), (P·S,).
+        offsets: The phase term of the key at nodes 0..N-1, (N,).
+        sorted_keys, sorted_rows: The visited index (B, C+1).
+        cdf: Sampling CDF per flattened row (B·(C+1), M, A).
+        greedy: Greedy action per flattened row (B·(C+1), M), used when ``uniforms`` is empty.
+        uniforms: (N, T, M) in [0, 1), or shape (0, T, M) for greedy.
+        samples: L (trajectory t belongs to run t // L).
+        floor_m: The norm floor of the |cos| (``agents.policy.DISTANCE_FLOOR_M``).
+        ranges_out, cos_out: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S).
+        states_out: Keys (N, T); actions_out: (N, T, M).
+        track_out: Master poses at nodes 0..N (N+1, T, 3, M), or shape (0, T, 3, M) to keep none.
+    """
+    n, t_all, m = actions_out.shape
+    s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
+    rows_per_run = sorted_keys.shape[1]
+    sampled = uniforms.shape[0] > 0
+    keep = track_out.shape[0] > 0
+    for t in numba.prange(t_all):
+        run = t // samples
+        x, y, h = start[0].copy(), start[1].copy(), start[2].copy()
+        dx, dy = np.empty((m, s)), np.empty((m, s))
+        for k in range(n + 1):
+            for i in range(m):  # geometry of node k
+                for j in range(s):
+                    ddx, ddy = x[i] - slave_x[k, j], y[i] - slave_y[k, j]
+                    dx[i, j], dy[i, j] = ddx, ddy
+                    ranges_out[k, t, i, j] = math.sqrt(ddx * ddx + ddy * ddy)
+            for q in range(p):
+                i1, i2 = pair_i[q], pair_j[q]
+                for j in range(s):
+                    dot = dx[i1, j] * dx[i2, j] + dy[i1, j] * dy[i2, j]
+                    norm = max(ranges_out[k, t, i1, j] * ranges_out[k, t, i2, j], floor_m)
+                    cos_out[k, t, q, j] = abs(dot) / norm
+            if keep:
+                for i in range(m):
+                    track_out[k, t, 0, i], track_out[k, t, 1, i], track_out[k, t, 2, i] = x[i], y[i], h[i]
+            if k == n:
+                break
+            key = offsets[k]  # the state key: exact integers, any order of summation
+            for i in range(m):
+                turns = math.floor(h[i] * heading_scale)
+                key += (turns - heading_bins * math.floor(turns / heading_bins)) * w_heading[i]
+                for j in range(s):
+                    r, bins = ranges_out[k, t, i, j], 0
+                    for e in range(range_edges.shape[0]):
+                        if r >= range_edges[e]:
+                            bins += 1
+                    key += bins * w_range[i * s + j]
+            for q in range(p):
+                for j in range(s):
+                    c, bins = cos_out[k, t, q, j], 0
+                    for e in range(cos_thresholds.shape[0]):
+                        if c <= cos_thresholds[e]:
+                            bins += 1
+                    key += bins * w_angle[q * s + j]
+            states_out[k, t] = key
+            row = run * rows_per_run + _row_of(sorted_keys, sorted_rows, run, key)
+            for i in range(m):
+                if sampled:
+                    u, act = uniforms[k, t, i], 0
+                    while act < a_n - 1 and cdf[row, i, act] <= u:
+                        act += 1
+                else:
+                    act = greedy[row, i]
+                actions_out[k, t, i] = act
+                x[i], y[i], h[i] = _advance(x[i], y[i], h[i], speed[i], rates[act], dt)
+
+
+def run_rollout(*arrays: Any) -> None:
+    """``rollout_tabular`` on ``arrays`` (in its argument order), typed for the callers."""
+    rollout_tabular(*arrays)
+
+
+def set_threads(threads: int) -> None:
+    """Run the kernel on ``threads`` threads (at most numba's pool)."""
+    pool = int(getattr(numba.config, "NUMBA_NUM_THREADS"))  # noqa: B009 - numba.config is dynamic
+    numba.set_num_threads(max(1, min(int(threads), pool)))
+
+
+def as_numpy(tensor: Any) -> np.ndarray:
+    """A CPU tensor's numpy view (no copy)."""
+    return tensor.detach().numpy()
