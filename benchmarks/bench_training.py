@@ -6,6 +6,7 @@ trajectory-steps per second, counting B·L·N·M per iteration (M = 2 masters), 
 
     python benchmarks/bench_training.py                       # speed table (CPU)
     python benchmarks/bench_training.py --device cuda          # the same on a GPU, if torch sees one
+    python benchmarks/bench_training.py --engine torch         # the CPU with tensor operations, not the compiled loop
     python benchmarks/bench_training.py --convergence 10       # 10 training seeds of each variant
     python benchmarks/bench_training.py --convergence 10 --variant table2 --set mdp.time_bins=100
                                                                # ... of a variant with extra overrides (ablations)
@@ -28,6 +29,7 @@ from agents.policy import state_spec
 from eval.reproduce import VARIANTS, apply_variant
 from eval.scenario import Scenario, load_scenario, parse_override_values, with_override
 from training.ce import CETrainer
+from training.rollout import ENGINES
 
 
 def scenario_of(variant: str, overrides: list[str]) -> Scenario:
@@ -39,11 +41,11 @@ def scenario_of(variant: str, overrides: list[str]) -> Scenario:
     return sc
 
 
-def trainer_for(scenario: Scenario, runs: int, device: str) -> CETrainer:
+def trainer_for(scenario: Scenario, runs: int, device: str, engine: str = "auto") -> CETrainer:
     """A fresh trainer of ``runs`` seeds on ``scenario``."""
     problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
     spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
-    return CETrainer(problem, spec, scenario.cost, scenario.training, list(range(runs)), device)
+    return CETrainer(problem, spec, scenario.cost, scenario.training, list(range(runs)), device, engine)
 
 
 def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> list[float]:
@@ -62,17 +64,19 @@ def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> list[fl
     return out
 
 
-def speed(variant: str, device: str, batches: list[int], threads: list[int], iterations: int, sets: list[str]) -> None:
+def speed(
+    variant: str, device: str, batches: list[int], threads: list[int], iterations: int, sets: list[str], engine: str
+) -> None:
     """Print the speed table of one variant."""
     sc = scenario_of(variant, sets)
     n, samples, m = sc.mission.steps, sc.training.samples, len(sc.masters)
-    print(f"variant {variant}: L={samples}, N={n}, M={m}, device {device}")
+    print(f"variant {variant}: L={samples}, N={n}, M={m}, device {device}, engine {engine}")
     print("| threads | B | ms / iteration (median) | ms / iteration per run | M trajectory-steps/s | load |")
     print("| --- | --- | --- | --- | --- | --- |")
     for t in threads:
         torch.set_num_threads(t)
         for b in batches:
-            trainer = trainer_for(sc, b, device)
+            trainer = trainer_for(sc, b, device, engine)
             its = max(3, iterations // b) if device == "cpu" else iterations
             times = time_iterations(trainer, warmup=20 if b <= 8 else 8, iterations=its)
             med = statistics.median(times)
@@ -103,6 +107,7 @@ def main() -> None:
     """Parse flags and run."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--engine", default="auto", choices=ENGINES, help="rollout engine (auto: compiled on the CPU)")
     p.add_argument("--variant", action="append", choices=sorted(VARIANTS), help="default: every variant")
     p.add_argument("--batches", default="1,8,64")
     p.add_argument("--threads", default="1,2")
@@ -119,7 +124,8 @@ def main() -> None:
             convergence(v, args.convergence, args.device, args.set)
         else:
             batches = [int(b) for b in args.batches.split(",")]
-            speed(v, args.device, batches, [int(t) for t in args.threads.split(",")], args.iterations, args.set)
+            threads = [int(t) for t in args.threads.split(",")]
+            speed(v, args.device, batches, threads, args.iterations, args.set, args.engine)
 
 
 if __name__ == "__main__":

@@ -185,3 +185,21 @@ def test_factored_policy_exports_and_plans_like_the_trainer(tmp_path: Path) -> N
     assert isinstance(policy, FactoredPolicy)
     batch, _, _ = trainer.greedy()
     np.testing.assert_array_equal(policy_rollout(trainer.numpy_problem, policy).plan, batch.actions[:, 0, 0].numpy())
+
+
+def test_the_engines_train_alike() -> None:
+    """The compiled CPU loop and the torch operations: the same visited states and η, up to cos/sin's last bit."""
+    sc = _small()
+    mdp = msgspec.structs.replace(sc.mdp, time_bins=4)
+    problem = planning_problem(sc.mission, sc.masters, sc.slaves, mdp)
+    spec = state_spec(mdp, len(sc.masters), len(sc.slaves), sc.mission.steps)
+    kernel, plain = (CETrainer(problem, spec, sc.cost, sc.training, [5, 6], engine=e) for e in ("kernel", "torch"))
+    kernel.train(max_iterations=5)
+    plain.train(max_iterations=5)
+    for b in range(2):
+        np.testing.assert_allclose(
+            [r["eta"] for r in kernel.history[b]], [r["eta"] for r in plain.history[b]], rtol=1e-9, atol=1e-9
+        )
+        np.testing.assert_array_equal(kernel.export(b).keys, plain.export(b).keys)  # type: ignore[union-attr]
+    with pytest.raises(BadInput, match="engine"):
+        CETrainer(problem, spec, sc.cost, sc.training, [5], engine="fast")

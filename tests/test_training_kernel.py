@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,9 +13,11 @@ from agents.kinematics import advance_pose
 from agents.planners import PlanningProblem, planning_problem
 from agents.policy import StateSpec, encode_features, pair_geometry, state_keys
 from eval.scenario import Scenario
+from training.config import CostConfig
+from training.cost import node_costs
 from training.mdp import TorchEncoder, torch_problem
 from training.policy import TabularPolicy
-from training.rollout import Rollouts, rollout
+from training.rollout import Rollouts, node_costs_of, rollout
 
 RUNS, SAMPLES, ACTIONS = 2, 24, 7
 
@@ -102,7 +105,7 @@ def test_kernel_rollout_is_bit_identical_to_the_numpy_agent_equations(
     for name in ref:
         assert got[name].shape == ref[name].shape, name
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
-    hit = pol.index.lookup(torch.as_tensor(ref["states"]).T.reshape(RUNS, -1)) > 0
+    hit = pol.index.lookup(torch.as_tensor(ref["states"]).T.reshape(RUNS, -1).contiguous()) > 0
     assert 0.01 < hit.double().mean() < 0.99  # the table is exercised: hits and misses both
 
 
@@ -148,3 +151,47 @@ def test_engine_is_checked(paper: Scenario) -> None:
     pol = TabularPolicy(spec, 1, ACTIONS, 3)
     with pytest.raises(ValueError, match="engine"):
         rollout(torch_problem(problem), TorchEncoder(spec), pol, 1, 1, None, engine="numba")
+
+
+@pytest.mark.parametrize(
+    "cost",
+    [
+        CostConfig(),
+        CostConfig(c1=20.0, c2=70.0, r_max_m=1500.0, exponent_clip=30.0),
+        CostConfig(angle_quality="sine", k=3.0),
+    ],
+)
+def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
+    """Eqs. (16)–(18) compiled against ``training.cost.node_costs`` (numpy), edge cases included."""
+    spec = StateSpec(masters=3, slaves=2)
+    rng = np.random.default_rng(3)
+    n, t = 40, 50
+    ranges = rng.uniform(0.0, 2200.0, (n + 1, t, 3, 2))
+    ranges[:, :5] = rng.choice([0.0, 99.9, 100.0, 700.0, 700.1, 1500.0, 1500.1, 5000.0], (n + 1, 5, 3, 2))
+    ranges[:, 10:20] = rng.uniform(100.0, 700.0, (n + 1, 10, 3, 2))  # inside the band: no distance cost
+    ranges[3, 7, 1, 0] = np.nan  # a broken geometry costs +inf
+    cos_abs = rng.uniform(0.0, 1.0, (n + 1, t, 3, 2))
+    cos_abs[:, :4] = rng.choice([0.0, 0.5, 1.0], (n + 1, 4, 3, 2))
+    batch = Rollouts(
+        torch.zeros((n, 1, t)), torch.zeros((n, 1, t, 3), dtype=torch.long), *(torch.zeros(0),) * 3,
+        torch.as_tensor(ranges), torch.as_tensor(cos_abs),
+    )  # fmt: skip
+    r1, r2 = node_costs_of(SimpleNamespace(steps=n), TorchEncoder(spec), batch, cost, engine="kernel")  # type: ignore[arg-type]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ref1, ref2 = node_costs(ranges[1:], cos_abs[1:], spec.pairs, cost)
+    for got, ref in ((r1, ref1), (r2, ref2)):
+        got = got.view(n, t).numpy()
+        np.testing.assert_array_equal(np.isinf(got), np.isinf(ref))
+        np.testing.assert_allclose(got, ref, rtol=1e-14, atol=0.0)  # e^x: the C library's last bit
+    assert bool(torch.isinf(r2.view(n, t)[2, 7])) and bool((r2 > 0).any()) and bool((r2 == 0).any())
+
+
+def test_engines_give_the_same_costs_on_a_rollout(paper: Scenario) -> None:
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3)
+    pol = _visited_policy(problem, spec, seed=4)
+    tp, enc = torch_problem(problem), TorchEncoder(spec)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel")
+    for a, b in zip(node_costs_of(tp, enc, batch, paper.cost, "kernel"), node_costs_of(tp, enc, batch, paper.cost, "torch"), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-14, atol=0.0)

@@ -32,7 +32,15 @@ from training.config import CostConfig, TrainingConfig
 from training.cost import ordered_sum
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import FactoredPolicy, TabularPolicy, TorchPolicy
-from training.rollout import RolloutBuffers, Rollouts, node_costs_of, rollout, trajectory_costs, window_costs
+from training.rollout import (
+    ENGINES,
+    RolloutBuffers,
+    Rollouts,
+    node_costs_of,
+    rollout,
+    trajectory_costs,
+    window_costs,
+)
 
 HISTORY_COLUMNS = ("iteration", "eta", "elite_angle_cost", "elite_distance_cost", "best_cost", "seconds")
 
@@ -204,6 +212,9 @@ class CETrainer:
         cfg: Trainer parameters.
         seeds: One training seed per run.
         device: Torch device (``"cpu"`` or ``"cuda"``).
+        engine: How a tabular policy rolls out (``training.rollout.ENGINES``): ``auto`` takes the compiled
+            loop on the CPU and torch on a GPU; ``torch`` forces tensor operations (a CPU run then
+            reproduces a GPU run's trajectories up to cos/sin's last bit).
     """
 
     def __init__(
@@ -214,8 +225,12 @@ class CETrainer:
         cfg: TrainingConfig,
         seeds: Sequence[int],
         device: torch.device | str = "cpu",
+        engine: str = "auto",
     ) -> None:
         check_training_config(cfg)
+        if engine not in ENGINES:
+            raise BadInput(f"engine: {engine!r}, expected one of {', '.join(ENGINES)}")
+        self.engine = engine
         if not seeds:
             raise BadInput("training: at least one seed")
         self.device = torch.device(device)
@@ -287,8 +302,9 @@ class CETrainer:
                 self.draw_uniforms(self._uniforms if reuse else None),
                 False,
                 self._buffers if reuse else None,
+                self.engine,
             )
-            n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost)
+            n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost, self.engine)
         return batch, n1, n2
 
     def elite_samples(
@@ -368,8 +384,8 @@ class CETrainer:
     # ---- results ------------------------------------------------------------------------------------
     def greedy(self) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
         """The greedy trajectory of every run (L = 1) and its angle and distance cost (B, 1)."""
-        batch = rollout(self.problem, self.encoder, self.policy, self.runs, 1, None)
-        r1, r2 = trajectory_costs(self.problem, self.encoder, batch, self.cost)
+        batch = rollout(self.problem, self.encoder, self.policy, self.runs, 1, None, engine=self.engine)
+        r1, r2 = trajectory_costs(self.problem, self.encoder, batch, self.cost, self.engine)
         return batch, r1, r2
 
     def export(self, run: int, meta: dict[str, Any] | None = None) -> Policy:

@@ -133,20 +133,18 @@ def rollout_tabular(
                 break
             key = offsets[k]  # the state key: exact integers, any order of summation
             for i in range(m):
-                turns = math.floor(h[i] * heading_scale)
-                key += (turns - heading_bins * math.floor(turns / heading_bins)) * w_heading[i]
+                turns = np.floor(h[i] * heading_scale)  # the unwrapped bin q; q mod H = q − H·⌊q / H⌋
+                key += (turns - heading_bins * np.floor(turns / heading_bins)) * w_heading[i]
                 for j in range(s):
                     r, bins = ranges_out[k, t, i, j], 0
                     for e in range(range_edges.shape[0]):
-                        if r >= range_edges[e]:
-                            bins += 1
+                        bins += r >= range_edges[e]
                     key += bins * w_range[i * s + j]
             for q in range(p):
                 for j in range(s):
                     c, bins = cos_out[k, t, q, j], 0
                     for e in range(cos_thresholds.shape[0]):
-                        if c <= cos_thresholds[e]:
-                            bins += 1
+                        bins += c <= cos_thresholds[e]
                     key += bins * w_angle[q * s + j]
             states_out[k, t] = key
             row = run * rows_per_run + _row_of(sorted_keys, sorted_rows, run, key)
@@ -159,6 +157,95 @@ def rollout_tabular(
                     act = greedy[row, i]
                 actions_out[k, t, i] = act
                 x[i], y[i], h[i] = _advance(x[i], y[i], h[i], speed[i], rates[act], dt)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _clamp(v: float, lo: float, hi: float) -> float:
+    """``clip`` of one value, NaN passing through as in numpy and torch."""
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _penalty(r: float, r_min: float, r_fit: float, r_max: float, c1: float, c2: float, clip: float, beyond: float) -> float:
+    """``training.cost.distance_penalty`` of one range (eq. 17); the exponent only outside the band (e^0 − 1 = 0)."""
+    if r != r:
+        return r  # NaN stays NaN (the node then costs +inf)
+    excess = max(r_min - r, 0.0) + max(r - r_fit, 0.0)
+    out = 0.0
+    if excess > 0.0:
+        out = (c1 if r < r_min else c2) * (math.exp(min(excess, clip)) - 1.0)
+    if r > r_max:
+        out = beyond
+    return out
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def node_costs(
+    ranges: Any,
+    cos_abs: Any,
+    pair_i: Any,
+    pair_j: Any,
+    params: Any,
+    sine: bool,
+    r1_out: Any,
+    r2_out: Any,
+) -> None:
+    """``training.cost.node_costs`` at nodes 1..N of T trajectories: R¹ and R² into (N, T) each.
+
+    Args:
+        ranges, cos_abs: The rollout's geometry (N+1, T, M, S) and (N+1, T, P, S).
+        pair_i, pair_j: The master pairs (P,).
+        params: K, r_min, r_fit, r_max, C¹, C², the exponent clip and the cost beyond r_max (8,).
+        sine: D = |sin Δθ| instead of eq. (16)'s D.
+        r1_out, r2_out: Angle and distance cost (N, T).
+
+    Sums run in ``training.cost.ordered_sum``'s order (slaves, then pairs or masters); NaN and +inf
+    become +inf.  The one difference from the torch/numpy functions: e^x is the C library's, which can
+    differ from theirs in the last bit.
+    """
+    k_w, r_min, r_fit, r_max, c1, c2, clip, beyond = (
+        params[0], params[1], params[2], params[3], params[4], params[5], params[6], params[7]
+    )
+    n, t_all = r1_out.shape
+    m, s, p = ranges.shape[2], ranges.shape[3], pair_i.shape[0]
+    inf = math.inf
+    for t in numba.prange(t_all):
+        for node in range(1, n + 1):
+            r1 = 0.0
+            for q in range(p):
+                inner = 0.0
+                for j in range(s):
+                    c = cos_abs[node, t, q, j]
+                    cos2 = c * c
+                    sin_abs = math.sqrt(_clamp(1.0 - cos2, 0.0, 1.0))
+                    if sine:
+                        d = sin_abs
+                    else:
+                        ratio = ranges[node, t, pair_i[q], j] / ranges[node, t, pair_j[q], j]
+                        z2 = ratio * ratio
+                        root = math.sqrt(_clamp(z2 * z2 + 2.0 * z2 * (2.0 * cos2 - 1.0) + 1.0, 0.0, inf))
+                        d = 2.0 * ratio * sin_abs / (z2 + 1.0 + root)
+                    term = k_w * (1.0 - d)
+                    inner = term if j == 0 else inner + term
+                r1 = inner if q == 0 else r1 + inner
+            r2 = 0.0
+            for i in range(m):
+                inner = 0.0
+                for j in range(s):
+                    term = _penalty(ranges[node, t, i, j], r_min, r_fit, r_max, c1, c2, clip, beyond)
+                    inner = term if j == 0 else inner + term
+                r2 = inner if i == 0 else r2 + inner
+            r1_out[node - 1, t] = inf if (r1 != r1 or r1 == inf) else r1
+            r2_out[node - 1, t] = inf if (r2 != r2 or r2 == inf) else r2
+
+
+def run_node_costs(*arrays: Any) -> None:
+    """``node_costs`` on ``arrays`` (in its argument order), typed for the callers."""
+    node_costs(*arrays)
 
 
 def run_rollout(*arrays: Any) -> None:

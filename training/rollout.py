@@ -11,6 +11,7 @@ scale because it pays no per-operation dispatch).  ``auto`` takes the kernel on 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,7 @@ from training.policy import TabularPolicy, TorchPolicy
 
 CACHE_ELEMENTS = 1 << 15  # geometry elements costed per pass (256 KiB of float64: stays in cache)
 ENGINES = ("auto", "kernel", "torch")
+KERNEL_THREADS = 0
 
 
 @dataclass(frozen=True)
@@ -232,7 +234,7 @@ def _rollout_kernel(
     b, m, n = runs, problem.masters, problem.steps
     t = b * samples
     v = kernel.as_numpy
-    kernel.set_threads(torch.get_num_threads())
+    kernel.set_threads(KERNEL_THREADS or torch.get_num_threads())
     rows = policy.cdf_flat.shape[0]
     greedy = policy.greedy_flat if uniforms is None else policy.row_offset.new_zeros((0, m))  # unread when sampling
     u = np.zeros((0, t, m)) if uniforms is None else v(uniforms.contiguous()).reshape(n, t, m)
@@ -256,10 +258,18 @@ def _rollout_kernel(
 
 
 def node_costs_of(
-    problem: TorchProblem, encoder: TorchEncoder, batch: Rollouts, cost: CostConfig
+    problem: TorchProblem, encoder: TorchEncoder, batch: Rollouts, cost: CostConfig, engine: str = "auto"
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Angle and distance cost R¹_k, R²_k at nodes k = 1..N of every trajectory, each (N, B, L)."""
+    """Angle and distance cost R¹_k, R²_k at nodes k = 1..N of every trajectory, each (N, B, L).
+
+    ``engine`` as in ``rollout``: ``training.cost.node_costs`` in torch, or its compiled loop
+    (``training.kernel.node_costs``) on the CPU.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
     n, shape = problem.steps, batch.actions.shape[:3]
+    if engine == "kernel" or (engine == "auto" and batch.ranges_m.device.type == "cpu"):
+        return _node_costs_kernel(encoder, batch, cost, shape)
     per_node = batch.ranges_m[0].numel()
     chunk = max(1, CACHE_ELEMENTS // max(per_node, 1))  # nodes per pass, so each pass stays in cache
     r1 = torch.empty((n, shape[1] * shape[2]), dtype=torch.float64, device=batch.ranges_m.device)
@@ -271,11 +281,33 @@ def node_costs_of(
     return r1.view(shape), r2.view(shape)
 
 
+def _node_costs_kernel(
+    encoder: TorchEncoder, batch: Rollouts, cost: CostConfig, shape: torch.Size
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``node_costs_of`` with ``training.kernel.node_costs``."""
+    from training import kernel
+
+    kernel.set_threads(KERNEL_THREADS or torch.get_num_threads())
+    beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)
+    params = np.array(
+        [cost.k, cost.r_min_m, cost.r_fit_m, cost.r_max_m, cost.c1, cost.c2, cost.exponent_clip, beyond], dtype=float
+    )
+    n, t = batch.ranges_m.shape[0] - 1, batch.ranges_m.shape[1]
+    r1 = torch.empty((n, t), dtype=torch.float64)
+    r2 = torch.empty_like(r1)
+    v = kernel.as_numpy
+    kernel.run_node_costs(
+        v(batch.ranges_m.contiguous()), v(batch.cos_abs.contiguous()), v(encoder.pair_i), v(encoder.pair_j), params,
+        cost.angle_quality == "sine", v(r1), v(r2),
+    )  # fmt: skip
+    return r1.view(shape), r2.view(shape)
+
+
 def trajectory_costs(
-    problem: TorchProblem, encoder: TorchEncoder, batch: Rollouts, cost: CostConfig
+    problem: TorchProblem, encoder: TorchEncoder, batch: Rollouts, cost: CostConfig, engine: str = "auto"
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Angle and distance cost of every trajectory, each (B, L), summed over nodes 1..N."""
-    r1, r2 = node_costs_of(problem, encoder, batch, cost)
+    r1, r2 = node_costs_of(problem, encoder, batch, cost, engine)
     return ordered_sum(r1, torch, 0), ordered_sum(r2, torch, 0)
 
 
