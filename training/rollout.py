@@ -26,7 +26,6 @@ from training.policy import TabularPolicy, TorchPolicy
 
 CACHE_ELEMENTS = 1 << 15  # geometry elements costed per pass (256 KiB of float64: stays in cache)
 ENGINES = ("auto", "kernel", "torch")
-KERNEL_THREADS = 0
 
 
 @dataclass(frozen=True)
@@ -234,7 +233,7 @@ def _rollout_kernel(
     b, m, n = runs, problem.masters, problem.steps
     t = b * samples
     v = kernel.as_numpy
-    kernel.set_threads(KERNEL_THREADS or torch.get_num_threads())
+    kernel.set_threads(torch.get_num_threads())
     rows = policy.cdf_flat.shape[0]
     greedy = policy.greedy_flat if uniforms is None else policy.row_offset.new_zeros((0, m))  # unread when sampling
     u = np.zeros((0, t, m)) if uniforms is None else v(uniforms.contiguous()).reshape(n, t, m)
@@ -287,7 +286,7 @@ def _node_costs_kernel(
     """``node_costs_of`` with ``training.kernel.node_costs``."""
     from training import kernel
 
-    kernel.set_threads(KERNEL_THREADS or torch.get_num_threads())
+    kernel.set_threads(torch.get_num_threads())
     beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)
     params = np.array(
         [cost.k, cost.r_min_m, cost.r_fit_m, cost.r_max_m, cost.c1, cost.c2, cost.exponent_clip, beyond], dtype=float
