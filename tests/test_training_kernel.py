@@ -195,3 +195,23 @@ def test_engines_give_the_same_costs_on_a_rollout(paper: Scenario) -> None:
     batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel")
     for a, b in zip(node_costs_of(tp, enc, batch, paper.cost, "kernel"), node_costs_of(tp, enc, batch, paper.cost, "torch"), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-14, atol=0.0)
+
+
+def test_the_hashed_index_finds_what_the_visited_index_finds() -> None:
+    from training import kernel
+    from training.table import VisitedIndex
+
+    g = torch.Generator().manual_seed(21)
+    index = VisitedIndex(3, capacity=16)
+    for _ in range(4):  # grows past its capacity; duplicates and known keys among the candidates
+        index.insert(torch.randint(0, 5000, (3, 700), generator=g).double(), torch.tensor([True, True, False]))
+    size = kernel.hash_size(index.capacity)
+    assert size & (size - 1) == 0 and size >= 2 * (index.capacity + 1)
+    keys, rows = np.empty((3, size)), np.empty((3, size), dtype=np.int64)
+    kernel.build_hash(index.sorted_keys.numpy(), index.sorted_rows.numpy(), index.counts.numpy(), keys, rows)
+    query = torch.cat([torch.arange(0, 6000, dtype=torch.float64), torch.tensor([2.0**52])]).expand(3, -1)
+    want = index.lookup(query.contiguous()).numpy()
+    got = np.array([[kernel._row_of(keys, rows, run, float(q)) for q in query[run]] for run in range(3)])
+    np.testing.assert_array_equal(got, want)
+    assert (want[:2] > 0).sum() > 1000 and (want[2] == 0).all()  # hits in the active runs, none in the frozen one
+    assert kernel._row_of(keys, rows, 0, float("nan")) == 0

@@ -7,8 +7,9 @@ trajectory is one thread-parallel iteration that computes, per node and in scala
 * the geometry of ``agents.policy.pair_geometry`` (ranges sqrt(dx² + dy²) and |cos| of every master pair);
 * the state key of ``training.mdp.StepWorkspace.keys`` (bins as comparisons, the mixed-radix sum of exact
   integers in float64);
-* the row of the key in the run's sorted visited keys (``training.table.VisitedIndex.lookup``: a left
-  binary search, row 0 when absent);
+* the row of the key among the run's visited states (``training.table.VisitedIndex.lookup``, row 0 when
+  absent), from an open-addressing hash table built from the index before each rollout (one probe or
+  two, where a binary search over 10⁴–10⁵ sorted keys misses the cache at every level);
 * the action: the inverse-CDF sample of ``training.policy.sample_from_cdf`` (the number of CDF entries
   ≤ u), or the greedy action of the row;
 * the move, with ``agents.kinematics.advance_pose`` itself, compiled.
@@ -38,19 +39,50 @@ setattr(numba.config, "THREADING_LAYER", "workqueue")  # noqa: B010 - numba.conf
 _advance = numba.njit(cache=True)(advance_pose)
 
 
+EMPTY = -1.0  # an empty slot of a hash table (state keys are ≥ 0)
+GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: key · ⌊2^64/φ⌋, the high bits pick the slot
+
+
+def hash_size(capacity: int) -> int:
+    """Slots of a run's hash table for ``capacity`` visited states: a power of two ≥ 2·(capacity + 1)."""
+    size = 1
+    while size < 2 * (capacity + 1):
+        size *= 2
+    return size
+
+
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _row_of(sorted_keys: Any, sorted_rows: Any, run: int, key: float) -> int:
-    """``VisitedIndex.lookup`` of one key: left binary search in the run's keys, row 0 when absent."""
-    lo, hi = 0, sorted_keys.shape[1]
-    while lo < hi:
-        mid = (lo + hi) >> 1
-        if sorted_keys[run, mid] < key:
-            lo = mid + 1
-        else:
-            hi = mid
-    if lo < sorted_keys.shape[1] and sorted_keys[run, lo] == key:
-        return sorted_rows[run, lo]
-    return 0
+def _slot(key: float, mask: int) -> int:
+    return int(np.int64((np.uint64(np.int64(key)) * GOLDEN) >> np.uint64(32)) & mask)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def build_hash(sorted_keys: Any, sorted_rows: Any, counts: Any, hash_keys: Any, hash_rows: Any) -> None:
+    """Fill every run's open-addressing table (B, H) with its visited keys and rows (``VisitedIndex``)."""
+    mask = hash_keys.shape[1] - 1
+    for run in numba.prange(sorted_keys.shape[0]):
+        hash_keys[run, :] = EMPTY
+        for idx in range(counts[run]):
+            key = sorted_keys[run, idx]
+            slot = _slot(key, mask)
+            while hash_keys[run, slot] != EMPTY:  # linear probing; the load is at most 1/2
+                slot = (slot + 1) & mask
+            hash_keys[run, slot] = key
+            hash_rows[run, slot] = sorted_rows[run, idx]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _row_of(hash_keys: Any, hash_rows: Any, run: int, key: float) -> int:
+    """``VisitedIndex.lookup`` of one key: its row, 0 when absent (or NaN)."""
+    mask = hash_keys.shape[1] - 1
+    slot = _slot(key, mask) if key == key else 0
+    while True:
+        found = hash_keys[run, slot]
+        if found == key:
+            return hash_rows[run, slot]
+        if found == EMPTY:
+            return 0
+        slot = (slot + 1) & mask
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
@@ -71,8 +103,9 @@ def rollout_tabular(
     w_range: Any,
     w_angle: Any,
     offsets: Any,
-    sorted_keys: Any,
-    sorted_rows: Any,
+    hash_keys: Any,
+    hash_rows: Any,
+    rows_per_run: int,
     cdf: Any,
     greedy: Any,
     uniforms: Any,
@@ -95,7 +128,8 @@ def rollout_tabular(
         heading_scale, heading_bins: Heading bins per radian; H.
         w_heading, w_range, w_angle: Radix weights (M,), (M·S,), (P·S,).
         offsets: The phase term of the key at nodes 0..N-1, (N,).
-        sorted_keys, sorted_rows: The visited index (B, C+1).
+        hash_keys, hash_rows: The visited index as hash tables (B, H) (``build_hash``).
+        rows_per_run: C+1, the rows of a run in ``cdf`` and ``greedy``.
         cdf: Sampling CDF per flattened row (B·(C+1), M, A).
         greedy: Greedy action per flattened row (B·(C+1), M), used when ``uniforms`` is empty.
         uniforms: (N, T, M) in [0, 1), or shape (0, T, M) for greedy.
@@ -107,7 +141,6 @@ def rollout_tabular(
     """
     n, t_all, m = actions_out.shape
     s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
-    rows_per_run = sorted_keys.shape[1]
     sampled = uniforms.shape[0] > 0
     keep = track_out.shape[0] > 0
     for t in numba.prange(t_all):
@@ -147,7 +180,7 @@ def rollout_tabular(
                         bins += c <= cos_thresholds[e]
                     key += bins * w_angle[q * s + j]
             states_out[k, t] = key
-            row = run * rows_per_run + _row_of(sorted_keys, sorted_rows, run, key)
+            row = run * rows_per_run + _row_of(hash_keys, hash_rows, run, key)
             for i in range(m):
                 if sampled:
                     u, act = uniforms[k, t, i], 0
@@ -246,6 +279,11 @@ def node_costs(
 def run_node_costs(*arrays: Any) -> None:
     """``node_costs`` on ``arrays`` (in its argument order), typed for the callers."""
     node_costs(*arrays)
+
+
+def run_build_hash(*arrays: Any) -> None:
+    """``build_hash`` on ``arrays`` (in its argument order), typed for the callers."""
+    build_hash(*arrays)
 
 
 def run_rollout(*arrays: Any) -> None:

@@ -74,6 +74,20 @@ class RolloutBuffers:
         self.offsets = [self.workspace.phase_offset(k) for k in range(n)]
         self.track = torch.empty((n + 1, t, 3, m), dtype=torch.float64, device=dev)
         self.kernel_args: tuple[object, ...] | None = None
+        self.hash_keys, self.hash_rows = np.zeros((runs, 0)), np.zeros((runs, 0), dtype=np.int64)
+
+    def hashed_index(self, policy: TabularPolicy) -> tuple[np.ndarray, np.ndarray]:
+        """The policy's visited index as per-run hash tables (``training.kernel.build_hash``), rebuilt each call."""
+        from training import kernel
+
+        index = policy.index
+        size = kernel.hash_size(index.capacity)
+        if self.hash_keys.shape[1] != size:
+            self.hash_keys = np.empty((index.runs, size))
+            self.hash_rows = np.empty((index.runs, size), dtype=np.int64)
+        v = kernel.as_numpy
+        kernel.run_build_hash(v(index.sorted_keys), v(index.sorted_rows), v(index.counts), self.hash_keys, self.hash_rows)
+        return self.hash_keys, self.hash_rows
 
 
 def rollout(
@@ -240,7 +254,7 @@ def _rollout_kernel(
     track = buf.track if keep_positions else buf.track[:0]
     kernel.run_rollout(
         *_kernel_constants(problem, encoder, buf),
-        v(policy.index.sorted_keys), v(policy.index.sorted_rows),
+        *buf.hashed_index(policy), rows // b,
         v(policy.cdf_flat).reshape(rows, m, problem.n_actions), v(greedy), u, samples, DISTANCE_FLOOR_M,
         v(buf.ranges), v(buf.cosines), v(buf.states), v(buf.actions).reshape(n, t, m), v(track),
     )  # fmt: skip
