@@ -215,3 +215,21 @@ def test_the_hashed_index_finds_what_the_visited_index_finds() -> None:
     np.testing.assert_array_equal(got, want)
     assert (want[:2] > 0).sum() > 1000 and (want[2] == 0).all()  # hits in the active runs, none in the frozen one
     assert kernel._row_of(keys, rows, 0, float("nan")) == 0
+
+
+@pytest.mark.parametrize("engine", ["kernel", "torch"])
+def test_a_costed_rollout_carries_the_node_costs(paper: Scenario, engine: str) -> None:
+    """Costs computed on the fly (the kernel) or after the rollout (torch) equal ``node_costs_of``."""
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3)
+    pol = _visited_policy(problem, spec, seed=8)
+    tp, enc = torch_problem(problem), TorchEncoder(spec)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(9), dtype=torch.float64)
+    full = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=engine)
+    lean = rollout(tp, enc, pol, RUNS, SAMPLES, u, keep_positions=False, engine=engine, cost=paper.cost, keep_geometry=False)
+    assert full.node_costs is None and lean.node_costs is not None
+    for got, want in zip(lean.node_costs, node_costs_of(tp, enc, full, paper.cost, engine), strict=True):
+        assert got.shape == (problem.steps, RUNS, SAMPLES) and torch.equal(got, want)
+    assert torch.equal(lean.states, full.states) and torch.equal(lean.actions, full.actions)
+    if engine == "kernel":
+        assert lean.ranges_m.numel() == 0 and lean.cos_abs.numel() == 0

@@ -36,7 +36,6 @@ from training.rollout import (
     ENGINES,
     RolloutBuffers,
     Rollouts,
-    node_costs_of,
     rollout,
     trajectory_costs,
     window_costs,
@@ -303,8 +302,11 @@ class CETrainer:
                 False,
                 self._buffers if reuse else None,
                 self.engine,
+                self.cost,
+                keep_geometry=False,
             )
-            n1, n2 = node_costs_of(self.problem, self.encoder, batch, self.cost, self.engine)
+            assert batch.node_costs is not None
+            n1, n2 = batch.node_costs
         return batch, n1, n2
 
     def elite_samples(

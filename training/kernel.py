@@ -85,6 +85,66 @@ def _row_of(hash_keys: Any, hash_rows: Any, run: int, key: float) -> int:
         slot = (slot + 1) & mask
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _clamp(v: float, lo: float, hi: float) -> float:
+    """``clip`` of one value, NaN passing through as in numpy and torch."""
+    if v < lo:
+        return lo
+    if v > hi:
+        return hi
+    return v
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _penalty(r: float, r_min: float, r_fit: float, r_max: float, c1: float, c2: float, clip: float, beyond: float) -> float:
+    """``training.cost.distance_penalty`` of one range (eq. 17); the exponent only outside the band (e^0 − 1 = 0)."""
+    if r != r:
+        return r  # NaN stays NaN (the node then costs +inf)
+    excess = max(r_min - r, 0.0) + max(r - r_fit, 0.0)
+    out = 0.0
+    if excess > 0.0:
+        out = (c1 if r < r_min else c2) * (math.exp(min(excess, clip)) - 1.0)
+    if r > r_max:
+        out = beyond
+    return out
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _node_cost(rr: Any, cc: Any, pair_i: Any, pair_j: Any, params: Any, sine: bool) -> tuple[float, float]:
+    """``training.cost.node_costs`` of one node: ranges ``rr`` (M, S), |cos| ``cc`` (P, S) → (R¹, R²).
+
+    ``params``: K, r_min, r_fit, r_max, C¹, C², the exponent clip and the cost beyond r_max.  Sums run in
+    ``training.cost.ordered_sum``'s order (slaves, then pairs or masters); NaN and +inf become +inf.
+    """
+    k_w, inf = params[0], math.inf
+    m, s, p = rr.shape[0], rr.shape[1], pair_i.shape[0]
+    r1 = 0.0
+    for q in range(p):
+        inner = 0.0
+        for j in range(s):
+            c = cc[q, j]
+            cos2 = c * c
+            sin_abs = math.sqrt(_clamp(1.0 - cos2, 0.0, 1.0))
+            if sine:
+                d = sin_abs
+            else:
+                ratio = rr[pair_i[q], j] / rr[pair_j[q], j]
+                z2 = ratio * ratio
+                root = math.sqrt(_clamp(z2 * z2 + 2.0 * z2 * (2.0 * cos2 - 1.0) + 1.0, 0.0, inf))
+                d = 2.0 * ratio * sin_abs / (z2 + 1.0 + root)
+            term = k_w * (1.0 - d)
+            inner = term if j == 0 else inner + term
+        r1 = inner if q == 0 else r1 + inner
+    r2 = 0.0
+    for i in range(m):
+        inner = 0.0
+        for j in range(s):
+            term = _penalty(rr[i, j], params[1], params[2], params[3], params[4], params[5], params[6], params[7])
+            inner = term if j == 0 else inner + term
+        r2 = inner if i == 0 else r2 + inner
+    return (inf if (r1 != r1 or r1 == inf) else r1), (inf if (r2 != r2 or r2 == inf) else r2)
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def rollout_tabular(
     start: Any,
@@ -111,11 +171,15 @@ def rollout_tabular(
     uniforms: Any,
     samples: int,
     floor_m: float,
+    cost_params: Any,
+    sine: bool,
     ranges_out: Any,
     cos_out: Any,
     states_out: Any,
     actions_out: Any,
     track_out: Any,
+    r1_out: Any,
+    r2_out: Any,
 ) -> None:
     """Roll out T = B·L trajectories of N nodes (see the module docstring).
 
@@ -135,30 +199,37 @@ def rollout_tabular(
         uniforms: (N, T, M) in [0, 1), or shape (0, T, M) for greedy.
         samples: L (trajectory t belongs to run t // L).
         floor_m: The norm floor of the |cos| (``agents.policy.DISTANCE_FLOOR_M``).
-        ranges_out, cos_out: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S).
+        cost_params, sine: The cost (``node_costs``).
+        ranges_out, cos_out: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S), or first
+            dimension 0 to keep none.
         states_out: Keys (N, T); actions_out: (N, T, M).
         track_out: Master poses at nodes 0..N (N+1, T, 3, M), or shape (0, T, 3, M) to keep none.
+        r1_out, r2_out: Angle and distance cost at nodes 1..N (N, T) each, or shape (0, T) to cost none.
     """
     n, t_all, m = actions_out.shape
     s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
     sampled = uniforms.shape[0] > 0
-    keep = track_out.shape[0] > 0
+    keep, keep_geometry, costed = track_out.shape[0] > 0, ranges_out.shape[0] > 0, r1_out.shape[0] > 0
     for t in numba.prange(t_all):
         run = t // samples
         x, y, h = start[0].copy(), start[1].copy(), start[2].copy()
-        dx, dy = np.empty((m, s)), np.empty((m, s))
+        dx, dy, rr, cc = np.empty((m, s)), np.empty((m, s)), np.empty((m, s)), np.empty((p, s))
         for k in range(n + 1):
             for i in range(m):  # geometry of node k
                 for j in range(s):
                     ddx, ddy = x[i] - slave_x[k, j], y[i] - slave_y[k, j]
                     dx[i, j], dy[i, j] = ddx, ddy
-                    ranges_out[k, t, i, j] = math.sqrt(ddx * ddx + ddy * ddy)
+                    rr[i, j] = math.sqrt(ddx * ddx + ddy * ddy)
             for q in range(p):
                 i1, i2 = pair_i[q], pair_j[q]
                 for j in range(s):
                     dot = dx[i1, j] * dx[i2, j] + dy[i1, j] * dy[i2, j]
-                    norm = max(ranges_out[k, t, i1, j] * ranges_out[k, t, i2, j], floor_m)
-                    cos_out[k, t, q, j] = abs(dot) / norm
+                    cc[q, j] = abs(dot) / max(rr[i1, j] * rr[i2, j], floor_m)
+            if keep_geometry:
+                ranges_out[k, t] = rr
+                cos_out[k, t] = cc
+            if costed and k > 0:
+                r1_out[k - 1, t], r2_out[k - 1, t] = _node_cost(rr, cc, pair_i, pair_j, cost_params, sine)
             if keep:
                 for i in range(m):
                     track_out[k, t, 0, i], track_out[k, t, 1, i], track_out[k, t, 2, i] = x[i], y[i], h[i]
@@ -169,13 +240,13 @@ def rollout_tabular(
                 turns = np.floor(h[i] * heading_scale)  # the unwrapped bin q; q mod H = q − H·⌊q / H⌋
                 key += (turns - heading_bins * np.floor(turns / heading_bins)) * w_heading[i]
                 for j in range(s):
-                    r, bins = ranges_out[k, t, i, j], 0
+                    r, bins = rr[i, j], 0
                     for e in range(range_edges.shape[0]):
                         bins += r >= range_edges[e]
                     key += bins * w_range[i * s + j]
             for q in range(p):
                 for j in range(s):
-                    c, bins = cos_out[k, t, q, j], 0
+                    c, bins = cc[q, j], 0
                     for e in range(cos_thresholds.shape[0]):
                         bins += c <= cos_thresholds[e]
                     key += bins * w_angle[q * s + j]
@@ -192,88 +263,37 @@ def rollout_tabular(
                 x[i], y[i], h[i] = _advance(x[i], y[i], h[i], speed[i], rates[act], dt)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _clamp(v: float, lo: float, hi: float) -> float:
-    """``clip`` of one value, NaN passing through as in numpy and torch."""
-    if v < lo:
-        return lo
-    if v > hi:
-        return hi
-    return v
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy")
-def _penalty(r: float, r_min: float, r_fit: float, r_max: float, c1: float, c2: float, clip: float, beyond: float) -> float:
-    """``training.cost.distance_penalty`` of one range (eq. 17); the exponent only outside the band (e^0 − 1 = 0)."""
-    if r != r:
-        return r  # NaN stays NaN (the node then costs +inf)
-    excess = max(r_min - r, 0.0) + max(r - r_fit, 0.0)
-    out = 0.0
-    if excess > 0.0:
-        out = (c1 if r < r_min else c2) * (math.exp(min(excess, clip)) - 1.0)
-    if r > r_max:
-        out = beyond
-    return out
-
-
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def node_costs(
-    ranges: Any,
-    cos_abs: Any,
-    pair_i: Any,
-    pair_j: Any,
-    params: Any,
-    sine: bool,
-    r1_out: Any,
-    r2_out: Any,
+    ranges: Any, cos_abs: Any, pair_i: Any, pair_j: Any, params: Any, sine: bool, r1_out: Any, r2_out: Any
 ) -> None:
     """``training.cost.node_costs`` at nodes 1..N of T trajectories: R¹ and R² into (N, T) each.
 
     Args:
-        ranges, cos_abs: The rollout's geometry (N+1, T, M, S) and (N+1, T, P, S).
+        ranges, cos_abs: A rollout's geometry (N+1, T, M, S) and (N+1, T, P, S).
         pair_i, pair_j: The master pairs (P,).
-        params: K, r_min, r_fit, r_max, C¹, C², the exponent clip and the cost beyond r_max (8,).
+        params: K, r_min, r_fit, r_max, C¹, C², the exponent clip and the cost beyond r_max (8,)
+            (``cost_params``).
         sine: D = |sin Δθ| instead of eq. (16)'s D.
         r1_out, r2_out: Angle and distance cost (N, T).
 
-    Sums run in ``training.cost.ordered_sum``'s order (slaves, then pairs or masters); NaN and +inf
-    become +inf.  The one difference from the torch/numpy functions: e^x is the C library's, which can
-    differ from theirs in the last bit.
+    The one difference from the torch/numpy functions: e^x is the C library's, which can differ from
+    theirs in the last bit.
     """
-    k_w, r_min, r_fit, r_max, c1, c2, clip, beyond = (
-        params[0], params[1], params[2], params[3], params[4], params[5], params[6], params[7]
-    )
     n, t_all = r1_out.shape
-    m, s, p = ranges.shape[2], ranges.shape[3], pair_i.shape[0]
-    inf = math.inf
     for t in numba.prange(t_all):
+        rr, cc = np.empty(ranges.shape[2:]), np.empty(cos_abs.shape[2:])
         for node in range(1, n + 1):
-            r1 = 0.0
-            for q in range(p):
-                inner = 0.0
-                for j in range(s):
-                    c = cos_abs[node, t, q, j]
-                    cos2 = c * c
-                    sin_abs = math.sqrt(_clamp(1.0 - cos2, 0.0, 1.0))
-                    if sine:
-                        d = sin_abs
-                    else:
-                        ratio = ranges[node, t, pair_i[q], j] / ranges[node, t, pair_j[q], j]
-                        z2 = ratio * ratio
-                        root = math.sqrt(_clamp(z2 * z2 + 2.0 * z2 * (2.0 * cos2 - 1.0) + 1.0, 0.0, inf))
-                        d = 2.0 * ratio * sin_abs / (z2 + 1.0 + root)
-                    term = k_w * (1.0 - d)
-                    inner = term if j == 0 else inner + term
-                r1 = inner if q == 0 else r1 + inner
-            r2 = 0.0
-            for i in range(m):
-                inner = 0.0
-                for j in range(s):
-                    term = _penalty(ranges[node, t, i, j], r_min, r_fit, r_max, c1, c2, clip, beyond)
-                    inner = term if j == 0 else inner + term
-                r2 = inner if i == 0 else r2 + inner
-            r1_out[node - 1, t] = inf if (r1 != r1 or r1 == inf) else r1
-            r2_out[node - 1, t] = inf if (r2 != r2 or r2 == inf) else r2
+            rr[:, :], cc[:, :] = ranges[node, t], cos_abs[node, t]
+            r1_out[node - 1, t], r2_out[node - 1, t] = _node_cost(rr, cc, pair_i, pair_j, params, sine)
+
+
+def cost_params(cost: Any) -> np.ndarray:
+    """The ``params`` of ``node_costs`` from a ``training.config.CostConfig``."""
+    beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)  # eq. (17) at the clip (training.cost)
+    return np.array(
+        [cost.k, cost.r_min_m, cost.r_fit_m, cost.r_max_m, cost.c1, cost.c2, cost.exponent_clip, beyond], dtype=float
+    )
 
 
 def run_node_costs(*arrays: Any) -> None:

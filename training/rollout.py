@@ -11,8 +11,7 @@ scale because it pays no per-operation dispatch).  ``auto`` takes the kernel on 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -39,6 +38,7 @@ class Rollouts:
         heading_rad: Master headings at nodes 0..N, (N+1, B, L, M).
         ranges_m: Master–slave ranges at nodes 0..N, (N+1, B·L, M, S) (computed once, for states and costs).
         cos_abs: |cos| of the angle each slave subtends between each master pair, (N+1, B·L, P, S).
+        node_costs: R¹_k and R²_k at nodes 1..N, (N, B, L) each, when the rollout was asked to cost.
     """
 
     states: torch.Tensor
@@ -48,6 +48,7 @@ class Rollouts:
     heading_rad: torch.Tensor
     ranges_m: torch.Tensor
     cos_abs: torch.Tensor
+    node_costs: tuple[torch.Tensor, torch.Tensor] | None = None
 
 
 class RolloutBuffers:
@@ -73,6 +74,7 @@ class RolloutBuffers:
         self.node_actions = self.actions.unbind(0)
         self.offsets = [self.workspace.phase_offset(k) for k in range(n)]
         self.track = torch.empty((n + 1, t, 3, m), dtype=torch.float64, device=dev)
+        self.node_costs = torch.empty((2, n, t), dtype=torch.float64, device=dev)
         self.kernel_args: tuple[object, ...] | None = None
         self.hash_keys, self.hash_rows = np.zeros((runs, 0)), np.zeros((runs, 0), dtype=np.int64)
 
@@ -100,6 +102,8 @@ def rollout(
     keep_positions: bool = True,
     buffers: RolloutBuffers | None = None,
     engine: str = "auto",
+    cost: CostConfig | None = None,
+    keep_geometry: bool = True,
 ) -> Rollouts:
     """Roll out ``samples`` trajectories per run; sampled with ``uniforms`` (N, B, L, M), greedy if None.
 
@@ -107,10 +111,13 @@ def rollout(
     the costs; ``keep_positions=False`` (training) skips keeping the master tracks (``x_m`` … are empty).
     A tabular policy's rollout writes into ``buffers`` when given (of B·L trajectories; see
     ``RolloutBuffers``), into fresh ones otherwise, with ``engine`` (see the module docstring; a factored
-    policy always takes the torch path).
+    policy always takes the torch path).  With ``cost``, the result carries the per-node costs
+    (``node_costs_of``); the kernel then computes them on the fly, and ``keep_geometry=False`` lets it
+    skip storing the geometry (``ranges_m`` and ``cos_abs`` are then empty).
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
+    batch: Rollouts | None = None
     if isinstance(policy, TabularPolicy):
         if buffers is None or buffers.shape != (runs, samples):
             buffers = RolloutBuffers(problem, encoder, runs, samples)
@@ -118,8 +125,27 @@ def rollout(
         if engine == "kernel" or (engine == "auto" and cpu):
             if not cpu:
                 raise ValueError("engine 'kernel' runs on the CPU only")
-            return _rollout_kernel(problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers)
-        return _rollout_keys(problem, policy, runs, samples, uniforms, keep_positions, buffers)
+            return _rollout_kernel(
+                problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers, cost, keep_geometry
+            )
+        batch = _rollout_keys(problem, policy, runs, samples, uniforms, keep_positions, buffers)
+    else:
+        batch = _rollout_features(problem, encoder, policy, runs, samples, uniforms, keep_positions)
+    if cost is None:
+        return batch
+    return replace(batch, node_costs=node_costs_of(problem, encoder, batch, cost, engine))
+
+
+def _rollout_features(
+    problem: TorchProblem,
+    encoder: TorchEncoder,
+    policy: TorchPolicy,
+    runs: int,
+    samples: int,
+    uniforms: torch.Tensor | None,
+    keep_positions: bool,
+) -> Rollouts:
+    """``rollout`` step by step with the plain encoder (any policy; the factored one needs features)."""
     b, m, n = runs, problem.masters, problem.steps
     t = b * samples
     dev, s, p = problem.start_x_m.device, problem.slaves, len(encoder.spec.pairs)
@@ -240,8 +266,10 @@ def _rollout_kernel(
     uniforms: torch.Tensor | None,
     keep_positions: bool,
     buf: RolloutBuffers,
+    cost: CostConfig | None,
+    keep_geometry: bool,
 ) -> Rollouts:
-    """``rollout`` of a tabular policy with the compiled CPU loop of ``training.kernel``."""
+    """``rollout`` of a tabular policy with the compiled CPU loop of ``training.kernel`` (costs on the fly)."""
     from training import kernel
 
     b, m, n = runs, problem.masters, problem.steps
@@ -252,21 +280,27 @@ def _rollout_kernel(
     greedy = policy.greedy_flat if uniforms is None else policy.row_offset.new_zeros((0, m))  # unread when sampling
     u = np.zeros((0, t, m)) if uniforms is None else v(uniforms.contiguous()).reshape(n, t, m)
     track = buf.track if keep_positions else buf.track[:0]
+    ranges, cosines = (buf.ranges, buf.cosines) if keep_geometry or cost is None else (buf.ranges[:0], buf.cosines[:0])
+    costs = buf.node_costs if cost is not None else buf.node_costs[:, :0]
+    params = kernel.cost_params(cost) if cost is not None else np.zeros(8)
     kernel.run_rollout(
         *_kernel_constants(problem, encoder, buf),
         *buf.hashed_index(policy), rows // b,
         v(policy.cdf_flat).reshape(rows, m, problem.n_actions), v(greedy), u, samples, DISTANCE_FLOOR_M,
-        v(buf.ranges), v(buf.cosines), v(buf.states), v(buf.actions).reshape(n, t, m), v(track),
+        params, cost is not None and cost.angle_quality == "sine",
+        v(ranges), v(cosines), v(buf.states), v(buf.actions).reshape(n, t, m), v(track), v(costs[0]), v(costs[1]),
     )  # fmt: skip
     shape = (n + 1, b, samples, m) if keep_positions else (0, b, samples, m)
+    node_costs = None if cost is None else (costs[0].view(n, b, samples), costs[1].view(n, b, samples))
     return Rollouts(
         buf.states.view(n, b, samples),
         buf.actions.view(n, b, samples, m),
         track[:, :, 0].reshape(shape),
         track[:, :, 1].reshape(shape),
         track[:, :, 2].reshape(shape),
-        buf.ranges,
-        buf.cosines,
+        ranges,
+        cosines,
+        node_costs,
     )
 
 
@@ -301,10 +335,7 @@ def _node_costs_kernel(
     from training import kernel
 
     kernel.set_threads(torch.get_num_threads())
-    beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)
-    params = np.array(
-        [cost.k, cost.r_min_m, cost.r_fit_m, cost.r_max_m, cost.c1, cost.c2, cost.exponent_clip, beyond], dtype=float
-    )
+    params = kernel.cost_params(cost)
     n, t = batch.ranges_m.shape[0] - 1, batch.ranges_m.shape[1]
     r1 = torch.empty((n, t), dtype=torch.float64)
     r2 = torch.empty_like(r1)
