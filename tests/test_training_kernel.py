@@ -233,3 +233,31 @@ def test_a_costed_rollout_carries_the_node_costs(paper: Scenario, engine: str) -
     assert torch.equal(lean.states, full.states) and torch.equal(lean.actions, full.actions)
     if engine == "kernel":
         assert lean.ranges_m.numel() == 0 and lean.cos_abs.numel() == 0
+
+
+def test_the_kernel_counting_update_is_bit_identical_to_torch() -> None:
+    """Insertion (new rows in key order, growth), counts and the blend of eq. (25), and the CDF rows."""
+    from training.ce import CountingUpdate
+
+    spec = StateSpec(masters=2, slaves=3)
+    g = torch.Generator().manual_seed(31)
+    pols = [TabularPolicy(spec, 3, 5, 2, capacity=8) for _ in range(2)]
+    active = torch.tensor([True, False, True])
+    for step, mu1 in enumerate((0.4, 0.3, 0.2, 0.05)):
+        keys = torch.randint(0, 900, (3, 600), generator=g).double()  # repeats, known keys, growth past 8
+        keys[0, :5] = torch.tensor([torch.inf, 7.0, 3.0, 3.0, 0.0])
+        actions = torch.randint(0, 5, (3, 600, 2), generator=g)
+        for pol, engine in zip(pols, ("kernel", "torch"), strict=True):
+            CountingUpdate(engine)(pol, keys, actions, active, mu1)
+        kern, ref = pols
+        assert kern.index.capacity == ref.index.capacity, step
+        for a, b in (
+            (kern.index.sorted_keys, ref.index.sorted_keys),
+            (kern.index.sorted_rows, ref.index.sorted_rows),
+            (kern.index.counts, ref.index.counts),
+            (kern.table, ref.table),
+            (kern.cdf_flat, ref.cdf_flat),
+            (kern.greedy_flat, ref.greedy_flat),
+        ):
+            assert torch.equal(a, b), step
+    assert int(ref.index.counts[1]) == 0 and int(ref.index.counts[0]) > 8

@@ -80,12 +80,23 @@ def make_policy(
 
 
 class CountingUpdate:
-    """Eq. (25) over the elite's visited states."""
+    """Eq. (25) over the elite's visited states.
+
+    Args:
+        engine: ``torch`` updates with tensor operations (any device); otherwise a CPU policy is updated by
+            ``training.kernel`` (the same insertion, counts and arithmetic, tested bit-identical).
+    """
+
+    def __init__(self, engine: str = "auto") -> None:
+        self.engine = engine
 
     def __call__(
         self, policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
     ) -> None:
         """Update ``policy`` in place from elite keys (B, K) and actions (B, K, M)."""
+        if self.engine != "torch" and policy.device.type == "cpu" and policy.parametrisation == "probs":
+            _counting_update_kernel(policy, states, actions, active, mu1)
+            return
         policy.insert(states, active)
         table = policy.table
         b, rows, m, a = table.shape
@@ -111,6 +122,28 @@ class CountingUpdate:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """No state."""
+
+
+def _counting_update_kernel(
+    policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
+) -> None:
+    """``CountingUpdate`` with ``training.kernel``: insert the new states, then count and blend per run."""
+    from training import kernel
+
+    index, v = policy.index, kernel.as_numpy
+    keys, acts, on = v(states.contiguous()), v(actions.contiguous()), v(active.contiguous())
+    kernel.set_threads(torch.get_num_threads())
+    fresh, n_new = np.empty(keys.shape), np.zeros(keys.shape[0], dtype=np.int64)
+    kernel.run_new_keys(v(index.sorted_keys), v(index.counts), keys, on, fresh, n_new)
+    index.reserve(int((v(index.counts) + n_new).max()))
+    kernel.run_merge_keys(v(index.sorted_keys), v(index.sorted_rows), v(index.counts), fresh, n_new)
+    policy.grow(index.capacity)
+    b, rows, m, a = policy.table.shape
+    kernel.run_counting_update(
+        v(index.sorted_keys), v(index.sorted_rows), v(index.counts), rows, keys, acts, on,
+        v(policy.table).reshape(b * rows, m, a), v(policy.cdf_flat).reshape(b * rows, m, a), mu1,
+    )  # fmt: skip
+    policy.changed()
 
 
 class GradientUpdate:
@@ -241,7 +274,7 @@ class CETrainer:
             spec, cfg, self.runs, self.problem.n_actions, self.problem.zero_action, self.device
         )
         self.update: CountingUpdate | GradientUpdate = (
-            CountingUpdate() if cfg.update == "counting" else GradientUpdate(cfg)
+            CountingUpdate(engine) if cfg.update == "counting" else GradientUpdate(cfg)
         )
         self.status = [RunStatus(int(s)) for s in seeds]
         self.generators = [torch.Generator(device=self.device).manual_seed(torch_seed(int(s))) for s in seeds]

@@ -288,6 +288,111 @@ def node_costs(
             r1_out[node - 1, t], r2_out[node - 1, t] = _node_cost(rr, cc, pair_i, pair_j, params, sine)
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _find(sorted_keys: Any, run: int, count: int, key: float) -> int:
+    """Index of ``key`` among the run's first ``count`` sorted keys, −1 when absent."""
+    lo, hi = 0, count
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if sorted_keys[run, mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < count and sorted_keys[run, lo] == key else -1
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def new_keys(sorted_keys: Any, counts: Any, keys: Any, active: Any, out: Any, n_new: Any) -> None:
+    """The distinct finite keys of (B, K) ``keys`` not in the index, ascending, into ``out`` (B, K); how many.
+
+    ``training.table.VisitedIndex.insert``'s candidates: nothing for an inactive run.
+    """
+    for run in numba.prange(keys.shape[0]):
+        n_new[run] = 0
+        if not active[run]:
+            continue
+        cand = np.sort(keys[run])
+        last = np.nan
+        for key in cand:
+            if key != key or key == math.inf or key == last:  # NaN sorts last; +inf never enters the index
+                continue
+            last = key
+            if _find(sorted_keys, run, counts[run], key) < 0:
+                out[run, n_new[run]] = key
+                n_new[run] += 1
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def merge_keys(sorted_keys: Any, sorted_rows: Any, counts: Any, fresh: Any, n_new: Any) -> None:
+    """Merge the ``n_new`` ascending ``fresh`` keys of every run into its sorted keys, in place.
+
+    The new keys take rows counts+1, counts+2, … in ascending key order, as in ``VisitedIndex.insert``.
+    """
+    for run in numba.prange(sorted_keys.shape[0]):
+        old, add = counts[run], n_new[run]
+        i, j, w = old - 1, add - 1, old + add - 1
+        while j >= 0:
+            if i >= 0 and sorted_keys[run, i] > fresh[run, j]:
+                sorted_keys[run, w], sorted_rows[run, w] = sorted_keys[run, i], sorted_rows[run, i]
+                i -= 1
+            else:
+                sorted_keys[run, w], sorted_rows[run, w] = fresh[run, j], old + j + 1
+                j -= 1
+            w -= 1
+        counts[run] = old + add
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def counting_update(
+    sorted_keys: Any, sorted_rows: Any, counts: Any, rows_per_run: int, keys: Any, actions: Any, active: Any,
+    table: Any, cdf: Any, mu1: float,
+) -> None:
+    """Eq. (25) on every active run's elite samples, in place: p ← μ₁·p + (1 − μ₁)·N_sa/N_s, and its CDF rows.
+
+    Args:
+        sorted_keys, sorted_rows, counts: The visited index, every key already inserted.
+        rows_per_run: C+1.
+        keys, actions: Elite samples (B, K) and their actions (B, K, M).
+        active: Which runs update (B,).
+        table: Probabilities per flattened row (B·(C+1), M, A); ``cdf`` (B·(C+1), M, A) their sampling CDF
+            (``training.policy._cdf``: the running sum, the last entry 2).
+        mu1: μ₁.
+
+    The arithmetic is ``training.ce.CountingUpdate``'s, operation for operation.
+    """
+    k_n, m, a_n = keys.shape[1], table.shape[1], table.shape[2]
+    mu2 = 1.0 - mu1
+    for run in numba.prange(keys.shape[0]):
+        if not active[run]:
+            continue
+        rows = np.empty(k_n, dtype=np.int64)
+        for k in range(k_n):
+            at = _find(sorted_keys, run, counts[run], keys[run, k])
+            rows[k] = sorted_rows[run, at] if at >= 0 else 0
+        order = np.argsort(rows)
+        n_sa = np.zeros((m, a_n))
+        lo = 0
+        while lo < k_n:
+            row = rows[order[lo]]
+            hi = lo
+            n_sa[:, :] = 0.0
+            while hi < k_n and rows[order[hi]] == row:
+                for i in range(m):
+                    n_sa[i, actions[run, order[hi], i]] += 1.0
+                hi += 1
+            if row > 0:
+                flat, n_s = run * rows_per_run + row, float(hi - lo)
+                for i in range(m):
+                    total = 0.0
+                    for a in range(a_n):
+                        p = table[flat, i, a] * mu1 + (n_sa[i, a] / n_s) * mu2
+                        table[flat, i, a] = p
+                        total = p if a == 0 else total + p
+                        cdf[flat, i, a] = total
+                    cdf[flat, i, a_n - 1] = 2.0
+            lo = hi
+
+
 def cost_params(cost: Any) -> np.ndarray:
     """The ``params`` of ``node_costs`` from a ``training.config.CostConfig``."""
     beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)  # eq. (17) at the clip (training.cost)
@@ -299,6 +404,21 @@ def cost_params(cost: Any) -> np.ndarray:
 def run_node_costs(*arrays: Any) -> None:
     """``node_costs`` on ``arrays`` (in its argument order), typed for the callers."""
     node_costs(*arrays)
+
+
+def run_new_keys(*arrays: Any) -> None:
+    """``new_keys`` on ``arrays`` (in its argument order), typed for the callers."""
+    new_keys(*arrays)
+
+
+def run_merge_keys(*arrays: Any) -> None:
+    """``merge_keys`` on ``arrays`` (in its argument order), typed for the callers."""
+    merge_keys(*arrays)
+
+
+def run_counting_update(*arrays: Any) -> None:
+    """``counting_update`` on ``arrays`` (in its argument order), typed for the callers."""
+    counting_update(*arrays)
 
 
 def run_build_hash(*arrays: Any) -> None:

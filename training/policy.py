@@ -81,6 +81,10 @@ class TabularPolicy:
             self.cdf_flat[flat_rows] = _cdf(probs).reshape(flat_rows.shape[0], -1)
         self._greedy = None
 
+    def changed(self) -> None:
+        """Forget what was derived from the parameters (the greedy actions) after an in-place update."""
+        self._greedy = None
+
     @property
     def greedy_flat(self) -> torch.Tensor:
         """Greedy action per flattened row (B·(C+1), M); the never-visited row takes the zero turn."""

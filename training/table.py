@@ -72,6 +72,11 @@ class VisitedIndex:
         self.counts += n_new
         return self.capacity
 
+    def reserve(self, need: int) -> None:
+        """Make room for ``need`` visited keys per run (the capacity doubles until it fits)."""
+        if need > self.capacity:
+            self._grow(need)
+
     def _grow(self, need: int) -> None:
         cap = self.capacity
         while cap < need:
