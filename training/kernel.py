@@ -34,7 +34,9 @@ import numpy as np
 
 from agents.kinematics import advance_pose
 
-setattr(numba.config, "THREADING_LAYER", "workqueue")  # noqa: B010 - numba.config is dynamic
+# OpenMP where numba has it (a parallel launch costs ~2 µs there, ~100 µs with workqueue), workqueue otherwise
+setattr(numba.config, "THREADING_LAYER_PRIORITY", ["omp", "workqueue", "tbb"])  # noqa: B010 - dynamic config
+setattr(numba.config, "THREADING_LAYER", "default")  # noqa: B010
 
 _advance = numba.njit(cache=True)(advance_pose)
 
