@@ -261,3 +261,26 @@ def test_the_kernel_counting_update_is_bit_identical_to_torch() -> None:
         ):
             assert torch.equal(a, b), step
     assert int(ref.index.counts[1]) == 0 and int(ref.index.counts[0]) > 8
+
+
+def test_kernel_results_do_not_depend_on_the_thread_count(paper: Scenario) -> None:
+    from training import kernel
+
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3, time_bins=10, steps=problem.steps)
+    pol = _visited_policy(problem, spec, seed=14)
+    tp, enc = torch_problem(problem), TorchEncoder(spec)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(15), dtype=torch.float64)
+    threads = torch.get_num_threads()
+    results = []
+    try:
+        for n in (1, 2):
+            torch.set_num_threads(n)
+            batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel", cost=paper.cost)
+            assert batch.node_costs is not None
+            results.append([t.clone() for t in (batch.states, batch.actions, batch.x_m, *batch.node_costs)])
+    finally:
+        torch.set_num_threads(threads)
+        kernel.set_threads(threads)
+    for a, b in zip(*results, strict=True):
+        assert torch.equal(a, b)

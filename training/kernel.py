@@ -20,8 +20,14 @@ cos/sin are the C library's, as in numpy: the trajectories are bit-identical to 
 bit for about 0.2 % of arguments, so a CPU rollout here and a torch one (``--device cuda``) agree to the
 ulp, not bit for bit; each is deterministic for a seed.
 
-The arrays are numpy views of the trainer's torch tensors (no copies); numba's ``workqueue`` threading
-layer runs ``torch.get_num_threads()`` threads, so it never fights torch's OpenMP pool.
+The arrays are numpy views of the trainer's torch tensors (no copies).  The loops run on
+``torch.get_num_threads()`` threads of numba's OpenMP layer (``workqueue`` where numba lacks OpenMP: a
+parallel launch then costs ~100 µs instead of ~2 µs); every trajectory and every run is computed by one
+thread alone, so the results do not depend on the thread count (tested).  The compiled code is cached
+beside this module (``__pycache__``): the first use on a machine compiles for ~10 s.
+
+Also here: the counting update of eq. (25) (``new_keys``, ``merge_keys``, ``counting_update``), the same
+insertion and arithmetic as ``training.ce.CountingUpdate`` and ``training.table.VisitedIndex.insert``.
 """
 
 from __future__ import annotations
