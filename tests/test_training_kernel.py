@@ -284,3 +284,17 @@ def test_kernel_results_do_not_depend_on_the_thread_count(paper: Scenario) -> No
         kernel.set_threads(threads)
     for a, b in zip(*results, strict=True):
         assert torch.equal(a, b)
+
+
+def test_the_kernel_window_elite_equals_torchs() -> None:
+    from training import kernel
+    from training.rollout import window_costs
+
+    g = torch.Generator().manual_seed(40)
+    cost = torch.randint(0, 4, (30, 3, 50), generator=g).double()  # many ties
+    cost[5, 1, 7], cost[9, 2, :10] = torch.nan, torch.inf
+    for window, elite in ((1, 5), (4, 8), (12, 50)):
+        want = torch.sort(torch.nan_to_num(window_costs(cost, window), nan=torch.inf), dim=2, stable=True).indices[:, :, :elite]
+        got = torch.empty_like(want)
+        kernel.window_elite(cost.numpy(), window, got.numpy())
+        assert torch.equal(got, want), window

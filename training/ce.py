@@ -348,8 +348,7 @@ class CETrainer:
         """The (state, action) samples the update counts: (B, K) states and (B, K, M) actions."""
         if self.cfg.elite_window == 0:
             return _gather_elite(batch.states, elite), _gather_elite(batch.actions, elite)
-        windowed = torch.nan_to_num(window_costs(node_cost, self.cfg.elite_window), nan=math.inf)
-        per_step = torch.sort(windowed, dim=2, stable=True).indices[:, :, : self.cfg.elite]  # (N, B, E)
+        per_step = self._window_elite(node_cost)  # (N, B, E)
         idx = per_step.view(*per_step.shape, *([1] * (batch.states.dim() - 3)))
         states = batch.states.gather(2, idx.expand(-1, -1, -1, *batch.states.shape[3:]))
         actions = batch.actions.gather(2, per_step.unsqueeze(-1).expand(-1, -1, -1, batch.actions.shape[-1]))
@@ -358,6 +357,18 @@ class CETrainer:
             states.movedim(1, 0).reshape(b, -1, *batch.states.shape[3:]),
             actions.movedim(1, 0).reshape(b, -1, actions.shape[-1]),
         )
+
+    def _window_elite(self, node_cost: torch.Tensor) -> torch.Tensor:
+        """Per node and run, the elite samples by the cost of the next ``elite_window`` nodes (N, B, E)."""
+        if self.engine != "torch" and node_cost.device.type == "cpu":
+            from training import kernel
+
+            kernel.set_threads(torch.get_num_threads())
+            out = torch.empty((*node_cost.shape[:2], self.cfg.elite), dtype=torch.long)
+            kernel.run_window_elite(kernel.as_numpy(node_cost.contiguous()), self.cfg.elite_window, kernel.as_numpy(out))
+            return out
+        windowed = torch.nan_to_num(window_costs(node_cost, self.cfg.elite_window), nan=math.inf)
+        return torch.sort(windowed, dim=2, stable=True).indices[:, :, : self.cfg.elite]
 
     def step(self) -> list[dict[str, float] | None]:
         """One CE iteration for every active run; returns each run's history row (None if stopped)."""

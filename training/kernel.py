@@ -401,6 +401,57 @@ def counting_update(
             lo = hi
 
 
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def window_elite(node_cost: Any, window: int, out: Any) -> None:
+    """Per node and run, the E samples whose next ``window`` node costs are cheapest: ``out`` (N, B, E).
+
+    ``training.rollout.window_costs`` (the sum Σ_{i=k}^{k+W-1} in that order), NaN as +inf, then a stable
+    sort (ties keep sample order), as ``training.ce.CETrainer.elite_samples`` does in torch.
+    """
+    n, b_n, l_n = node_cost.shape
+    for job in numba.prange(n * b_n):
+        k, b = job // b_n, job % b_n
+        values = np.empty(l_n)
+        for sample in range(l_n):
+            acc = node_cost[k, b, sample]
+            for w in range(1, window):
+                if k + w < n:
+                    acc += node_cost[k + w, b, sample]
+            values[sample] = math.inf if acc != acc else acc
+        _stable_smallest(values, out[k, b])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _stable_smallest(values: Any, out: Any) -> None:
+    """The indices of the E = len(out) smallest ``values`` (no NaN), in the order of a stable sort.
+
+    A selection instead of a whole sort: the E-th smallest value, the indices below it and the first
+    ones equal to it (in index order), then an insertion sort of those E by value (stable).
+    """
+    e_n = out.shape[0]
+    if e_n == 0:
+        return
+    cut = np.partition(values, e_n - 1)[e_n - 1]
+    n_out = 0
+    for i in range(values.shape[0]):
+        if values[i] < cut:
+            out[n_out] = i
+            n_out += 1
+    for i in range(values.shape[0]):
+        if n_out == e_n:
+            break
+        if values[i] == cut:
+            out[n_out] = i
+            n_out += 1
+    for i in range(1, e_n):  # stable insertion sort by value (the indices are ascending within a value)
+        item = out[i]
+        j = i - 1
+        while j >= 0 and values[out[j]] > values[item]:
+            out[j + 1] = out[j]
+            j -= 1
+        out[j + 1] = item
+
+
 def cost_params(cost: Any) -> np.ndarray:
     """The ``params`` of ``node_costs`` from a ``training.config.CostConfig``."""
     beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)  # eq. (17) at the clip (training.cost)
@@ -427,6 +478,11 @@ def run_merge_keys(*arrays: Any) -> None:
 def run_counting_update(*arrays: Any) -> None:
     """``counting_update`` on ``arrays`` (in its argument order), typed for the callers."""
     counting_update(*arrays)
+
+
+def run_window_elite(*arrays: Any) -> None:
+    """``window_elite`` on ``arrays`` (in its argument order), typed for the callers."""
+    window_elite(*arrays)
 
 
 def run_build_hash(*arrays: Any) -> None:
