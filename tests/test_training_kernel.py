@@ -298,3 +298,26 @@ def test_the_kernel_window_elite_equals_torchs() -> None:
         got = torch.empty_like(want)
         kernel.window_elite(cost.numpy(), window, got.numpy())
         assert torch.equal(got, want), window
+
+
+def test_kernel_samples_match_the_policy_chi_square(paper: Scenario) -> None:
+    """Every state unvisited: each action is drawn from row 0, set to a known distribution per master."""
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3)
+    pol = TabularPolicy(spec, 1, ACTIONS, 3)
+    probs = torch.tensor(
+        [[0.1, 0.2, 0.3, 0.4, 0.0, 0.0, 0.0], [0.0, 0.0, 0.05, 0.0, 0.0, 0.45, 0.5]], dtype=torch.float64
+    )
+    pol.table[0, 0] = probs
+    pol.refresh()
+    samples = 400
+    u = torch.rand((problem.steps, 1, samples, 2), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    batch = rollout(torch_problem(problem), TorchEncoder(spec), pol, 1, samples, u, engine="kernel")
+    n = problem.steps * samples
+    for m in range(2):
+        counts = torch.bincount(batch.actions[..., m].reshape(-1), minlength=ACTIONS).double()
+        expected = probs[m] * n
+        support = expected > 0
+        assert counts[~support].sum() == 0
+        chi2 = (((counts - expected) ** 2)[support] / expected[support]).sum().item()
+        assert chi2 < 16.27  # 99.9 % quantile of χ² with ≤ 3 degrees of freedom

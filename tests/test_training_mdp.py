@@ -52,10 +52,10 @@ def test_visited_index_inserts_once_and_grows() -> None:
     rows = idx.lookup(torch.tensor([[3.0, 5.0, 9.0, 4.0], [1.0, 3.0, 5.0, 9.0]], dtype=torch.float64))
     assert rows[0, 3] == 0 and rows[1, 1:].tolist() == [0, 0, 0]
     assert sorted(rows[0, :3].tolist()) == [1, 2, 3] and rows[1, 0] == 1
-    before = idx.lookup(torch.tensor([[3.0, 5.0, 9.0]], dtype=torch.float64).expand(2, -1)).clone()
+    before = idx.lookup(torch.tensor([[3.0, 5.0, 9.0]], dtype=torch.float64).expand(2, -1).contiguous()).clone()
     idx.insert(torch.tensor([[7.0, 3.0], [2.0, 2.0]], dtype=torch.float64), active=torch.tensor([True, False]))
     assert idx.counts.tolist() == [4, 1]
-    after = idx.lookup(torch.tensor([[3.0, 5.0, 9.0, 7.0]], dtype=torch.float64).expand(2, -1))
+    after = idx.lookup(torch.tensor([[3.0, 5.0, 9.0, 7.0]], dtype=torch.float64).expand(2, -1).contiguous())
     assert torch.equal(after[0, :3], before[0]) and after[0, 3] == 4  # rows never move
     assert after[1].tolist() == [0, 0, 0, 0]
 
@@ -67,7 +67,7 @@ def test_inverse_cdf_sampling_matches_the_probabilities_chi_square() -> None:
     n = 40_000
     g = torch.Generator().manual_seed(1)
     u = torch.rand((n, 2), generator=g, dtype=torch.float64)
-    a = sample_from_cdf(cdf.expand(n, -1, -1), u)
+    a = sample_from_cdf(cdf.expand(n, -1, -1).contiguous(), u)
     for m in range(2):
         counts = torch.bincount(a[:, m], minlength=7).double()
         expected = probs[m] * n
