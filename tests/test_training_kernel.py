@@ -209,12 +209,12 @@ def test_the_hashed_index_finds_what_the_visited_index_finds() -> None:
     assert size & (size - 1) == 0 and size >= 2 * (index.capacity + 1)
     keys, rows = np.empty((3, size)), np.empty((3, size), dtype=np.int64)
     kernel.build_hash(index.sorted_keys.numpy(), index.sorted_rows.numpy(), index.counts.numpy(), keys, rows)
-    query = torch.cat([torch.arange(0, 6000, dtype=torch.float64), torch.tensor([2.0**52])]).expand(3, -1)
+    query = torch.cat([torch.arange(0, 6000, dtype=torch.float64), torch.tensor([2.0**52, torch.nan])]).expand(3, -1)
     want = index.lookup(query.contiguous()).numpy()
     got = np.array([[kernel._row_of(keys, rows, run, float(q)) for q in query[run]] for run in range(3)])
     np.testing.assert_array_equal(got, want)
     assert (want[:2] > 0).sum() > 1000 and (want[2] == 0).all()  # hits in the active runs, none in the frozen one
-    assert kernel._row_of(keys, rows, 0, float("nan")) == 0
+    assert (want[:, -1] == 0).all()  # NaN: never visited
 
 
 @pytest.mark.parametrize("engine", ["kernel", "torch"])
@@ -245,7 +245,7 @@ def test_the_kernel_counting_update_is_bit_identical_to_torch() -> None:
     active = torch.tensor([True, False, True])
     for step, mu1 in enumerate((0.4, 0.3, 0.2, 0.05)):
         keys = torch.randint(0, 900, (3, 600), generator=g).double()  # repeats, known keys, growth past 8
-        keys[0, :5] = torch.tensor([torch.inf, 7.0, 3.0, 3.0, 0.0])
+        keys[0, :5] = torch.tensor([torch.inf, torch.nan, 3.0, 3.0, 0.0])  # never inserted: inf, NaN
         actions = torch.randint(0, 5, (3, 600, 2), generator=g)
         for pol, engine in zip(pols, ("kernel", "torch"), strict=True):
             CountingUpdate(engine)(pol, keys, actions, active, mu1)

@@ -38,8 +38,8 @@ class VisitedIndex:
         return int(self.sorted_keys.shape[0])
 
     def lookup(self, keys: torch.Tensor) -> torch.Tensor:
-        """Rows of ``keys`` (B, K): the state's row, or 0 where it was never visited."""
-        pos = torch.searchsorted(self.sorted_keys, keys)
+        """Rows of ``keys`` (B, K): the state's row, or 0 where it was never visited (or the key is NaN)."""
+        pos = torch.searchsorted(self.sorted_keys, keys).clamp_max_(self.capacity)  # NaN sorts past the end
         hit = self.sorted_keys.gather(1, pos) == keys
         return torch.where(hit, self.sorted_rows.gather(1, pos), 0)
 
@@ -53,7 +53,7 @@ class VisitedIndex:
         cand, _ = keys.sort(dim=1)
         dup = torch.zeros_like(cand, dtype=torch.bool)
         dup[:, 1:] = cand[:, 1:] == cand[:, :-1]
-        pos = torch.searchsorted(self.sorted_keys, cand)
+        pos = torch.searchsorted(self.sorted_keys, cand).clamp_max_(self.capacity)
         known = self.sorted_keys.gather(1, pos) == cand
         drop = dup | known | ~torch.isfinite(cand)
         if active is not None:
