@@ -154,14 +154,21 @@ def pair_geometry(
         the vectors from the slave to the two masters (0, i.e. 90°, when a master sits on the slave).
         Ranges are sqrt(dx² + dy²) (the torch encoder computes the very same IEEE operations).
     """
+    ranges, cos = pair_geometry_signed(master_x_m, master_y_m, slave_x_m, slave_y_m, spec)
+    return ranges, np.abs(cos)  # |u·v| / n = |u·v / n| bit for bit (n > 0)
+
+
+def pair_geometry_signed(
+    master_x_m: np.ndarray, master_y_m: np.ndarray, slave_x_m: np.ndarray, slave_y_m: np.ndarray, spec: StateSpec
+) -> tuple[np.ndarray, np.ndarray]:
+    """``pair_geometry`` with the signed cos u·v / (|u||v|) of the angle in [0°, 180°] (the state folds it)."""
     dx = master_x_m[..., :, None] - slave_x_m[..., None, :]
     dy = master_y_m[..., :, None] - slave_y_m[..., None, :]
     ranges = np.sqrt(dx * dx + dy * dy)
     i = [a for a, _ in spec.pairs]
     j = [b for _, b in spec.pairs]
     dot = dx[..., i, :] * dx[..., j, :] + dy[..., i, :] * dy[..., j, :]
-    cos_abs = np.abs(dot) / np.maximum(ranges[..., i, :] * ranges[..., j, :], DISTANCE_FLOOR_M)
-    return ranges, cos_abs
+    return ranges, dot / np.maximum(ranges[..., i, :] * ranges[..., j, :], DISTANCE_FLOOR_M)
 
 
 def heading_bin(heading_rad: np.ndarray, bins: int) -> np.ndarray:

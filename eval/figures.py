@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from agents.planners import PlanningProblem, master_tracks_m
-from agents.policy import PolicyTrace, StateSpec, pair_geometry
+from agents.policy import PolicyTrace, StateSpec, pair_geometry_signed
 from channel.messages import NodeRecord
 from eval.metrics import by_agent
 
@@ -103,11 +103,12 @@ def fig_tracks_planned(data: FigureData, path: Path) -> Path:
 
 
 def _geometry(data: FigureData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Times, ranges (N+1, M, S) and the signed cos of every pair's angle (N+1, P, S) along the greedy plan."""
     pos, _ = master_tracks_m(data.problem, data.trace.plan)
     s = data.problem.slave_nodes_m
-    ranges, cos_abs = pair_geometry(pos[:, :, 0].T, pos[:, :, 1].T, s[:, :, 0].T, s[:, :, 1].T, data.spec)
+    ranges, cos = pair_geometry_signed(pos[:, :, 0].T, pos[:, :, 1].T, s[:, :, 0].T, s[:, :, 1].T, data.spec)
     t = np.arange(data.problem.steps + 1) * data.problem.dt_s
-    return t, ranges, cos_abs
+    return t, ranges, cos
 
 
 def fig_ranges(data: FigureData, path: Path) -> Path:
@@ -131,17 +132,12 @@ def fig_ranges(data: FigureData, path: Path) -> Path:
 
 def fig_angles(data: FigureData, path: Path) -> Path:
     """Fig. 10: the angle each slave subtends between the two masters (degrees)."""
-    t, ranges, _ = _geometry(data)
-    pos, _ = master_tracks_m(data.problem, data.trace.plan)
-    s = data.problem.slave_nodes_m
+    t, _, cos = _geometry(data)
     fig, ax = plt.subplots(figsize=(7, 4))
-    for i, k in data.spec.pairs:
+    for q, (i, k) in enumerate(data.spec.pairs):
         for j, name in enumerate(data.slave_names):
-            u = pos[i] - s[j]
-            v = pos[k] - s[j]
-            cos = np.sum(u * v, axis=-1) / np.maximum(ranges[:, i, j] * ranges[:, k, j], 1e-9)
             label = name if len(data.spec.pairs) == 1 else f"{name} ({data.master_names[i]}, {data.master_names[k]})"
-            ax.plot(t, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), lw=1.2, label=label)
+            ax.plot(t, np.degrees(np.arccos(np.clip(cos[:, q, j], -1.0, 1.0))), lw=1.2, label=label)
     ax.axhline(90.0, color="grey", ls=":", lw=1)
     ax.set_ylim(0, 180)
     ax.set_xlabel("time (s)")
