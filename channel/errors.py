@@ -22,3 +22,11 @@ class RunFailed(RuntimeError):
     def __init__(self, message: str, partial: object | None = None) -> None:
         super().__init__(message)
         self.partial = partial
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C during a run, carrying what the run computed before it stopped (``partial``, or ``None``)."""
+
+    def __init__(self, partial: object | None = None) -> None:
+        super().__init__()
+        self.partial = partial

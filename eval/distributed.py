@@ -31,7 +31,7 @@ from typing import IO, TYPE_CHECKING, Any
 import msgspec
 import numpy as np
 
-from channel.errors import BadInput, RunFailed
+from channel.errors import BadInput, Interrupted, RunFailed
 from channel.wire import COORDINATOR, SECRET_ENV, MissionSpec, check_process_name, check_run_id
 from channel.zenoh_config import check_endpoint, loopback_endpoint
 from eval.methods import Method, make_method
@@ -246,7 +246,7 @@ class _Launch:
         except KeyboardInterrupt:  # let the coordinator stop the agents and write the partial result
             self._signal(COORDINATOR, signal.SIGTERM)
             self._wait_exit(COORDINATOR, self.opts.stop_timeout_s + 3.0)
-            raise
+            raise Interrupted(self._partial()) from None
         finally:
             self._stop_all()
         return self._collect()

@@ -366,6 +366,9 @@ def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
     )
     assert partial.status == "failed" and "interrupted" in partial.message and partial.records
     assert (out / "distributed" / "trace.csv").exists()
+    assert f"partial trace saved in {out}" in stderr  # and where a finished run's files go
+    header, *rows = (out / "trace.csv").read_text().splitlines()
+    assert rows and "agent" in header
 
 
 def test_cenav_run_distributed_writes_the_inproc_trace_and_metrics(tmp_path: Path) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +55,7 @@ def _write(result: Any, out: Path, uses_ranges: bool) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the mission; write trace.csv, deliveries.csv, metrics.json and trajectories.png."""
-    from channel.errors import BadInput, RunFailed
+    from channel.errors import BadInput, Interrupted, RunFailed
     from eval.methods import make_method
     from eval.mission import run_inproc
     from eval.scenario import load_scenario
@@ -77,6 +78,11 @@ def run(args: argparse.Namespace) -> int:
             if exc.partial is not None:
                 _write(exc.partial, args.out, method.uses_ranges)
                 raise RunFailed(f"{exc} (partial trace saved in {args.out})") from None
+            raise
+        except Interrupted as exc:  # Ctrl-C: keep what ran, in the same place as a finished run's files
+            if exc.partial is not None:
+                _write(exc.partial, args.out, method.uses_ranges)
+                print(f"cenav: partial trace saved in {args.out}", file=sys.stderr)
             raise
     else:
         result = run_inproc(scenario, method, seed)
