@@ -117,6 +117,14 @@ def main() -> None:
     args = p.parse_args()
     variants = args.variant or sorted(VARIANTS)
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load {os.getloadavg()}")
+    if args.device == "cpu" and args.engine != "torch":
+        import numba
+
+        from training import kernel
+
+        kernel.set_threads(1)
+        kernel.run_merge_keys(*kernel.empty_merge())  # start numba's thread pool to learn its layer
+        print(f"numba {numba.__version__}, threading layer {numba.threading_layer()}")
     if args.device == "cuda":
         print(f"GPU: {torch.cuda.get_device_name()}")
     for v in variants:

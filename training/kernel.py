@@ -465,6 +465,11 @@ def run_node_costs(*arrays: Any) -> None:
     node_costs(*arrays)
 
 
+def empty_merge() -> tuple[np.ndarray, ...]:
+    """Arguments of a ``merge_keys`` that changes nothing (to start the thread pool, e.g. in a benchmark)."""
+    return np.zeros((1, 1)), np.zeros((1, 1), dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
+
+
 def run_new_keys(*arrays: Any) -> None:
     """``new_keys`` on ``arrays`` (in its argument order), typed for the callers."""
     new_keys(*arrays)
