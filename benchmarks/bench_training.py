@@ -120,10 +120,9 @@ def main() -> None:
     if args.device == "cpu" and args.engine != "torch":
         import numba
 
-        from training import kernel
+        from training.rollout import kernel_threads
 
-        kernel.set_threads(1)
-        kernel.run_merge_keys(*kernel.empty_merge())  # start numba's thread pool to learn its layer
+        kernel_threads()  # start numba's thread pool (keeping torch's thread count) to learn its layer
         print(f"numba {numba.__version__}, threading layer {numba.threading_layer()}")
     if args.device == "cuda":
         print(f"GPU: {torch.cuda.get_device_name()}")

@@ -321,3 +321,28 @@ def test_kernel_samples_match_the_policy_chi_square(paper: Scenario) -> None:
         assert counts[~support].sum() == 0
         chi2 = (((counts - expected) ** 2)[support] / expected[support]).sum().item()
         assert chi2 < 16.27  # 99.9 % quantile of χ² with ≤ 3 degrees of freedom
+
+
+def test_the_kernel_keeps_torchs_thread_count() -> None:
+    """numba's OpenMP start-up resets the process's OpenMP thread count; ``--threads 1`` must stay 1 thread."""
+    import subprocess
+    import sys
+
+    code = (
+        "import torch, numba\n"
+        "torch.set_num_threads(1)\n"
+        "from eval.scenario import load_scenario\n"
+        "from agents.planners import planning_problem\n"
+        "from agents.policy import StateSpec\n"
+        "from training.mdp import TorchEncoder, torch_problem\n"
+        "from training.policy import TabularPolicy\n"
+        "from training.rollout import rollout\n"
+        "sc = load_scenario('paper')\n"
+        "problem = torch_problem(planning_problem(sc.mission, sc.masters, sc.slaves, sc.mdp))\n"
+        "spec = StateSpec(masters=2, slaves=3)\n"
+        "rollout(problem, TorchEncoder(spec), TabularPolicy(spec, 1, 7, 3), 1, 4, None, engine='kernel')\n"
+        "print(torch.get_num_threads(), numba.get_num_threads())\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["1", "1"]

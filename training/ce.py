@@ -36,6 +36,7 @@ from training.rollout import (
     ENGINES,
     RolloutBuffers,
     Rollouts,
+    kernel_threads,
     rollout,
     trajectory_costs,
     window_costs,
@@ -132,7 +133,7 @@ def _counting_update_kernel(
 
     index, v = policy.index, kernel.as_numpy
     keys, acts, on = v(states.contiguous()), v(actions.contiguous()), v(active.contiguous())
-    kernel.set_threads(torch.get_num_threads())
+    kernel_threads()
     fresh, n_new = np.empty(keys.shape), np.zeros(keys.shape[0], dtype=np.int64)
     kernel.run_new_keys(v(index.sorted_keys), v(index.counts), keys, on, fresh, n_new)
     index.reserve(int((v(index.counts) + n_new).max()))
@@ -363,7 +364,7 @@ class CETrainer:
         if self.engine != "torch" and node_cost.device.type == "cpu":
             from training import kernel
 
-            kernel.set_threads(torch.get_num_threads())
+            kernel_threads()
             out = torch.empty((*node_cost.shape[:2], self.cfg.elite), dtype=torch.long)
             kernel.run_window_elite(kernel.as_numpy(node_cost.contiguous()), self.cfg.elite_window, kernel.as_numpy(out))
             return out

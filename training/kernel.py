@@ -506,6 +506,24 @@ def set_threads(threads: int) -> None:
     numba.set_num_threads(max(1, min(int(threads), pool)))
 
 
+_POOL_STARTED = False
+
+
+def start_pool() -> bool:
+    """Start numba's thread pool with a parallel launch that does nothing; True the first time.
+
+    The OpenMP runtime is shared with torch (one ``libgomp.so.1`` in the process), and its start-up sets
+    the OpenMP thread count to numba's pool size: callers restore torch's count afterwards
+    (``training.rollout.kernel_threads``).
+    """
+    global _POOL_STARTED
+    if _POOL_STARTED:
+        return False
+    merge_keys(*empty_merge())
+    _POOL_STARTED = True
+    return True
+
+
 def as_numpy(tensor: Any) -> np.ndarray:
     """A CPU tensor's numpy view (no copy)."""
     return tensor.detach().numpy()

@@ -239,6 +239,16 @@ def _rollout_keys(
     )
 
 
+def kernel_threads() -> None:
+    """Give the compiled loops torch's thread count, keeping torch's (numba's OpenMP start-up resets it)."""
+    from training import kernel
+
+    threads = torch.get_num_threads()
+    if kernel.start_pool() and torch.get_num_threads() != threads:
+        torch.set_num_threads(threads)
+    kernel.set_threads(threads)
+
+
 def _kernel_constants(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBuffers) -> tuple[object, ...]:
     """The kernel's read-only arguments before the policy's (numpy views, built once per buffers)."""
     from training import kernel
@@ -275,7 +285,7 @@ def _rollout_kernel(
     b, m, n = runs, problem.masters, problem.steps
     t = b * samples
     v = kernel.as_numpy
-    kernel.set_threads(torch.get_num_threads())
+    kernel_threads()
     rows = policy.cdf_flat.shape[0]
     greedy = policy.greedy_flat if uniforms is None else policy.row_offset.new_zeros((0, m))  # unread when sampling
     u = np.zeros((0, t, m)) if uniforms is None else v(uniforms.contiguous()).reshape(n, t, m)
@@ -334,7 +344,7 @@ def _node_costs_kernel(
     """``node_costs_of`` with ``training.kernel.node_costs``."""
     from training import kernel
 
-    kernel.set_threads(torch.get_num_threads())
+    kernel_threads()
     params = kernel.cost_params(cost)
     n, t = batch.ranges_m.shape[0] - 1, batch.ranges_m.shape[1]
     r1 = torch.empty((n, t), dtype=torch.float64)
