@@ -189,10 +189,13 @@ def test_state_spec_from_the_scenario(paper: Scenario) -> None:
     assert state_spec(paper.mdp, 2, 3, 100) == PAPER_SPEC
 
 
-def test_agents_policy_does_not_import_torch() -> None:
-    code = "import sys, agents.policy, agents.registry; agents.registry.resolve_planner('ce'); print('torch' in sys.modules)"
+def test_agent_and_channel_processes_import_neither_torch_nor_numba() -> None:
+    code = (
+        "import sys, agents.policy, agents.registry, agents.node, channel.zenoh_link, channel.acoustic; "
+        "agents.registry.resolve_planner('ce'); print(sorted({'torch', 'numba'} & set(sys.modules)))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "False"
+    assert out.stdout.strip() == "[]"
 
 
 def test_ce_sampled_method_draws_from_the_policy(paper: Scenario, tmp_path: Path) -> None:
