@@ -123,26 +123,35 @@ def test_kernel_and_torch_engines_agree(paper: Scenario) -> None:
     torch.testing.assert_close(a.ranges_m, b.ranges_m, rtol=0, atol=1e-9)
 
 
-def test_kernel_handles_other_agent_counts_and_bins(paper: Scenario) -> None:
-    """Three masters (three pairs), one slave, other bins: the kernel follows the spec, not the paper's sizes."""
+@pytest.mark.parametrize("masters, slaves", [(3, 1), (1, 2)])
+def test_kernel_handles_other_agent_counts_and_bins(paper: Scenario, masters: int, slaves: int) -> None:
+    """Three masters (three pairs) or one (no pair), other slave counts and bins: the spec's sizes, not the paper's."""
     problem = _problem(paper)
     base = problem.master_starts_m
+    extra = np.array([[150.0, -80.0]])
     problem = replace(
         problem,
-        master_names=("m1", "m2", "m3"),
-        master_starts_m=np.vstack([base, base[:1] + np.array([150.0, -80.0])]),
-        master_headings_rad=np.append(problem.master_headings_rad, 1.0),
-        master_speeds_mps=np.append(problem.master_speeds_mps, 2.0),
-        slave_names=problem.slave_names[:1],
-        slave_nodes_m=problem.slave_nodes_m[:1],
+        master_names=tuple(f"m{i}" for i in range(masters)),
+        master_starts_m=np.vstack([base, base[:1] + extra])[:masters],
+        master_headings_rad=np.append(problem.master_headings_rad, 1.0)[:masters],
+        master_speeds_mps=np.append(problem.master_speeds_mps, 2.0)[:masters],
+        slave_names=problem.slave_names[:slaves],
+        slave_nodes_m=problem.slave_nodes_m[:slaves],
     )
-    spec = StateSpec(masters=3, slaves=1, heading_bins=8, range_edges_m=(50.0, 300.0, 900.0), time_bins=4, steps=problem.steps)
+    spec = StateSpec(
+        masters=masters, slaves=slaves, heading_bins=8, range_edges_m=(50.0, 300.0, 900.0), time_bins=4, steps=problem.steps
+    )
     pol = _visited_policy(problem, spec, seed=9)
-    u = torch.rand((problem.steps, RUNS, SAMPLES, 3), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
-    got = _as_numpy(rollout(torch_problem(problem), TorchEncoder(spec), pol, RUNS, SAMPLES, u, engine="kernel"), SAMPLES)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, masters), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    tp, enc = torch_problem(problem), TorchEncoder(spec)
+    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel", cost=paper.cost)
+    got = _as_numpy(batch, SAMPLES)
     ref = _numpy_rollout(problem, spec, pol, SAMPLES, u)
     for name in ref:
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
+    assert batch.node_costs is not None
+    for a, b in zip(batch.node_costs, node_costs_of(tp, enc, batch, paper.cost, "torch"), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-14, atol=0.0)
 
 
 def test_engine_is_checked(paper: Scenario) -> None:
