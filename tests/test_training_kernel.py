@@ -254,7 +254,7 @@ def test_the_kernel_counting_update_is_bit_identical_to_torch() -> None:
     active = torch.tensor([True, False, True])
     for step, mu1 in enumerate((0.4, 0.3, 0.2, 0.05)):
         keys = torch.randint(0, 900, (3, 600), generator=g).double()  # repeats, known keys, growth past 8
-        keys[0, :5] = torch.tensor([torch.inf, torch.nan, 3.0, 3.0, 0.0])  # never inserted: inf, NaN
+        keys[0, :6] = torch.tensor([torch.inf, torch.nan, -torch.inf, 3.0, 3.0, 0.0])  # never inserted: ±inf, NaN
         actions = torch.randint(0, 5, (3, 600, 2), generator=g)
         for pol, engine in zip(pols, ("kernel", "torch"), strict=True):
             CountingUpdate(engine)(pol, keys, actions, active, mu1)
@@ -301,8 +301,8 @@ def test_the_kernel_window_elite_equals_torchs() -> None:
 
     g = torch.Generator().manual_seed(40)
     cost = torch.randint(0, 4, (30, 3, 50), generator=g).double()  # many ties
-    cost[5, 1, 7], cost[9, 2, :10] = torch.nan, torch.inf
-    for window, elite in ((1, 5), (4, 8), (12, 50)):
+    cost[5, 1, 7], cost[9, 2, :10], cost[9, 2, 3] = torch.nan, torch.inf, torch.nan  # NaN sorts after +inf
+    for window, elite in ((1, 5), (4, 8), (12, 50), (45, 7)):  # 45: longer than the 30 nodes
         want = torch.sort(torch.nan_to_num(window_costs(cost, window), nan=torch.inf), dim=2, stable=True).indices[:, :, :elite]
         got = torch.empty_like(want)
         kernel.window_elite(cost.numpy(), window, got.numpy())
@@ -355,3 +355,26 @@ def test_the_kernel_keeps_torchs_thread_count() -> None:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["1", "1"]
+
+
+def test_one_master_with_a_broken_range_costs_inf_in_both_engines() -> None:
+    spec = StateSpec(masters=1, slaves=2)
+    ranges = torch.tensor([[[[300.0, 400.0]]], [[[torch.inf, 200.0]]], [[[250.0, 350.0]]]], dtype=torch.float64)
+    ranges = ranges.view(3, 1, 1, 2)
+    batch = Rollouts(
+        torch.zeros((2, 1, 1)), torch.zeros((2, 1, 1, 1), dtype=torch.long), *(torch.zeros(0),) * 3,
+        ranges, torch.zeros((3, 1, 0, 2), dtype=torch.float64),
+    )  # fmt: skip
+    problem = SimpleNamespace(steps=2)
+    kern = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), "kernel")  # type: ignore[arg-type]
+    ref = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), "torch")  # type: ignore[arg-type]
+    assert torch.equal(kern[0], ref[0]) and kern[0].view(-1).tolist() == [float("inf"), 0.0]
+
+
+def test_a_rollout_with_the_wrong_run_count_is_refused(paper: Scenario) -> None:
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3)
+    pol = TabularPolicy(spec, 1, ACTIONS, 3)
+    for engine in ("kernel", "torch"):
+        with pytest.raises(ValueError, match="1 runs"):
+            rollout(torch_problem(problem), TorchEncoder(spec), pol, 4, 2, None, engine=engine)

@@ -95,7 +95,8 @@ class CountingUpdate:
         self, policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
     ) -> None:
         """Update ``policy`` in place from elite keys (B, K) and actions (B, K, M)."""
-        if self.engine != "torch" and policy.device.type == "cpu" and policy.parametrisation == "probs":
+        kernel_ok = policy.table.is_contiguous() and policy.cdf_flat.is_contiguous()  # updated through views
+        if self.engine != "torch" and policy.device.type == "cpu" and policy.parametrisation == "probs" and kernel_ok:
             _counting_update_kernel(policy, states, actions, active, mu1)
             return
         policy.insert(states, active)

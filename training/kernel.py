@@ -33,6 +33,7 @@ insertion and arithmetic as ``training.ce.CountingUpdate`` and ``training.table.
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import numba
@@ -40,13 +41,16 @@ import numpy as np
 
 from agents.kinematics import advance_pose
 
-# OpenMP where numba has it (a parallel launch costs ~2 µs there, ~100 µs with workqueue), workqueue otherwise
-setattr(numba.config, "THREADING_LAYER_PRIORITY", ["omp", "workqueue", "tbb"])  # noqa: B010 - dynamic config
-setattr(numba.config, "THREADING_LAYER", "default")  # noqa: B010
+# OpenMP where numba has it (a parallel launch costs ~2 µs there, ~100 µs with workqueue), workqueue otherwise;
+# a NUMBA_THREADING_LAYER set by the user wins
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    setattr(numba.config, "THREADING_LAYER_PRIORITY", ["omp", "workqueue", "tbb"])  # noqa: B010 - dynamic config
+    setattr(numba.config, "THREADING_LAYER", "default")  # noqa: B010
 
 _advance = numba.njit(cache=True)(advance_pose)
 
 
+DOUBLE_MAX = float(np.finfo(np.float64).max)
 EMPTY = -1.0  # an empty slot of a hash table (state keys are ≥ 0)
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: key · ⌊2^64/φ⌋, the high bits pick the slot
 
@@ -81,9 +85,11 @@ def build_hash(sorted_keys: Any, sorted_rows: Any, counts: Any, hash_keys: Any, 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def _row_of(hash_keys: Any, hash_rows: Any, run: int, key: float) -> int:
-    """``VisitedIndex.lookup`` of one key: its row, 0 when absent (or NaN)."""
+    """``VisitedIndex.lookup`` of one key: its row, 0 when absent (or not a key: NaN, ±inf, negative)."""
+    if not (0.0 <= key < math.inf):
+        return 0
     mask = hash_keys.shape[1] - 1
-    slot = _slot(key, mask) if key == key else 0
+    slot = _slot(key, mask)
     while True:
         found = hash_keys[run, slot]
         if found == key:
@@ -143,6 +149,11 @@ def _node_cost(rr: Any, cc: Any, pair_i: Any, pair_j: Any, params: Any, sine: bo
             term = k_w * (1.0 - d)
             inner = term if j == 0 else inner + term
         r1 = inner if q == 0 else r1 + inner
+    if p == 0:  # no pair: training.cost.angle_cost's Σ ranges · 0 (NaN, i.e. +inf, for a broken geometry)
+        for i in range(m):
+            for j in range(s):
+                r1 += rr[i, j]
+        r1 *= 0.0
     r2 = 0.0
     for i in range(m):
         inner = 0.0
@@ -322,7 +333,7 @@ def new_keys(sorted_keys: Any, counts: Any, keys: Any, active: Any, out: Any, n_
         cand = np.sort(keys[run])
         last = np.nan
         for key in cand:
-            if key != key or key == math.inf or key == last:  # NaN sorts last; +inf never enters the index
+            if not math.isfinite(key) or key == last:  # as torch: NaN and ±inf never enter the index
                 continue
             last = key
             if _find(sorted_keys, run, counts[run], key) < 0:
@@ -417,7 +428,8 @@ def window_elite(node_cost: Any, window: int, out: Any) -> None:
             for w in range(1, window):
                 if k + w < n:
                     acc += node_cost[k + w, b, sample]
-            values[sample] = math.inf if acc != acc else acc
+            # torch.nan_to_num(nan=inf): NaN → +inf, and +inf → the largest double (NaN sorts after +inf)
+            values[sample] = math.inf if acc != acc else (DOUBLE_MAX if acc == math.inf else acc)
         _stable_smallest(values, out[k, b])
 
 

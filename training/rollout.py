@@ -76,6 +76,7 @@ class RolloutBuffers:
         self.track = torch.empty((n + 1, t, 3, m), dtype=torch.float64, device=dev)
         self.node_costs = torch.empty((2, n, t), dtype=torch.float64, device=dev)
         self.kernel_args: tuple[object, ...] | None = None
+        self.kernel_source: tuple[int, int] | None = None  # the (problem, encoder) the arguments came from
         self.hash_keys, self.hash_rows = np.zeros((runs, 0)), np.zeros((runs, 0), dtype=np.int64)
 
     def hashed_index(self, policy: TabularPolicy) -> tuple[np.ndarray, np.ndarray]:
@@ -117,14 +118,16 @@ def rollout(
     """
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
+    cpu = problem.start_x_m.device.type == "cpu"
+    if engine == "kernel" and not cpu:
+        raise ValueError("engine 'kernel' runs on the CPU only")
+    if policy.runs != runs:
+        raise ValueError(f"the policy holds {policy.runs} runs, the rollout asks for {runs}")
     batch: Rollouts | None = None
     if isinstance(policy, TabularPolicy):
         if buffers is None or buffers.shape != (runs, samples):
             buffers = RolloutBuffers(problem, encoder, runs, samples)
-        cpu = problem.start_x_m.device.type == "cpu"
         if engine == "kernel" or (engine == "auto" and cpu):
-            if not cpu:
-                raise ValueError("engine 'kernel' runs on the CPU only")
             return _rollout_kernel(
                 problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers, cost, keep_geometry
             )
@@ -253,7 +256,8 @@ def _kernel_constants(problem: TorchProblem, encoder: TorchEncoder, buf: Rollout
     """The kernel's read-only arguments before the policy's (numpy views, built once per buffers)."""
     from training import kernel
 
-    if buf.kernel_args is None:
+    if buf.kernel_args is None or buf.kernel_source != (id(problem), id(encoder)):
+        buf.kernel_source = (id(problem), id(encoder))
         v = kernel.as_numpy
         start = torch.stack([problem.start_x_m, problem.start_y_m, problem.heading_rad])
         buf.kernel_args = (
@@ -325,7 +329,10 @@ def node_costs_of(
     if engine not in ENGINES:
         raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
     n, shape = problem.steps, batch.actions.shape[:3]
-    if engine == "kernel" or (engine == "auto" and batch.ranges_m.device.type == "cpu"):
+    cpu = batch.ranges_m.device.type == "cpu"
+    if engine == "kernel" and not cpu:
+        raise ValueError("engine 'kernel' runs on the CPU only")
+    if engine == "kernel" or (engine == "auto" and cpu):
         return _node_costs_kernel(encoder, batch, cost, shape)
     per_node = batch.ranges_m[0].numel()
     chunk = max(1, CACHE_ELEMENTS // max(per_node, 1))  # nodes per pass, so each pass stays in cache
@@ -372,7 +379,7 @@ def window_costs(node_cost: torch.Tensor, window: int) -> torch.Tensor:
     to a clipped distance cost of 1e21), in a fixed order.
     """
     n = node_cost.shape[0]
-    padded = torch.cat([node_cost, torch.zeros_like(node_cost[: max(window - 1, 0)])], dim=0)
+    padded = torch.cat([node_cost, node_cost.new_zeros((max(window - 1, 0), *node_cost.shape[1:]))], dim=0)
     out = padded[:n].clone()
     for w in range(1, window):
         out += padded[w : w + n]
