@@ -214,8 +214,8 @@ def test_the_hashed_index_finds_what_the_visited_index_finds() -> None:
     index = VisitedIndex(3, capacity=16)
     for _ in range(4):  # grows past its capacity; duplicates and known keys among the candidates
         index.insert(torch.randint(0, 5000, (3, 700), generator=g).double(), torch.tensor([True, True, False]))
-    size = kernel.hash_size(index.capacity)
-    assert size & (size - 1) == 0 and size >= 2 * (index.capacity + 1)
+    size = kernel.hash_size(int(index.counts.max()))
+    assert size & (size - 1) == 0 and size >= 2 * (int(index.counts.max()) + 1)
     keys, rows = np.empty((3, size)), np.empty((3, size), dtype=np.int64)
     kernel.build_hash(index.sorted_keys.numpy(), index.sorted_rows.numpy(), index.counts.numpy(), keys, rows)
     query = torch.cat([torch.arange(0, 6000, dtype=torch.float64), torch.tensor([2.0**52, torch.nan])]).expand(3, -1)

@@ -55,10 +55,10 @@ EMPTY = -1.0  # an empty slot of a hash table (state keys are ≥ 0)
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: key · ⌊2^64/φ⌋, the high bits pick the slot
 
 
-def hash_size(capacity: int) -> int:
-    """Slots of a run's hash table for ``capacity`` visited states: a power of two ≥ 2·(capacity + 1)."""
+def hash_size(states: int) -> int:
+    """Slots of a run's hash table for ``states`` visited states: a power of two ≥ 2·(states + 1)."""
     size = 1
-    while size < 2 * (capacity + 1):
+    while size < 2 * (states + 1):
         size *= 2
     return size
 

@@ -84,7 +84,7 @@ class RolloutBuffers:
         from training import kernel
 
         index = policy.index
-        size = kernel.hash_size(index.capacity)
+        size = kernel.hash_size(int(index.counts.max()))  # sized to the states held, not the capacity
         if self.hash_keys.shape[1] != size:
             self.hash_keys = np.empty((index.runs, size))
             self.hash_rows = np.empty((index.runs, size), dtype=np.int64)
