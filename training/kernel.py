@@ -34,7 +34,8 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any
+from collections.abc import Callable
+from typing import Any, cast
 
 import numba
 import numpy as np
@@ -472,44 +473,20 @@ def cost_params(cost: Any) -> np.ndarray:
     )
 
 
-def run_node_costs(*arrays: Any) -> None:
-    """``node_costs`` on ``arrays`` (in its argument order), typed for the callers."""
-    node_costs(*arrays)
-
-
 def empty_merge() -> tuple[np.ndarray, ...]:
     """Arguments of a ``merge_keys`` that changes nothing (to start the thread pool, e.g. in a benchmark)."""
     return np.zeros((1, 1)), np.zeros((1, 1), dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
 
 
-def run_new_keys(*arrays: Any) -> None:
-    """``new_keys`` on ``arrays`` (in its argument order), typed for the callers."""
-    new_keys(*arrays)
-
-
-def run_merge_keys(*arrays: Any) -> None:
-    """``merge_keys`` on ``arrays`` (in its argument order), typed for the callers."""
-    merge_keys(*arrays)
-
-
-def run_counting_update(*arrays: Any) -> None:
-    """``counting_update`` on ``arrays`` (in its argument order), typed for the callers."""
-    counting_update(*arrays)
-
-
-def run_window_elite(*arrays: Any) -> None:
-    """``window_elite`` on ``arrays`` (in its argument order), typed for the callers."""
-    window_elite(*arrays)
-
-
-def run_build_hash(*arrays: Any) -> None:
-    """``build_hash`` on ``arrays`` (in its argument order), typed for the callers."""
-    build_hash(*arrays)
-
-
-def run_rollout(*arrays: Any) -> None:
-    """``rollout_tabular`` on ``arrays`` (in its argument order), typed for the callers."""
-    rollout_tabular(*arrays)
+# The compiled functions with a plain callable type for the (typed) callers: a numba dispatcher's own
+# signature is its Python function's, which mypy would check against numpy views and scalars.
+run_rollout = cast(Callable[..., None], rollout_tabular)
+run_node_costs = cast(Callable[..., None], node_costs)
+run_build_hash = cast(Callable[..., None], build_hash)
+run_new_keys = cast(Callable[..., None], new_keys)
+run_merge_keys = cast(Callable[..., None], merge_keys)
+run_counting_update = cast(Callable[..., None], counting_update)
+run_window_elite = cast(Callable[..., None], window_elite)
 
 
 def set_threads(threads: int) -> None:

@@ -123,7 +123,6 @@ def rollout(
         raise ValueError("engine 'kernel' runs on the CPU only")
     if policy.runs != runs:
         raise ValueError(f"the policy holds {policy.runs} runs, the rollout asks for {runs}")
-    batch: Rollouts | None = None
     if isinstance(policy, TabularPolicy):
         if buffers is None or buffers.shape != (runs, samples):
             buffers = RolloutBuffers(problem, encoder, runs, samples)
