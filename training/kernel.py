@@ -1,4 +1,4 @@
-"""The CPU rollout of a tabular policy as one compiled loop (numba): every trajectory walks its N nodes alone.
+"""The CPU training engine as compiled loops (numba); first of all the rollout of a tabular policy.
 
 On the CPU an eager torch rollout pays a few microseconds of dispatch for each of the ~40 tensor operations
 of a step, whatever the batch; at paper scale (L = 300) that overhead is most of a CE iteration.  Here each
@@ -26,8 +26,13 @@ parallel launch then costs ~100 µs instead of ~2 µs); every trajectory and eve
 thread alone, so the results do not depend on the thread count (tested).  The compiled code is cached
 beside this module (``__pycache__``): the first use on a machine compiles for ~10 s.
 
-Also here: the counting update of eq. (25) (``new_keys``, ``merge_keys``, ``counting_update``), the same
-insertion and arithmetic as ``training.ce.CountingUpdate`` and ``training.table.VisitedIndex.insert``.
+Also here:
+
+* the costs of eqs. (16)–(18) per node (``_node_cost``), computed while rolling out or afterwards
+  (``node_costs``), the arithmetic of ``training.cost`` (e^x is the C library's);
+* the counting update of eq. (25) (``new_keys``, ``merge_keys``, ``counting_update``), the same insertion
+  and arithmetic as ``training.ce.CountingUpdate`` and ``training.table.VisitedIndex.insert``;
+* the windowed elite of each node (``window_elite``), the stable order of ``torch.sort(stable=True)``.
 """
 
 from __future__ import annotations
