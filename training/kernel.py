@@ -24,7 +24,7 @@ The arrays are numpy views of the trainer's torch tensors (no copies).  The loop
 ``torch.get_num_threads()`` threads of numba's OpenMP layer (``workqueue`` where numba lacks OpenMP: a
 parallel launch then costs ~100 µs instead of ~2 µs); every trajectory and every run is computed by one
 thread alone, so the results do not depend on the thread count (tested).  The compiled code is cached
-beside this module (``__pycache__``): the first use on a machine compiles for ~10 s.
+beside this module (``__pycache__``): the first use after installing compiles for ~20 s.
 
 Also here:
 
