@@ -33,12 +33,12 @@ from training.cost import ordered_sum
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import FactoredPolicy, TabularPolicy, TorchPolicy
 from training.rollout import (
-    ENGINES,
     RolloutBuffers,
     Rollouts,
     kernel_threads,
     rollout,
     trajectory_costs,
+    use_kernel,
     window_costs,
 )
 
@@ -96,7 +96,7 @@ class CountingUpdate:
     ) -> None:
         """Update ``policy`` in place from elite keys (B, K) and actions (B, K, M)."""
         kernel_ok = policy.table.is_contiguous() and policy.cdf_flat.is_contiguous()  # updated through views
-        if self.engine != "torch" and policy.device.type == "cpu" and policy.parametrisation == "probs" and kernel_ok:
+        if use_kernel(self.engine, policy.device) and policy.parametrisation == "probs" and kernel_ok:
             _counting_update_kernel(policy, states, actions, active, mu1)
             return
         policy.insert(states, active)
@@ -262,12 +262,14 @@ class CETrainer:
         engine: str = "auto",
     ) -> None:
         check_training_config(cfg)
-        if engine not in ENGINES:
-            raise BadInput(f"engine: {engine!r}, expected one of {', '.join(ENGINES)}")
-        self.engine = engine
         if not seeds:
             raise BadInput("training: at least one seed")
         self.device = torch.device(device)
+        try:
+            use_kernel(engine, self.device)
+        except ValueError as exc:
+            raise BadInput(f"engine: {exc}") from None
+        self.engine = engine
         self.numpy_problem, self.spec, self.cost, self.cfg = problem, spec, cost, cfg
         self.problem: TorchProblem = torch_problem(problem, self.device)
         self.encoder = TorchEncoder(spec, self.device)
@@ -362,7 +364,7 @@ class CETrainer:
 
     def _window_elite(self, node_cost: torch.Tensor) -> torch.Tensor:
         """Per node and run, the elite samples by the cost of the next ``elite_window`` nodes (N, B, E)."""
-        if self.engine != "torch" and node_cost.device.type == "cpu":
+        if use_kernel(self.engine, node_cost.device):
             from training import kernel
 
             kernel_threads()

@@ -27,6 +27,16 @@ CACHE_ELEMENTS = 1 << 15  # geometry elements costed per pass (256 KiB of float6
 ENGINES = ("auto", "kernel", "torch")
 
 
+def use_kernel(engine: str, device: torch.device) -> bool:
+    """Whether ``engine`` runs the compiled CPU loops on ``device`` (``auto``: on the CPU); checks the pair."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
+    cpu = device.type == "cpu"
+    if engine == "kernel" and not cpu:
+        raise ValueError("engine 'kernel' runs on the CPU only")
+    return engine == "kernel" or (engine == "auto" and cpu)
+
+
 @dataclass(frozen=True)
 class Rollouts:
     """B·L trajectories.
@@ -116,17 +126,13 @@ def rollout(
     (``node_costs_of``); the kernel then computes them on the fly, and ``keep_geometry=False`` lets it
     skip storing the geometry (``ranges_m`` and ``cos_abs`` are then empty).
     """
-    if engine not in ENGINES:
-        raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
-    cpu = problem.start_x_m.device.type == "cpu"
-    if engine == "kernel" and not cpu:
-        raise ValueError("engine 'kernel' runs on the CPU only")
+    compiled = use_kernel(engine, problem.start_x_m.device)
     if policy.runs != runs:
         raise ValueError(f"the policy holds {policy.runs} runs, the rollout asks for {runs}")
     if isinstance(policy, TabularPolicy):
         if buffers is None or buffers.shape != (runs, samples):
             buffers = RolloutBuffers(problem, encoder, runs, samples)
-        if engine == "kernel" or (engine == "auto" and cpu):
+        if compiled:
             return _rollout_kernel(
                 problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers, cost, keep_geometry
             )
@@ -325,13 +331,8 @@ def node_costs_of(
     ``engine`` as in ``rollout``: ``training.cost.node_costs`` in torch, or its compiled loop
     (``training.kernel.node_costs``) on the CPU.
     """
-    if engine not in ENGINES:
-        raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
     n, shape = problem.steps, batch.actions.shape[:3]
-    cpu = batch.ranges_m.device.type == "cpu"
-    if engine == "kernel" and not cpu:
-        raise ValueError("engine 'kernel' runs on the CPU only")
-    if engine == "kernel" or (engine == "auto" and cpu):
+    if use_kernel(engine, batch.ranges_m.device):
         return _node_costs_kernel(encoder, batch, cost, shape)
     per_node = batch.ranges_m[0].numel()
     chunk = max(1, CACHE_ELEMENTS // max(per_node, 1))  # nodes per pass, so each pass stays in cache
