@@ -15,7 +15,7 @@ from agents.policy import StateSpec, encode_features, pair_geometry, state_keys
 from eval.scenario import Scenario
 from training.config import CostConfig
 from training.cost import node_costs
-from training.mdp import TorchEncoder, torch_problem
+from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import TabularPolicy
 from training.rollout import Rollouts, node_costs_of, rollout
 
@@ -42,6 +42,18 @@ def _visited_policy(problem: PlanningProblem, spec: StateSpec, seed: int) -> Tab
     pol.table = dirichlet.sample(pol.table.shape[:3])
     pol.refresh()
     return pol
+
+
+def _paper_setup(
+    paper: Scenario, policy_seed: int, uniform_seed: int, time_bins: int = 1
+) -> tuple[TorchProblem, TorchEncoder, TabularPolicy, torch.Tensor]:
+    """The paper's problem with 7 actions, a visited-state policy and the uniforms of a sampled rollout."""
+    problem = _problem(paper)
+    spec = StateSpec(masters=2, slaves=3, time_bins=time_bins, steps=problem.steps)
+    pol = _visited_policy(problem, spec, seed=policy_seed)
+    g = torch.Generator().manual_seed(uniform_seed)
+    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=g, dtype=torch.float64)
+    return torch_problem(problem), TorchEncoder(spec), pol, u
 
 
 def _numpy_rollout(
@@ -111,11 +123,7 @@ def test_kernel_rollout_is_bit_identical_to_the_numpy_agent_equations(
 
 def test_kernel_and_torch_engines_agree(paper: Scenario) -> None:
     """The engines differ only in cos/sin's last bit (torch's vectorised ones): the same states and actions."""
-    problem = _problem(paper)
-    spec = StateSpec(masters=2, slaves=3, time_bins=10, steps=problem.steps)
-    pol = _visited_policy(problem, spec, seed=5)
-    tp, enc = torch_problem(problem), TorchEncoder(spec)
-    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(6), dtype=torch.float64)
+    tp, enc, pol, u = _paper_setup(paper, policy_seed=5, uniform_seed=6, time_bins=10)
     a = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel")
     b = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="torch")
     assert torch.equal(a.states, b.states) and torch.equal(a.actions, b.actions)
@@ -196,11 +204,7 @@ def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
 
 
 def test_engines_give_the_same_costs_on_a_rollout(paper: Scenario) -> None:
-    problem = _problem(paper)
-    spec = StateSpec(masters=2, slaves=3)
-    pol = _visited_policy(problem, spec, seed=4)
-    tp, enc = torch_problem(problem), TorchEncoder(spec)
-    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(3), dtype=torch.float64)
+    tp, enc, pol, u = _paper_setup(paper, policy_seed=4, uniform_seed=3)
     batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel")
     for a, b in zip(node_costs_of(tp, enc, batch, paper.cost, "kernel"), node_costs_of(tp, enc, batch, paper.cost, "torch"), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-14, atol=0.0)
@@ -229,16 +233,12 @@ def test_the_hashed_index_finds_what_the_visited_index_finds() -> None:
 @pytest.mark.parametrize("engine", ["kernel", "torch"])
 def test_a_costed_rollout_carries_the_node_costs(paper: Scenario, engine: str) -> None:
     """Costs computed on the fly (the kernel) or after the rollout (torch) equal ``node_costs_of``."""
-    problem = _problem(paper)
-    spec = StateSpec(masters=2, slaves=3)
-    pol = _visited_policy(problem, spec, seed=8)
-    tp, enc = torch_problem(problem), TorchEncoder(spec)
-    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(9), dtype=torch.float64)
+    tp, enc, pol, u = _paper_setup(paper, policy_seed=8, uniform_seed=9)
     full = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=engine)
     lean = rollout(tp, enc, pol, RUNS, SAMPLES, u, keep_positions=False, engine=engine, cost=paper.cost, keep_geometry=False)
     assert full.node_costs is None and lean.node_costs is not None
     for got, want in zip(lean.node_costs, node_costs_of(tp, enc, full, paper.cost, engine), strict=True):
-        assert got.shape == (problem.steps, RUNS, SAMPLES) and torch.equal(got, want)
+        assert got.shape == (tp.steps, RUNS, SAMPLES) and torch.equal(got, want)
     assert torch.equal(lean.states, full.states) and torch.equal(lean.actions, full.actions)
     if engine == "kernel":
         assert lean.ranges_m.numel() == 0 and lean.cos_abs.numel() == 0
@@ -275,11 +275,7 @@ def test_the_kernel_counting_update_is_bit_identical_to_torch() -> None:
 def test_kernel_results_do_not_depend_on_the_thread_count(paper: Scenario) -> None:
     from training import kernel
 
-    problem = _problem(paper)
-    spec = StateSpec(masters=2, slaves=3, time_bins=10, steps=problem.steps)
-    pol = _visited_policy(problem, spec, seed=14)
-    tp, enc = torch_problem(problem), TorchEncoder(spec)
-    u = torch.rand((problem.steps, RUNS, SAMPLES, 2), generator=torch.Generator().manual_seed(15), dtype=torch.float64)
+    tp, enc, pol, u = _paper_setup(paper, policy_seed=14, uniform_seed=15, time_bins=10)
     threads = torch.get_num_threads()
     results = []
     try:
@@ -343,7 +339,7 @@ def test_the_kernel_keeps_torchs_thread_count() -> None:
         "from eval.scenario import load_scenario\n"
         "from agents.planners import planning_problem\n"
         "from agents.policy import StateSpec\n"
-        "from training.mdp import TorchEncoder, torch_problem\n"
+        "from training.mdp import TorchEncoder, TorchProblem, torch_problem\n"
         "from training.policy import TabularPolicy\n"
         "from training.rollout import rollout\n"
         "sc = load_scenario('paper')\n"
