@@ -56,6 +56,18 @@ class FigureData:
     master_names: Sequence[str]
 
 
+def _finish(
+    fig: plt.Figure, ax: Any, path: Path, xlabel: str, ylabel: str, title: str, **legend: Any
+) -> Path:
+    """Label, grid and legend (font size 8 unless ``legend`` says otherwise) a one-axes figure, then save it."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(**{"fontsize": 8, **legend})
+    return _save(fig, path)
+
+
 def _save(fig: plt.Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -74,12 +86,7 @@ def _cost_curves(data: FigureData, key: str, title: str, ylabel: str, path: Path
         ax.plot(it, val, lw=2.0 if chosen else 1.0, alpha=1.0 if chosen else 0.6, label=label)
     if log:
         ax.set_yscale("symlog", linthresh=1.0)
-    ax.set_xlabel("CE iteration")
-    ax.set_ylabel(ylabel)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    return _finish(fig, ax, path, "CE iteration", ylabel, title)
 
 
 def fig_tracks_planned(data: FigureData, path: Path) -> Path:
@@ -93,13 +100,10 @@ def fig_tracks_planned(data: FigureData, path: Path) -> Path:
     for i, name in enumerate(data.master_names):
         ax.plot(pos[i, :, 0], pos[i, :, 1], "--", lw=1.8, label=f"{name} (CE)")
         ax.plot(*pos[i, 0], "^", color=ax.lines[-1].get_color())
-    ax.set_xlabel("x east (m)")
-    ax.set_ylabel("y north (m)")
-    ax.set_title("Fig. 8: master tracks from the trained policy")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    return _finish(
+        fig, ax, path, "x east (m)", "y north (m)", "Fig. 8: master tracks from the trained policy"
+    )
 
 
 def _geometry(data: FigureData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -122,12 +126,9 @@ def fig_ranges(data: FigureData, path: Path) -> Path:
     ax.axhspan(edges[0], edges[-1], color="green", alpha=0.07, label="navigation band")
     for e in edges:
         ax.axhline(e, color="grey", ls=":", lw=1)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("range (m)")
-    ax.set_title("Fig. 9: relative distance between masters and slaves")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    return _save(fig, path)
+    return _finish(
+        fig, ax, path, "time (s)", "range (m)", "Fig. 9: relative distance between masters and slaves", fontsize=7, ncol=2
+    )
 
 
 def fig_angles(data: FigureData, path: Path) -> Path:
@@ -140,12 +141,9 @@ def fig_angles(data: FigureData, path: Path) -> Path:
             ax.plot(t, np.degrees(np.arccos(np.clip(cos[:, q, j], -1.0, 1.0))), lw=1.2, label=label)
     ax.axhline(90.0, color="grey", ls=":", lw=1)
     ax.set_ylim(0, 180)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("angle subtended (deg)")
-    ax.set_title("Fig. 10: measured angle between the masters at each slave")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    return _finish(
+        fig, ax, path, "time (s)", "angle subtended (deg)", "Fig. 10: measured angle between the masters at each slave"
+    )
 
 
 def fig_action_probabilities(data: FigureData, path: Path) -> Path:
@@ -157,12 +155,9 @@ def fig_action_probabilities(data: FigureData, path: Path) -> Path:
     for i, name in enumerate(data.master_names):
         ax.plot(t, taken[:, i], "o-", ms=2.5, lw=0.8, label=f"{name} (mean {taken[:, i].mean():.4f})")
     ax.set_ylim(0, 1.05)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("probability of the chosen action")
-    ax.set_title("Fig. 11: probability of the master AUVs selecting their actions")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    return _save(fig, path)
+    return _finish(
+        fig, ax, path, "time (s)", "probability of the chosen action", "Fig. 11: probability of the master AUVs selecting their actions"
+    )
 
 
 def _tracks(data: FigureData, field: str, title: str, path: Path) -> Path:
@@ -174,13 +169,10 @@ def _tracks(data: FigureData, field: str, title: str, path: Path) -> Path:
         est = np.array([getattr(r, field) for r in rows])
         (line,) = ax.plot(true[:, 0], true[:, 1], "-", lw=1.8, label=f"{name} true")
         ax.plot(est[:, 0], est[:, 1], "--", lw=1.2, color=line.get_color(), label=f"{name} {'DR' if field == 'dr_m' else 'EKF'}")
-    ax.set_xlabel("x east (m)")
-    ax.set_ylabel("y north (m)")
-    ax.set_title(f"{title} (noise seed {data.record_seed})")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    return _save(fig, path)
+    return _finish(
+        fig, ax, path, "x east (m)", "y north (m)", f"{title} (noise seed {data.record_seed})", ncol=2
+    )
 
 
 def fig_errors(data: FigureData, path: Path) -> Path:
