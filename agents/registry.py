@@ -11,7 +11,7 @@ import importlib
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -52,7 +52,7 @@ def _resolve(table: dict[str, Callable[..., Any]], name: str, what: str) -> Call
 
 def resolve_filter(name: str) -> Callable[..., Any]:
     """Return the filter factory registered as ``name`` (or imported from ``module:attr``)."""
-    import agents.filters  # noqa: F401  (registers the built-ins)
+    import agents.estimation.filters  # noqa: F401  (registers the built-ins)
 
     return _resolve(FILTERS, name, "filter")
 
@@ -61,8 +61,8 @@ def resolve_planner(name: str) -> Callable[..., Any]:
     """Return the planner factory registered as ``name`` (or imported from ``module:attr``)."""
     import importlib.util
 
-    import agents.planners
+    import agents.planning.planners
 
-    if importlib.util.find_spec("agents.policy") is not None:
-        import agents.policy  # noqa: F401  (registers the trained-policy planner "ce")
+    if importlib.util.find_spec("agents.planning.policy") is not None:
+        import agents.planning.policy  # noqa: F401  (registers the trained-policy planner "ce")
     return _resolve(PLANNERS, name, "planner")

@@ -24,8 +24,8 @@ import time
 
 import torch
 
-from agents.planners import planning_problem
-from agents.policy import state_spec
+from agents.planning.planners import planning_problem
+from agents.planning.policy import state_spec
 from eval.reproduce import VARIANTS, apply_variant
 from eval.scenario import Scenario, load_scenario, parse_override_values, with_override
 from training.ce import CETrainer

@@ -5,7 +5,7 @@ agent advances before any delivery reaches it; deliveries run at their arrival t
 channel scheduled them; the run closes at t_N after the deliveries due then.  Agents see only the events
 the coordinator hands them, so none can act ahead of its grant (conservative synchronisation).
 
-The same coordinator drives cores in-process (``agents.inproc.InProcessLink``) or agent processes over
+The same coordinator drives cores in-process (``agents.cores.inproc.InProcessLink``) or agent processes over
 Zenoh: only the link differs, so both modes give the same trace for the same seed.
 """
 
@@ -17,8 +17,8 @@ from typing import Any, Protocol
 import simpy
 from simpy.core import NORMAL, URGENT
 
-from channel.base import Channel
-from channel.messages import AgentOutput, Delivery, DeliveryLogEntry, KinematicState, NodeRecord
+from channel.acoustic.ideal import Channel
+from channel.common.messages import AgentOutput, Delivery, DeliveryLogEntry, KinematicState, NodeRecord
 
 LATE = NORMAL + 1  # after every ordinary event at the same time
 

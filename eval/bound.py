@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.kinematics import odometry_covariance_m2, range_jacobian
+from agents.models.kinematics import odometry_covariance_m2, range_jacobian
 
 
 def information_step(

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 import eval.commands
-from channel.errors import BadInput, RunFailed
+from channel.common.errors import BadInput, RunFailed
 
 
 class _Parser(argparse.ArgumentParser):

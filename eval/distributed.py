@@ -31,15 +31,15 @@ from typing import IO, TYPE_CHECKING, Any
 import msgspec
 import numpy as np
 
-from channel.errors import BadInput, Interrupted, RunFailed
-from channel.wire import COORDINATOR, SECRET_ENV, MissionSpec, check_process_name, check_run_id
-from channel.zenoh_config import check_endpoint, loopback_endpoint
+from channel.common.errors import BadInput, Interrupted, RunFailed
+from channel.transport.wire import COORDINATOR, SECRET_ENV, MissionSpec, check_process_name, check_run_id
+from channel.transport.zenoh_config import check_endpoint, loopback_endpoint
 from eval.methods import Method, make_method
 from eval.scenario import Scenario, to_toml
 
 if TYPE_CHECKING:  # heavy (filterpy, scipy): imported where used, so the coordinator starts fast
-    from agents.core import AgentCore
-    from channel.zenoh_link import CoordinatorResult
+    from agents.cores.core import AgentCore
+    from channel.transport.zenoh_link import CoordinatorResult
     from eval.mission import MissionResult
 
 
@@ -83,7 +83,7 @@ def build_agent_core(scenario: Scenario, spec: MissionSpec, name: str, policy: P
     Raises:
         BadInput: the scenario or policy differ from the coordinator's, or ``name`` is not an agent.
     """
-    from agents.factory import build_master, build_slave
+    from agents.cores.factory import build_master, build_slave
     from eval.mission import mission_plan
 
     if spec.scenario_digest != scenario_digest(scenario):
@@ -430,7 +430,7 @@ class _Launch:
     # --- result ------------------------------------------------------------------------------
 
     def _load(self) -> CoordinatorResult | None:
-        from channel.zenoh_link import CoordinatorResult
+        from channel.transport.zenoh_link import CoordinatorResult
 
         try:
             return msgspec.msgpack.decode(self.result_file.read_bytes(), type=CoordinatorResult)

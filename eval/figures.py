@@ -19,9 +19,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from agents.planners import PlanningProblem, master_tracks_m
-from agents.policy import PolicyTrace, StateSpec, pair_geometry_signed
-from channel.messages import NodeRecord
+from agents.planning.planners import PlanningProblem, master_tracks_m
+from agents.planning.policy import PolicyTrace, StateSpec, pair_geometry_signed
+from channel.common.messages import NodeRecord
 from eval.metrics import by_agent
 
 DPI = 110

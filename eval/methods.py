@@ -10,9 +10,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from agents.planners import Planner
+from agents.planning.planners import Planner
 from agents.registry import resolve_planner
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 from eval.scenario import Scenario
 
 BUILTIN = ("dr", "straight", "zigzag", "random", "ce")

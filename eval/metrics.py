@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from channel.messages import NodeRecord
+from channel.common.messages import NodeRecord
 from eval.bound import pcrlb_position_std_m
 from eval.scenario import Scenario
 

@@ -7,13 +7,13 @@ from dataclasses import dataclass
 import msgspec
 import numpy as np
 
-from agents.core import AgentCore
-from agents.factory import build_cores, compute_plan
-from agents.inproc import InProcessLink
-from agents.planners import planning_problem
+from agents.cores.core import AgentCore
+from agents.cores.factory import build_cores, compute_plan
+from agents.cores.inproc import InProcessLink
+from agents.planning.planners import planning_problem
+from channel.acoustic.factory import make_channel
+from channel.common.messages import DeliveryLogEntry, NodeRecord
 from channel.coordinator import Coordinator
-from channel.factory import make_channel
-from channel.messages import DeliveryLogEntry, NodeRecord
 from eval.methods import Method
 from eval.scenario import Scenario
 

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from channel.messages import NodeRecord
+from channel.common.messages import NodeRecord
 from eval.metrics import by_agent
 
 

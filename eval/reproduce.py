@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 from eval.scenario import Scenario, with_override
 
 METHODS = ("dr", "ce", "straight", "zigzag", "random")
@@ -167,8 +167,8 @@ def reproduce(
     max_iterations: int | None = None,
 ) -> dict[str, Any]:
     """Run the whole reproduction into ``out``; return the metrics.json content."""
-    from agents.planners import planning_problem
-    from agents.policy import load_policy, policy_rollout, state_spec
+    from agents.planning.planners import planning_problem
+    from agents.planning.policy import load_policy, policy_rollout, state_spec
     from eval.figures import FigureData, fig_methods, write_figures
     from eval.montecarlo import evaluate, seed_list, write_eval_outputs
     from eval.reproduce_report import write_report, write_table3

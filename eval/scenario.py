@@ -26,8 +26,8 @@ from agents.config import (
     NoiseConfig,
     SlaveConfig,
 )
-from channel.config import ChannelConfig, check_channel
-from channel.errors import BadInput
+from channel.acoustic.config import ChannelConfig, check_channel
+from channel.common.errors import BadInput
 from training.config import CostConfig, TrainingConfig
 
 EMBEDDED = ("paper",)

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 from eval.metrics import RUN_KEYS, aggregate
 from eval.scenario import Scenario, parse_override_values, with_override
 

@@ -10,7 +10,7 @@ import csv
 from collections.abc import Iterable
 from pathlib import Path
 
-from channel.messages import DeliveryLogEntry, NodeRecord
+from channel.common.messages import DeliveryLogEntry, NodeRecord
 
 TRACE_COLUMNS = (
     "agent", "role", "cycle", "time_s", "true_x_m", "true_y_m", "nav_x_m", "nav_y_m", "dr_x_m", "dr_y_m",

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from agents.config import SinusoidPath
-from agents.master import MasterCore, MasterMotion, MasterNavigation
-from agents.testing import AgentHarness, position_error_m, scripted_delivery, slave_core
+from agents.cores.master import MasterCore, MasterMotion, MasterNavigation
+from agents.cores.testing import AgentHarness, position_error_m, scripted_delivery, slave_core
 
 
 def _master(turns: list[float], offset_s: float = 0.0) -> MasterCore:

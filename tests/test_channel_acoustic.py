@@ -10,11 +10,11 @@ from dataclasses import dataclass, field
 import msgspec
 import pytest
 
-from channel.acoustic import AcousticChannel, success_probability
-from channel.config import ChannelConfig, LossConfig, ModemConfig, TdmaConfig
+from channel.acoustic.config import ChannelConfig, LossConfig, ModemConfig, TdmaConfig
+from channel.acoustic.factory import make_channel
+from channel.acoustic.model import AcousticChannel, success_probability
+from channel.common.messages import AgentOutput, Delivery, KinematicState, Ping, Transmission
 from channel.coordinator import Coordinator
-from channel.factory import make_channel
-from channel.messages import AgentOutput, Delivery, KinematicState, Ping, Transmission
 from eval.methods import make_method
 from eval.mission import run_inproc
 from eval.scenario import Scenario, with_override

@@ -6,8 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from channel.config import ChannelConfig, TdmaConfig, packet_duration_s, slot_offsets_s, transmit_offset_s
-from channel.errors import BadInput
+from channel.acoustic.config import (
+    ChannelConfig,
+    TdmaConfig,
+    packet_duration_s,
+    slot_offsets_s,
+    transmit_offset_s,
+)
+from channel.common.errors import BadInput
 from eval.scenario import Scenario, parse_scenario, to_toml, with_override
 from tests.conftest import SMALL_SCENARIO, run_cli
 

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from channel.physics import (
+from channel.acoustic.physics import (
     bpsk_bit_error_probability,
     distance_m,
     ebn0_db,

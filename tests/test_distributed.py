@@ -22,8 +22,8 @@ from typing import Any
 import msgspec
 import pytest
 
-from channel.errors import BadInput, RunFailed
-from channel.zenoh_config import loopback_endpoint
+from channel.common.errors import BadInput, RunFailed
+from channel.transport.zenoh_config import loopback_endpoint
 from eval.distributed import run_distributed
 from eval.methods import make_method
 from eval.mission import run_inproc
@@ -173,8 +173,8 @@ def _rogue(endpoint: str, run_id: str, stop: Any, sent: Any) -> None:
 
     import zenoh
 
-    from channel.wire import COORDINATOR, Codec, RunKeys, Tick
-    from channel.zenoh_config import ZenohOptions, open_session
+    from channel.transport.wire import COORDINATOR, Codec, RunKeys, Tick
+    from channel.transport.zenoh_config import ZenohOptions, open_session
 
     keys = RunKeys(run_id)
     session = open_session(ZenohOptions(mode="client", connect=(endpoint,), connect_timeout_s=30.0))
@@ -247,7 +247,7 @@ def test_a_rogue_publisher_on_the_run_keys_changes_nothing(paper: Scenario, tmp_
 
 def _router(endpoint: str, stop: Any) -> None:
     """A bare Zenoh router, as ``zenohd`` would be on another host."""
-    from channel.zenoh_config import ZenohOptions, open_session
+    from channel.transport.zenoh_config import ZenohOptions, open_session
 
     session = open_session(ZenohOptions(mode="router", listen=(endpoint,)))
     stop.wait(120)
@@ -359,7 +359,7 @@ def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
     assert launcher.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     assert not any(_alive(pid) for pid in procs.values())
-    from channel.zenoh_link import CoordinatorResult
+    from channel.transport.zenoh_link import CoordinatorResult
 
     partial = msgspec.msgpack.decode(
         (out / "distributed" / "result.msgpack").read_bytes(), type=CoordinatorResult

@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from agents.filters import DeadReckoningFilter, RangeEkf
-from agents.kinematics import odometry_covariance_m2, range_m
+from agents.estimation.filters import DeadReckoningFilter, RangeEkf
+from agents.models.kinematics import odometry_covariance_m2, range_m
 from agents.registry import resolve_filter
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 
 coord = st.floats(-2000.0, 2000.0, allow_nan=False)
 predict_op = st.tuples(st.just("p"), st.floats(0.0, 60.0), st.floats(-4.0, 4.0))
@@ -62,7 +62,7 @@ def test_dead_reckoning_ignores_ranges() -> None:
 
 def test_registry_resolves_names_and_module_paths() -> None:
     assert resolve_filter("ekf") is RangeEkf
-    assert resolve_filter("agents.filters:DeadReckoningFilter") is DeadReckoningFilter
+    assert resolve_filter("agents.estimation.filters:DeadReckoningFilter") is DeadReckoningFilter
     with pytest.raises(BadInput, match="not known"):
         resolve_filter("kalman9000")
     with pytest.raises(BadInput, match="cannot import"):

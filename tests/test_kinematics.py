@@ -8,7 +8,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents.kinematics import (
+from agents.models.kinematics import (
     advance_pose,
     dead_reckoning_increment_m,
     odometry_covariance_m2,

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents.kinematics import odometry_covariance_m2
-from channel.messages import NodeRecord
+from agents.models.kinematics import odometry_covariance_m2
+from channel.common.messages import NodeRecord
 from eval.bound import information_step, pcrlb_position_std_m
 from eval.metrics import aggregate, error_summary_m, is_lost, position_errors_m
 

@@ -95,7 +95,7 @@ def _manual_run(tmp_path: Path, endpoint: str, coordinator_prefix: list[str], ag
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(5)
-    from channel.zenoh_link import CoordinatorResult
+    from channel.transport.zenoh_link import CoordinatorResult
 
     result = msgspec.msgpack.decode((out / "result.msgpack").read_bytes(), type=CoordinatorResult)
     expected = run_inproc(scenario, make_method("zigzag", scenario), 6)
@@ -114,7 +114,7 @@ def test_agents_on_another_host_join_through_explicit_endpoints(
 
 
 def test_cenav_channel_and_cenav_agent_by_hand_on_loopback(tmp_path: Path) -> None:
-    from channel.zenoh_config import loopback_endpoint
+    from channel.transport.zenoh_config import loopback_endpoint
 
     _manual_run(tmp_path, loopback_endpoint(), [], [])
 

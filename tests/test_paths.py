@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from agents.config import LawnmowerPath, SinusoidPath, SlaveConfig, StraightPath, WaypointsPath
-from agents.paths import build_trajectory, lawnmower_waypoints_m
+from agents.models.paths import build_trajectory, lawnmower_waypoints_m
 
 coord = st.floats(-1000.0, 1000.0, allow_nan=False)
 speed = st.floats(0.5, 5.0)

@@ -12,8 +12,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents.planners import master_tracks_m, planning_problem
-from agents.policy import (
+from agents.planning.planners import master_tracks_m, planning_problem
+from agents.planning.policy import (
     PolicyPlanner,
     PolicyTable,
     StateSpec,
@@ -28,7 +28,7 @@ from agents.policy import (
     write_policy_npz,
 )
 from agents.registry import resolve_planner
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 from eval.scenario import Scenario
 
 PAPER_SPEC = StateSpec(masters=2, slaves=3)
@@ -191,7 +191,7 @@ def test_state_spec_from_the_scenario(paper: Scenario) -> None:
 
 def test_agent_and_channel_processes_import_neither_torch_nor_numba() -> None:
     code = (
-        "import sys, agents.policy, agents.registry, agents.node, channel.zenoh_link, channel.acoustic; "
+        "import sys, agents.planning.policy, agents.registry, agents.process.node, channel.transport.zenoh_link, channel.acoustic.model; "
         "agents.registry.resolve_planner('ce'); print(sorted({'torch', 'numba'} & set(sys.modules)))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

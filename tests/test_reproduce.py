@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents.policy import PolicyTable, load_policy
+from agents.planning.policy import PolicyTable, load_policy
 from eval.reproduce import VARIANTS, apply_variant, choose_run
 from eval.reproduce_report import PAPER_TABLE3
 from eval.scenario import Scenario

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 from eval.scenario import load_scenario, parse_override_values, parse_scenario, to_toml, with_override
 from tests.conftest import SMALL_SCENARIO, run_cli
 

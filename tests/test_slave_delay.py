@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from agents.config import FilterConfig, MissionConfig, NoiseConfig, SlaveConfig, StraightPath
-from agents.factory import build_slave
-from agents.slave import SlaveCore
-from agents.testing import AgentHarness, position_error_m
-from channel.config import ChannelConfig
-from channel.messages import Delivery, Ping
+from agents.cores.factory import build_slave
+from agents.cores.slave import SlaveCore
+from agents.cores.testing import AgentHarness, position_error_m
+from channel.acoustic.config import ChannelConfig
+from channel.common.messages import Delivery, Ping
 from eval.methods import make_method
 from eval.mission import run_inproc
 from eval.scenario import Scenario, with_override

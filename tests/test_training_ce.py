@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import torch
 
-from agents.planners import planning_problem
-from agents.policy import StateSpec, policy_rollout, state_spec
-from channel.errors import BadInput
+from agents.planning.planners import planning_problem
+from agents.planning.policy import StateSpec, policy_rollout, state_spec
+from channel.common.errors import BadInput
 from eval.scenario import Scenario, parse_scenario
 from tests.conftest import SMALL_SCENARIO
 from training.ce import CETrainer, CountingUpdate, elite_indices, smoothing
@@ -176,7 +176,7 @@ def test_other_agent_counts_train_and_plan_without_code_change() -> None:
 
 
 def test_factored_policy_exports_and_plans_like_the_trainer(tmp_path: Path) -> None:
-    from agents.policy import FactoredPolicy, load_policy, write_policy_npz
+    from agents.planning.policy import FactoredPolicy, load_policy, write_policy_npz
 
     trainer = _trainer(_small(update="gradient", policy="factored", learning_rate=0.3), [2], time_bins=3)
     trainer.train(max_iterations=6)

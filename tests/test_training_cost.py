@@ -10,7 +10,7 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents.policy import StateSpec, pair_geometry
+from agents.planning.policy import StateSpec, pair_geometry
 from training.config import CostConfig
 from training.cost import angle_cost, angle_quality, distance_cost, distance_penalty, node_costs
 

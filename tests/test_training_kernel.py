@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from agents.kinematics import advance_pose
-from agents.planners import PlanningProblem, planning_problem
-from agents.policy import StateSpec, encode_features, pair_geometry, state_keys
+from agents.models.kinematics import advance_pose
+from agents.planning.planners import PlanningProblem, planning_problem
+from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_keys
 from eval.scenario import Scenario
 from training.config import CostConfig
 from training.cost import node_costs
@@ -337,8 +337,8 @@ def test_the_kernel_keeps_torchs_thread_count() -> None:
         "import torch, numba\n"
         "torch.set_num_threads(1)\n"
         "from eval.scenario import load_scenario\n"
-        "from agents.planners import planning_problem\n"
-        "from agents.policy import StateSpec\n"
+        "from agents.planning.planners import planning_problem\n"
+        "from agents.planning.policy import StateSpec\n"
         "from training.mdp import TorchEncoder, TorchProblem, torch_problem\n"
         "from training.policy import TabularPolicy\n"
         "from training.rollout import rollout\n"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from agents.planners import master_tracks_m, planning_problem
-from agents.policy import StateSpec, encode_features, pair_geometry, policy_rollout, state_keys
+from agents.planning.planners import master_tracks_m, planning_problem
+from agents.planning.policy import StateSpec, encode_features, pair_geometry, policy_rollout, state_keys
 from eval.scenario import Scenario
 from training.config import CostConfig
 from training.mdp import TorchEncoder, torch_problem
@@ -96,7 +96,7 @@ def test_batched_greedy_rollout_equals_the_single_agent_step(paper: Scenario) ->
     batch = rollout(tp, enc, pol, runs=3, samples=1, uniforms=None)
     for run in range(3):
         plan = batch.actions[:, run, 0].numpy()
-        pos, head = master_tracks_m(problem, plan)  # the numpy single-agent path (agents.kinematics)
+        pos, head = master_tracks_m(problem, plan)  # the numpy single-agent path (agents.models.kinematics)
         np.testing.assert_allclose(batch.x_m[:, run, 0].numpy(), pos[:, :, 0].T, rtol=0, atol=1e-9)
         np.testing.assert_allclose(batch.y_m[:, run, 0].numpy(), pos[:, :, 1].T, rtol=0, atol=1e-9)
         np.testing.assert_allclose(batch.heading_rad[:, run, 0].numpy(), head.T, rtol=0, atol=1e-12)

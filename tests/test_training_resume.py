@@ -14,8 +14,8 @@ import msgspec
 import numpy as np
 import pytest
 
-from agents.policy import load_policy
-from channel.errors import BadInput
+from agents.planning.policy import load_policy
+from channel.common.errors import BadInput
 from eval.commands.train import training_job
 from eval.scenario import Scenario, parse_scenario
 from tests.conftest import REPO, SMALL_SCENARIO, run_cli

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from agents.kinematics import advance_pose
-from agents.planners import planning_problem
-from agents.policy import StateSpec
+from agents.models.kinematics import advance_pose
+from agents.planning.planners import planning_problem
+from agents.planning.policy import StateSpec
 from eval.scenario import Scenario
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import TabularPolicy
@@ -150,7 +150,7 @@ def test_reused_buffers_give_the_same_rollouts_as_fresh_ones(paper: Scenario, en
 
 
 def test_uniforms_drawn_into_a_reused_buffer_equal_fresh_draws(paper: Scenario) -> None:
-    from agents.policy import state_spec
+    from agents.planning.policy import state_spec
     from training.ce import CETrainer
 
     problem = planning_problem(paper.mission, paper.masters, paper.slaves, paper.mdp)

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from channel.errors import BadInput
-from channel.messages import AgentOutput, Delivery, NodeRecord, Ping
-from channel.wire import (
+from channel.common.errors import BadInput
+from channel.common.messages import AgentOutput, Delivery, NodeRecord, Ping
+from channel.transport.wire import (
     COORDINATOR,
     Codec,
     Deliver,
@@ -30,7 +30,7 @@ from channel.wire import (
     liveliness_tag,
     parse_secret,
 )
-from channel.zenoh_config import ZenohOptions, check_endpoint, loopback_endpoint
+from channel.transport.zenoh_config import ZenohOptions, check_endpoint, loopback_endpoint
 
 SECRET = bytes(range(32))
 SPEC = MissionSpec("zigzag", "ekf", 3, "abc", None, 10, 10.0)
@@ -186,13 +186,13 @@ def test_bad_endpoints_are_bad_input(endpoint: str) -> None:
 
 
 def _raw_session(endpoint: str):  # type: ignore[no-untyped-def]
-    from channel.zenoh_config import open_session
+    from channel.transport.zenoh_config import open_session
 
     return open_session(ZenohOptions(connect=(endpoint,)))
 
 
 def test_endpoint_counts_every_rejected_sample_exactly_and_keeps_serving() -> None:
-    from channel.zenoh_link import Endpoint
+    from channel.transport.zenoh_link import Endpoint
 
     endpoint = loopback_endpoint()
     keys = RunKeys("wiretest")
@@ -219,7 +219,7 @@ def test_endpoint_counts_every_rejected_sample_exactly_and_keeps_serving() -> No
 
 
 def test_an_unreachable_endpoint_and_a_port_in_use_are_bad_input() -> None:
-    from channel.zenoh_config import open_session
+    from channel.transport.zenoh_config import open_session
 
     endpoint = loopback_endpoint()
     session = open_session(ZenohOptions(listen=(endpoint,)))
@@ -233,7 +233,7 @@ def test_an_unreachable_endpoint_and_a_port_in_use_are_bad_input() -> None:
 
 
 def test_a_skipped_sequence_number_is_reported_as_transport_loss() -> None:
-    from channel.zenoh_link import Endpoint
+    from channel.transport.zenoh_link import Endpoint
 
     endpoint = loopback_endpoint()
     keys = RunKeys("gaptest")

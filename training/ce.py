@@ -24,10 +24,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.planners import PlanningProblem
-from agents.policy import Policy, StateSpec
-from channel.errors import BadInput
-from channel.seeding import child_seed_sequence
+from agents.planning.planners import PlanningProblem
+from agents.planning.policy import Policy, StateSpec
+from channel.common.errors import BadInput
+from channel.common.seeding import child_seed_sequence
 from training.config import CostConfig, TrainingConfig
 from training.cost import ordered_sum
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
@@ -51,7 +51,7 @@ def smoothing(iteration: int, cfg: TrainingConfig) -> float:
 
 
 def torch_seed(seed: int) -> int:
-    """The 64-bit torch seed of training run ``seed`` (derived with ``channel.seeding``)."""
+    """The 64-bit torch seed of training run ``seed`` (derived with ``channel.common.seeding``)."""
     return int(child_seed_sequence(seed, "trainer").generate_state(1, np.uint64)[0])
 
 

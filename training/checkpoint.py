@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 
 FORMAT = 1
 KIND = "cenav-ce-checkpoint"

@@ -4,7 +4,7 @@ On the CPU an eager torch rollout pays a few microseconds of dispatch for each o
 of a step, whatever the batch; at paper scale (L = 300) that overhead is most of a CE iteration.  Here each
 trajectory is one thread-parallel iteration that computes, per node and in scalars:
 
-* the geometry of ``agents.policy.pair_geometry`` (ranges sqrt(dx² + dy²) and |cos| of every master pair);
+* the geometry of ``agents.planning.policy.pair_geometry`` (ranges sqrt(dx² + dy²) and |cos| of every master pair);
 * the state key of ``training.mdp.StepWorkspace.keys`` (bins as comparisons, the mixed-radix sum of exact
   integers in float64);
 * the row of the key among the run's visited states (``training.table.VisitedIndex.lookup``, row 0 when
@@ -12,7 +12,7 @@ trajectory is one thread-parallel iteration that computes, per node and in scala
   two, where a binary search over 10⁴–10⁵ sorted keys misses the cache at every level);
 * the action: the inverse-CDF sample of ``training.policy.sample_from_cdf`` (the number of CDF entries
   ≤ u), or the greedy action of the row;
-* the move, with ``agents.kinematics.advance_pose`` itself, compiled.
+* the move, with ``agents.models.kinematics.advance_pose`` itself, compiled.
 
 Every operation is the IEEE operation its reference performs (no fast-math, no contraction into FMA), and
 cos/sin are the C library's, as in numpy: the trajectories are bit-identical to the numpy agent cores'
@@ -45,7 +45,7 @@ from typing import Any, cast
 import numba
 import numpy as np
 
-from agents.kinematics import advance_pose
+from agents.models.kinematics import advance_pose
 
 # OpenMP where numba has it (a parallel launch costs ~2 µs there, ~100 µs with workqueue), workqueue otherwise;
 # a NUMBA_THREADING_LAYER set by the user wins
@@ -223,7 +223,7 @@ def rollout_tabular(
         greedy: Greedy action per flattened row (B·(C+1), M), used when ``uniforms`` is empty.
         uniforms: (N, T, M) in [0, 1), or shape (0, T, M) for greedy.
         samples: L (trajectory t belongs to run t // L).
-        floor_m: The norm floor of the |cos| (``agents.policy.DISTANCE_FLOOR_M``).
+        floor_m: The norm floor of the |cos| (``agents.planning.policy.DISTANCE_FLOOR_M``).
         cost_params, sine: The cost (``node_costs``).
         ranges_out, cos_out: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S), or first
             dimension 0 to keep none.

@@ -1,6 +1,6 @@
 """The MDP of Table 2 in torch: the planning problem as tensors and a batched state encoder.
 
-The encoder computes exactly what ``agents.policy.encode_features`` / ``state_keys`` compute (tested equal),
+The encoder computes exactly what ``agents.planning.policy.encode_features`` / ``state_keys`` compute (tested equal),
 with the op choices that keep a rollout step cheap: ``bucketize`` for the bins and a float64 dot product
 for the mixed-radix key (exact: keys stay below 2^53, which ``StateSpec.check`` enforces).
 """
@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import torch
 
-from agents.planners import PlanningProblem
-from agents.policy import DISTANCE_FLOOR_M, StateSpec, phase
+from agents.planning.planners import PlanningProblem
+from agents.planning.policy import DISTANCE_FLOOR_M, StateSpec, phase
 
 DTYPE = torch.float64
 
@@ -106,7 +106,7 @@ class TorchEncoder:
         slave_y_m: torch.Tensor,
         out: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(ranges (..., M, S), cos_abs (..., P, S))`` as in ``agents.policy.pair_geometry``.
+        """``(ranges (..., M, S), cos_abs (..., P, S))`` as in ``agents.planning.policy.pair_geometry``.
 
         ``out`` receives the two results (preallocated rollout buffers) when given.
         """
@@ -150,7 +150,7 @@ class TorchEncoder:
         sy: torch.Tensor,
         step: int,
     ) -> torch.Tensor:
-        """Feature vectors (..., F), int64, equal to ``agents.policy.encode_features``."""
+        """Feature vectors (..., F), int64, equal to ``agents.planning.policy.encode_features``."""
         return self.features_of(heading_rad, *self.geometry(x_m, y_m, sx, sy), step)
 
     def features_of(
@@ -172,7 +172,7 @@ class TorchEncoder:
         sy: torch.Tensor,
         step: int,
     ) -> torch.Tensor:
-        """Joint state keys (...), float64 holding exact integers, equal to ``agents.policy.state_keys``."""
+        """Joint state keys (...), float64 holding exact integers, equal to ``agents.planning.policy.state_keys``."""
         return self.keys_of(heading_rad, *self.geometry(x_m, y_m, sx, sy), step)
 
     def keys_of(self, heading_rad: torch.Tensor, ranges: torch.Tensor, cos_abs: torch.Tensor, step: int) -> torch.Tensor:

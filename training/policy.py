@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.policy import FactoredPolicy as NumpyFactored
-from agents.policy import PolicyTable, StateSpec, feature_offsets
+from agents.planning.policy import FactoredPolicy as NumpyFactored
+from agents.planning.policy import PolicyTable, StateSpec, feature_offsets
 from training.table import VisitedIndex
 
 DTYPE = torch.float64

@@ -1,8 +1,8 @@
 """Batched rollouts: L trajectories of each of B runs at once, on the planned slave positions.
 
 Each step encodes the state of every trajectory (``training.mdp.TorchEncoder``), lets the policy act and
-moves the masters with ``agents.kinematics.advance_pose`` — the very equation the agent cores and
-``agents.planners.master_tracks_m`` use.  Costs (eqs. 16–18) are computed afterwards for all nodes at once.
+moves the masters with ``agents.models.kinematics.advance_pose`` — the very equation the agent cores and
+``agents.planning.planners.master_tracks_m`` use.  Costs (eqs. 16–18) are computed afterwards for all nodes at once.
 
 Two engines roll out a tabular policy: ``torch`` (tensor operations step by step; any device) and
 ``kernel`` (``training.kernel``: one compiled loop per trajectory, CPU only, several times faster at paper
@@ -16,8 +16,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from agents.kinematics import advance_pose
-from agents.policy import DISTANCE_FLOOR_M
+from agents.models.kinematics import advance_pose
+from agents.planning.policy import DISTANCE_FLOOR_M
 from training.config import CostConfig
 from training.cost import node_costs, ordered_sum
 from training.mdp import TorchEncoder, TorchProblem

@@ -20,9 +20,9 @@ from typing import Any
 import torch
 from tqdm import tqdm
 
-from agents.planners import PlanningProblem
-from agents.policy import PolicyTable, StateSpec, write_policy_npz
-from channel.errors import BadInput
+from agents.planning.planners import PlanningProblem
+from agents.planning.policy import PolicyTable, StateSpec, write_policy_npz
+from channel.common.errors import BadInput
 from training.ce import HISTORY_COLUMNS, CETrainer
 from training.checkpoint import load_checkpoint, save_checkpoint
 from training.config import CostConfig, TrainingConfig

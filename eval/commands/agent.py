@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 from eval.commands.args import existing_file
 
 
@@ -44,7 +44,7 @@ def add_zenoh_arguments(p: argparse.ArgumentParser, listen_help: str, connect_he
 
 def zenoh_options(args: argparse.Namespace) -> Any:
     """``ZenohOptions`` from the shared arguments."""
-    from channel.zenoh_config import ZenohOptions
+    from channel.transport.zenoh_config import ZenohOptions
 
     return ZenohOptions(
         mode=args.mode,
@@ -57,7 +57,7 @@ def zenoh_options(args: argparse.Namespace) -> Any:
 
 def read_secret(token_file: Path | None) -> bytes:
     """The run secret, from ``--token-file`` or ``$CENAV_RUN_TOKEN``."""
-    from channel.wire import SECRET_ENV, parse_secret
+    from channel.transport.wire import SECRET_ENV, parse_secret
 
     if token_file is not None:
         return parse_secret(token_file.read_text(encoding="utf-8"), str(token_file))
@@ -72,7 +72,7 @@ def read_secret(token_file: Path | None) -> bytes:
 
 def prepare_process(title: str, parent_pid: int | None) -> None:
     """Name the process for ``ps``, leave with the launcher, and turn SIGTERM into a clean exit."""
-    from channel.zenoh_link import exit_with_parent, set_process_name, terminate_on_sigterm
+    from channel.transport.zenoh_link import exit_with_parent, set_process_name, terminate_on_sigterm
 
     set_process_name(title)
     terminate_on_sigterm()
@@ -101,9 +101,9 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Join the run and serve the coordinator; exit 0 when it says stop, 1 when it is lost."""
-    from agents.node import NodeTimeouts, serve
-    from channel.wire import COORDINATOR, MissionSpec, RunKeys, check_process_name, check_run_id
-    from channel.zenoh_link import Endpoint
+    from agents.process.node import NodeTimeouts, serve
+    from channel.transport.wire import COORDINATOR, MissionSpec, RunKeys, check_process_name, check_run_id
+    from channel.transport.zenoh_link import Endpoint
     from eval.distributed import build_agent_core
     from eval.scenario import load_scenario
 

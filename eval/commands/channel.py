@@ -1,6 +1,6 @@
 """``cenav channel --scenario FILE --listen ENDPOINT``: the channel coordinator of a distributed mission.
 
-It runs the scenario's channel (``channel.factory.make_channel``) in a SimPy kernel that owns simulated
+It runs the scenario's channel (``channel.acoustic.factory.make_channel``) in a SimPy kernel that owns simulated
 time, waits for every agent of the scenario to join run ``--run-id``, drives the mission and writes
 ``trace.csv``, ``deliveries.csv`` and ``result.msgpack`` into ``--out`` (also the partial ones when the
 run fails: exit status 1, naming the agent), and ``metrics.json`` when it completes.
@@ -47,10 +47,10 @@ def run(args: argparse.Namespace) -> int:
     """Coordinate one mission; exit 0 when it completed, 1 when it failed."""
     import msgspec
 
-    from channel.errors import RunFailed
-    from channel.factory import make_channel
-    from channel.wire import check_run_id
-    from channel.zenoh_link import CoordinatorSettings, run_coordinator
+    from channel.acoustic.factory import make_channel
+    from channel.common.errors import RunFailed
+    from channel.transport.wire import check_run_id
+    from channel.transport.zenoh_link import CoordinatorSettings, run_coordinator
     from eval.distributed import check_agent_names, mission_spec
     from eval.methods import make_method
     from eval.scenario import load_scenario

@@ -55,7 +55,7 @@ def _write(result: Any, out: Path, uses_ranges: bool) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the mission; write trace.csv, deliveries.csv, metrics.json and trajectories.png."""
-    from channel.errors import BadInput, Interrupted, RunFailed
+    from channel.common.errors import BadInput, Interrupted, RunFailed
     from eval.methods import make_method
     from eval.mission import run_inproc
     from eval.scenario import load_scenario

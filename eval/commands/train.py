@@ -29,8 +29,8 @@ def register(sub: Any) -> None:
 
 def training_job(scenario: Any, seeds: list[int], device: str = "cpu") -> Any:
     """The ``TrainingJob`` of a scenario for ``seeds``."""
-    from agents.planners import planning_problem
-    from agents.policy import state_spec
+    from agents.planning.planners import planning_problem
+    from agents.planning.policy import state_spec
     from eval.scenario import to_dict
     from training.session import TrainingJob
 

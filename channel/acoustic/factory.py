@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from channel.acoustic import AcousticChannel
-from channel.base import Channel, IdealChannel
-from channel.config import ChannelConfig
+from channel.acoustic.config import ChannelConfig
+from channel.acoustic.ideal import Channel, IdealChannel
+from channel.acoustic.model import AcousticChannel
 
 
 def make_channel(config: ChannelConfig, seed: int) -> Channel:

@@ -11,7 +11,7 @@ from typing import Protocol
 
 import numpy as np
 
-from agents.kinematics import range_jacobian, range_m
+from agents.models.kinematics import range_jacobian, range_m
 from agents.registry import register_filter
 
 

@@ -2,7 +2,7 @@
 
 Example — a user checking that their own filter pulls a slave toward a range::
 
-    from agents.testing import AgentHarness, scripted_delivery, slave_core
+    from agents.cores.testing import AgentHarness, scripted_delivery, slave_core
 
     core = slave_core(start_m=(0.0, 0.0), heading_deg=0.0, masters=("m1",), filter_kind="mypkg.filters:MyEkf")
     h = AgentHarness(core, dt_s=10.0)
@@ -23,11 +23,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.config import FilterConfig, MissionConfig, NoiseConfig, PathConfig, SlaveConfig, StraightPath
-from agents.core import AgentCore
-from agents.factory import build_slave
-from agents.slave import SlaveCore
-from channel.config import ChannelConfig
-from channel.messages import AgentOutput, Delivery, NodeRecord, Ping, Transmission
+from agents.cores.core import AgentCore
+from agents.cores.factory import build_slave
+from agents.cores.slave import SlaveCore
+from channel.acoustic.config import ChannelConfig
+from channel.common.messages import AgentOutput, Delivery, NodeRecord, Ping, Transmission
 
 
 class AgentHarness:

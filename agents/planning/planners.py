@@ -14,8 +14,8 @@ from typing import Protocol
 import numpy as np
 
 from agents.config import MasterConfig, MdpConfig, MissionConfig, SlaveConfig
-from agents.kinematics import advance_pose, wrap_angle_rad
-from agents.paths import build_trajectory
+from agents.models.kinematics import advance_pose, wrap_angle_rad
+from agents.models.paths import build_trajectory
 from agents.registry import register_planner
 
 

@@ -29,10 +29,10 @@ from typing import Any
 import numpy as np
 
 from agents.config import MdpConfig
-from agents.kinematics import advance_pose
-from agents.planners import PlanningProblem
+from agents.models.kinematics import advance_pose
+from agents.planning.planners import PlanningProblem
 from agents.registry import register_planner
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 
 FORMAT_VERSION = 1
 MAX_EXACT_KEY = 2**53  # keys are exact integers in float64 (the torch side) below this

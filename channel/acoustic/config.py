@@ -14,7 +14,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from channel.errors import BadInput
+from channel.common.errors import BadInput
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]

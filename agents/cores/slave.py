@@ -34,10 +34,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.filters import SlaveFilter
-from agents.kinematics import dead_reckoning_increment_m, odometry_covariance_m2
-from agents.paths import Trajectory
-from channel.messages import AgentOutput, Delivery, KinematicState, NodeRecord
+from agents.estimation.filters import SlaveFilter
+from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_m2
+from agents.models.paths import Trajectory
+from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord
 
 TIME_EPS_S = 1e-9
 

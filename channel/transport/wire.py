@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import msgspec
 
-from channel.errors import BadInput
-from channel.messages import WIRE_VERSION, AgentOutput, Delivery
+from channel.common.errors import BadInput
+from channel.common.messages import WIRE_VERSION, AgentOutput, Delivery
 
 COORDINATOR = "coordinator"
 SECRET_ENV = "CENAV_RUN_TOKEN"

@@ -1,6 +1,6 @@
 """Build agent cores from a scenario's component configs and the root seed.
 
-Every noise source draws from its own child generator (``channel.seeding``), fixed before the run, so
+Every noise source draws from its own child generator (``channel.common.seeding``), fixed before the run, so
 all methods of one comparison see the same noise and a distributed agent builds the very core an
 in-process run builds.
 """
@@ -13,15 +13,15 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.config import FilterConfig, MasterConfig, MissionConfig, NoiseConfig, SlaveConfig
-from agents.core import AgentCore
-from agents.master import MasterCore, MasterMotion, MasterNavigation
-from agents.noise import gaussian
-from agents.paths import build_trajectory
-from agents.planners import Planner, PlanningProblem
+from agents.cores.core import AgentCore
+from agents.cores.master import MasterCore, MasterMotion, MasterNavigation
+from agents.cores.slave import SlaveCore, SlaveNoise, SlaveSensors
+from agents.models.noise import gaussian
+from agents.models.paths import build_trajectory
+from agents.planning.planners import Planner, PlanningProblem
 from agents.registry import resolve_filter
-from agents.slave import SlaveCore, SlaveNoise, SlaveSensors
-from channel.config import ChannelConfig, transmit_offset_s
-from channel.seeding import child_rng
+from channel.acoustic.config import ChannelConfig, transmit_offset_s
+from channel.common.seeding import child_rng
 
 
 def slave_noise(

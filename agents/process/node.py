@@ -1,7 +1,7 @@
 """The thin Zenoh node: hosts one ``AgentCore`` in its own process and answers the coordinator.
 
 The node knows nothing of masters or slaves: the coordinator's hello names the mission, ``build`` turns
-it into a core, and from then on each checked command (``channel.wire``) becomes one core call and one
+it into a core, and from then on each checked command (``channel.transport.wire``) becomes one core call and one
 reply.  The node never acts on its own: it moves only when the coordinator grants a tick or hands it a
 delivery.  It leaves on ``Stop``, when the coordinator's liveliness token drops, or after a timeout.
 """
@@ -15,9 +15,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from agents.core import AgentCore
-from channel.messages import AgentOutput
-from channel.wire import (
+from agents.cores.core import AgentCore
+from channel.common.messages import AgentOutput
+from channel.transport.wire import (
     COORDINATOR,
     Deliver,
     Envelope,
@@ -29,7 +29,7 @@ from channel.wire import (
     Output,
     Tick,
 )
-from channel.zenoh_link import Endpoint
+from channel.transport.zenoh_link import Endpoint
 
 CoreFactory = Callable[[MissionSpec], AgentCore]
 

@@ -12,8 +12,8 @@ from typing import Protocol
 
 import simpy
 
-from channel.messages import Delivery, DeliveryLogEntry, KinematicState, Transmission
-from channel.physics import distance_m, extrapolate_position_m, travel_time_s
+from channel.acoustic.physics import distance_m, extrapolate_position_m, travel_time_s
+from channel.common.messages import Delivery, DeliveryLogEntry, KinematicState, Transmission
 
 DeliverFn = Callable[[str, Delivery], None]
 

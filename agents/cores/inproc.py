@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from agents.core import AgentCore
-from channel.messages import AgentOutput, Delivery
+from agents.cores.core import AgentCore
+from channel.common.messages import AgentOutput, Delivery
 
 
 class InProcessLink:

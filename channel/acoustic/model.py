@@ -2,7 +2,7 @@
 
 Each transmission is a SimPy process.  At its transmit time it marks the sender busy for one packet
 duration and, for every other node (in name order), solves the arrival time with the receiver moving
-(``channel.physics``) and starts a reception process.  A reception occupies its receiver from the first
+(``channel.acoustic.physics``) and starts a reception process.  A reception occupies its receiver from the first
 arrival of the packet to its end; at the end the outcome is decided, in this order:
 
 1. ``half-duplex``: the receiver transmitted during the reception (if ``half_duplex``);
@@ -25,10 +25,9 @@ from typing import Any
 
 import simpy
 
-from channel.base import DeliverFn
-from channel.config import ChannelConfig, packet_duration_s
-from channel.messages import Delivery, DeliveryLogEntry, KinematicState, Transmission
-from channel.physics import (
+from channel.acoustic.config import ChannelConfig, packet_duration_s
+from channel.acoustic.ideal import DeliverFn
+from channel.acoustic.physics import (
     ebn0_db,
     extrapolate_position_m,
     logistic_range_success_probability,
@@ -37,7 +36,8 @@ from channel.physics import (
     snr_db,
     transmission_loss_db,
 )
-from channel.seeding import child_rng
+from channel.common.messages import Delivery, DeliveryLogEntry, KinematicState, Transmission
+from channel.common.seeding import child_rng
 
 
 @dataclass(frozen=True)

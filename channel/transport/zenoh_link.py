@@ -1,8 +1,8 @@
 """The coordinator's ``AgentLink`` over Zenoh, the endpoint both sides share, and the coordinator main.
 
 Transport: pub/sub with declared publishers (reliable, blocking congestion control) on the run's keys
-(``channel.wire``).  The coordinator sends one command per agent and waits for the matching reply, so
-the agents see exactly the calls ``agents.inproc.InProcessLink`` makes, in the same order: same seed,
+(``channel.transport.wire``).  The coordinator sends one command per agent and waits for the matching reply, so
+the agents see exactly the calls ``agents.cores.inproc.InProcessLink`` makes, in the same order: same seed,
 same trace.  Every wait has a deadline; a member whose liveliness token drops (killed, or hung past the
 transport lease) or that does not answer in time ends the run with ``RunFailed`` naming it.
 """
@@ -27,11 +27,11 @@ from typing import Any, Literal
 
 import msgspec
 
-from channel.base import Channel
+from channel.acoustic.ideal import Channel
+from channel.common.errors import RunFailed
+from channel.common.messages import AgentOutput, Delivery, DeliveryLogEntry, NodeRecord
 from channel.coordinator import Coordinator
-from channel.errors import RunFailed
-from channel.messages import AgentOutput, Delivery, DeliveryLogEntry, NodeRecord
-from channel.wire import (
+from channel.transport.wire import (
     COORDINATOR,
     Body,
     Codec,
@@ -51,7 +51,7 @@ from channel.wire import (
     WireError,
     liveliness_tag,
 )
-from channel.zenoh_config import ZenohOptions, open_session
+from channel.transport.zenoh_config import ZenohOptions, open_session
 
 HELLO_RETRY_S = 0.5
 
@@ -78,7 +78,7 @@ class Endpoint:
     """One process's presence in a run: session, liveliness token, checked inbox, sealed sends.
 
     The coordinator's endpoint talks to every agent; an agent's endpoint talks to the coordinator.
-    Received samples are checked in Zenoh's callback thread (``channel.wire``); what passes goes to
+    Received samples are checked in Zenoh's callback thread (``channel.transport.wire``); what passes goes to
     ``inbox``, what fails is counted in ``rejected`` and dropped, so nothing a stranger publishes can
     raise into the process.
     """

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.kinematics import advance_pose, dead_reckoning_increment_m
-from channel.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Ping, Transmission
+from agents.models.kinematics import advance_pose, dead_reckoning_increment_m
+from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Ping, Transmission
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""The slave's on-board estimators (filters) behind one protocol."""

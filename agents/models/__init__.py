@@ -1,0 +1,1 @@
+"""Vehicle and sensor models: kinematics, odometry, ranging, planned slave paths and noise draws."""
