@@ -30,7 +30,16 @@ from channel.acoustic.config import ChannelConfig, check_channel
 from channel.common.errors import BadInput
 from training.config import CostConfig, TrainingConfig
 
-EMBEDDED = ("paper",)
+EMBEDDED = (
+    "paper",
+    "one-master",
+    "three-masters",
+    "straight-slaves",
+    "lawnmower",
+    "waypoints",
+    "six-slaves",
+    "wide-start",
+)
 
 
 class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
