@@ -1,7 +1,8 @@
 """Posterior Cramér–Rao lower bound (Tichavský et al. 1998) for the slave position.
 
-With F = I (the increment is an input):  J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_masters h hᵀ / σ_r²,
-h the unit vector from the master to the slave, evaluated on the true trajectories.
+With F = I (the increment is an input):  J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_masters h hᵀ / σ_r², h the unit vector
+from the master to the slave, evaluated on the true trajectories with the ranges the slave received.  The
+recursion is ``agents.estimation.information`` (the one the ``fim`` planner predicts with).
 """
 
 from __future__ import annotations
@@ -10,20 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.models.kinematics import odometry_covariance_m2, range_jacobian
-
-
-def information_step(
-    information: np.ndarray,
-    process_covariance_m2: np.ndarray,
-    jacobians: Sequence[np.ndarray],
-    range_var_m2: float,
-) -> np.ndarray:
-    """One PCRLB recursion step: prediction through Q, then one term per range received."""
-    predicted = np.linalg.inv(np.linalg.inv(information) + process_covariance_m2)
-    for h in jacobians:
-        predicted = predicted + (h.T @ h) / range_var_m2
-    return predicted
+from agents.estimation import information as info
+from agents.models.kinematics import odometry_covariance_m2
 
 
 def pcrlb_position_std_m(
@@ -45,14 +34,21 @@ def pcrlb_position_std_m(
         heading_std_rad: Odometry heading noise.
         range_std_m: Range noise.
     """
-    info = np.eye(2) / initial_std_m**2
+    true_m = np.asarray(true_m, dtype=float)
+    j = info.sym2(np.eye(2) / initial_std_m**2)
     out = np.empty(len(true_m) - 1)
     for k in range(1, len(true_m)):
         step = true_m[k] - true_m[k - 1]
         q = odometry_covariance_m2(
             float(np.hypot(*step)), float(np.arctan2(step[1], step[0])), distance_std_m, heading_std_rad
         )
-        hs = [range_jacobian(true_m[k], b) for b in beacons_m[k - 1]]
-        info = information_step(info, q, hs, range_std_m**2 if range_std_m > 0 else 1e-12)
-        out[k - 1] = float(np.sqrt(np.trace(np.linalg.inv(info))))
+        received = beacons_m[k - 1]
+        ranges = (
+            info.range_information(true_m[k], np.asarray(received, dtype=float).reshape(-1, 2), range_std_m)
+            if len(received)
+            else None
+        )
+        summed = info.Sym2(*(np.sum(part) for part in ranges)) if ranges is not None else None
+        j = info.information_step(j, info.sym2(q), summed)
+        out[k - 1] = float(np.sqrt(info.trace_of_inverse_m2(j)))
     return out

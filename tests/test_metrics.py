@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from agents.models.kinematics import odometry_covariance_m2
 from channel.common.messages import NodeRecord
-from eval.bound import information_step, pcrlb_position_std_m
+from agents.estimation import information as info
+from eval.bound import pcrlb_position_std_m
 from eval.metrics import aggregate, error_summary_m, is_lost, position_errors_m
 
 coord = st.floats(-1e4, 1e4, allow_nan=False)
@@ -53,10 +54,11 @@ def test_bound_without_ranges_is_accumulated_odometry() -> None:
 
 
 def test_two_orthogonal_ranges_bound_each_axis() -> None:
-    info = information_step(
-        np.eye(2) * 1e-12, np.zeros((2, 2)), [np.array([[1.0, 0.0]]), np.array([[0.0, 1.0]])], 64.0
+    ranges = info.range_information(np.zeros(2), np.array([[-500.0, 0.0], [0.0, -300.0]]), 8.0)
+    j = info.information_step(
+        info.sym2(np.eye(2) * 1e-12), info.sym2(np.zeros((2, 2))), info.Sym2(*(np.sum(p) for p in ranges))
     )
-    assert np.allclose(np.linalg.inv(info), np.eye(2) * 64.0, rtol=1e-6)
+    assert np.allclose(np.linalg.inv(info.matrix(j)), np.eye(2) * 64.0, rtol=1e-6)
 
 
 def test_ranges_only_shrink_the_bound() -> None:
