@@ -6,9 +6,9 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from agents.estimation import information as info
 from agents.models.kinematics import odometry_covariance_m2
 from channel.common.messages import NodeRecord
-from agents.estimation import information as info
 from eval.bound import pcrlb_position_std_m
 from eval.metrics import aggregate, error_summary_m, is_lost, position_errors_m
 
