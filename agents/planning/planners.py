@@ -13,10 +13,49 @@ from typing import Protocol
 
 import numpy as np
 
-from agents.config import MasterConfig, MdpConfig, MissionConfig, SlaveConfig
+from agents.config import FilterConfig, MasterConfig, MdpConfig, MissionConfig, NoiseConfig, SlaveConfig
 from agents.models.kinematics import advance_pose, wrap_angle_rad
 from agents.models.paths import build_trajectory
 from agents.registry import register_planner
+from channel.acoustic.config import ChannelConfig
+
+
+@dataclass(frozen=True)
+class SensingModel:
+    """What an information planner predicts the slaves' localisation with.
+
+    Attributes:
+        distance_std_m: Slave odometry distance noise per cycle, metres.
+        heading_std_rad: Slave heading noise, radians.
+        range_std_m: Range noise, metres.
+        initial_std_m: Standard deviation of the known launch position, metres.
+        range_window_m: ``(r_min, r_fit)``: the master–slave ranges the cost keeps, metres.
+        channel: The acoustic channel (which pings reach a slave, and with what probability).
+    """
+
+    distance_std_m: float
+    heading_std_rad: float
+    range_std_m: float
+    initial_std_m: float
+    range_window_m: tuple[float, float]
+    channel: ChannelConfig
+
+
+def sensing_model(
+    noise: NoiseConfig,
+    filter_config: FilterConfig,
+    channel: ChannelConfig,
+    range_window_m: tuple[float, float],
+) -> SensingModel:
+    """The sensing model of a scenario's ``[noise]``, ``[filter]`` and ``[channel]`` and its range window."""
+    return SensingModel(
+        distance_std_m=noise.slave_distance_std_m,
+        heading_std_rad=noise.slave_heading_std_rad,
+        range_std_m=noise.range_std_m,
+        initial_std_m=filter_config.initial_std_m,
+        range_window_m=(float(range_window_m[0]), float(range_window_m[1])),
+        channel=channel,
+    )
 
 
 @dataclass(frozen=True)
@@ -33,6 +72,8 @@ class PlanningProblem:
         slave_names: Slave names, in scenario order.
         slave_nodes_m: Planned slave positions at nodes 0..N, shape (S, N+1, 2), metres.
         actions_rps: Turn rates of the action set, shape (A,), rad/s.
+        sensing: The slaves' sensors, the channel and the range window (``None``: not given; planners
+            that predict localisation, such as ``fim``, need it).
     """
 
     steps: int
@@ -44,12 +85,17 @@ class PlanningProblem:
     slave_names: tuple[str, ...]
     slave_nodes_m: np.ndarray
     actions_rps: np.ndarray
+    sensing: SensingModel | None = None
 
 
 def planning_problem(
-    mission: MissionConfig, masters: list[MasterConfig], slaves: list[SlaveConfig], mdp: MdpConfig
+    mission: MissionConfig,
+    masters: list[MasterConfig],
+    slaves: list[SlaveConfig],
+    mdp: MdpConfig,
+    sensing: SensingModel | None = None,
 ) -> PlanningProblem:
-    """Build the planning problem of a scenario's parts."""
+    """Build the planning problem of a scenario's parts (``sensing`` for information planners)."""
     duration_s = mission.steps * mission.dt
     nodes = [build_trajectory(s, duration_s).nodes_m(mission.steps, mission.dt) for s in slaves]
     return PlanningProblem(
@@ -62,6 +108,7 @@ def planning_problem(
         slave_names=tuple(s.name for s in slaves),
         slave_nodes_m=np.stack(nodes),
         actions_rps=np.asarray(mdp.actions_rps, dtype=float),
+        sensing=sensing,
     )
 
 
