@@ -173,7 +173,7 @@ def _rogue(endpoint: str, run_id: str, stop: Any, sent: Any) -> None:
 
     import zenoh
 
-    from channel.transport.wire import COORDINATOR, Codec, RunKeys, Tick
+    from channel.transport.wire import COORDINATOR, Codec, RunKeys, Tick, new_nonce, session_of
     from channel.transport.zenoh_config import ZenohOptions, open_session
 
     keys = RunKeys(run_id)
@@ -190,7 +190,7 @@ def _rogue(endpoint: str, run_id: str, stop: Any, sent: Any) -> None:
     while not stop.is_set():
         for name in names:
             session.put(keys.cmd(name), b"\xde\xad\xbe\xef" * 20)
-            session.put(keys.cmd(name), forger.seal(name, 2, Tick(0.0, 0)))
+            session.put(keys.cmd(name), forger.seal(name, 2, Tick(0.0, 0), session_of(new_nonce(), new_nonce())))
             session.put(keys.reply(name), b"not msgpack at all, but long enough to carry a mac")
             count += 3
         token = session.liveliness().declare_token(keys.alive("slave1", "f" * 24))

@@ -7,12 +7,19 @@ Keys are versioned and scoped to one run: ``cenav/<run-id>/v1/...``.
 * ``.../alive/<process>/<tag>``: liveliness tokens; ``tag`` is derived from the run secret, so a
   process outside the run can neither fake nor drop a member's token.
 
+* ``.../claim/<session>``: the coordinator's claim on the run id (two coordinators of one run id on one
+  network see each other's claim and both refuse to run).
+
 Every payload is ``HMAC-SHA256(secret, body) ‖ body`` with ``body`` a msgpack ``Envelope`` (msgspec,
-never pickle) naming the wire version, run, sender, receiver and a per-direction sequence number.
-Receivers check, in order: length, MAC, schema, version, run, sender (against the key it arrived on),
-receiver, then the sequence number: an old number is a replay (rejected and counted), a skipped one is
-transport loss (reported; only the channel model may lose pings).  Anything rejected is counted by
-reason in a ``RejectCounter`` and never raised into an agent.
+never pickle) naming the wire version, run, **session**, sender, receiver and a per-direction sequence
+number, so the MAC covers all of them.  The session of one coordinator–agent pair is
+``<coordinator nonce>:<agent nonce>``: both nonces are fresh random numbers of each process start (the
+coordinator's travels in its ``Hello``, the agent's in its ``HelloAck``), so a message recorded in another
+run, even one with the same run id and token, carries another session and is rejected.  Receivers check,
+in order: length, MAC, schema, version, run, sender (against the key it arrived on), receiver, session
+(``channel.transport.zenoh_link.Endpoint``), then the sequence number: an old number is a replay
+(rejected and counted), a skipped one is transport loss (reported; only the channel model may lose
+pings).  Anything rejected is counted by reason in a ``RejectCounter`` and never raised into an agent.
 """
 
 from __future__ import annotations
@@ -20,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import re
+import secrets
 import threading
 from dataclasses import dataclass
 
@@ -32,6 +40,7 @@ COORDINATOR = "coordinator"
 SECRET_ENV = "CENAV_RUN_TOKEN"
 MAC_BYTES = 32
 MAX_PAYLOAD_BYTES = 4 * 1024 * 1024
+NONCE_HEX = 32  # 16 random bytes per process start
 
 _NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 
@@ -92,10 +101,20 @@ class RunKeys:
         """The liveliness token of ``process``."""
         return f"{self.prefix}/alive/{process}/{tag}"
 
+    def claim(self, session: str) -> str:
+        """The coordinator's claim on the run id, for its session nonce."""
+        return f"{self.prefix}/claim/{session}"
+
     @property
-    def alive_all(self) -> str:
-        """Every liveliness token of the run."""
-        return f"{self.prefix}/alive/**"
+    def claims(self) -> str:
+        """Every claim on the run id."""
+        return f"{self.prefix}/claim/*"
+
+    def parse_claim(self, key: str) -> str | None:
+        """The session nonce of a claim key of this run, or ``None``."""
+        head = f"{self.prefix}/claim/"
+        rest = key[len(head) :] if key.startswith(head) else ""
+        return rest if rest and "/" not in rest else None
 
     def parse_alive(self, key: str) -> tuple[str, str] | None:
         """``(process, tag)`` of a liveliness key of this run, or ``None``."""
@@ -197,10 +216,21 @@ Body = Command | Reply
 
 
 class Envelope(msgspec.Struct, frozen=True, array_like=True, forbid_unknown_fields=True):
-    """Header and body of one wire message."""
+    """Header and body of one wire message.
+
+    Attributes:
+        version: ``WIRE_VERSION``.
+        run_id: The run id (also in the key).
+        session: ``<coordinator nonce>:<agent nonce>`` (the agent part empty in a ``Hello``).
+        sender: Who sealed it (checked against the key it arrived on).
+        receiver: Who it is for.
+        seq: Sequence number of its direction (0 for the handshake).
+        body: The typed body.
+    """
 
     version: int
     run_id: str
+    session: str
     sender: str
     receiver: str
     seq: int
@@ -226,9 +256,9 @@ class Codec:
         self._encoder = msgspec.msgpack.Encoder()
         self._decoder = msgspec.msgpack.Decoder(Envelope)
 
-    def seal(self, receiver: str, seq: int, body: Body) -> bytes:
-        """The payload carrying ``body`` from ``me`` to ``receiver`` with sequence number ``seq``."""
-        data = self._encoder.encode(Envelope(WIRE_VERSION, self.run_id, self.me, receiver, seq, body))
+    def seal(self, receiver: str, seq: int, body: Body, session: str) -> bytes:
+        """The payload carrying ``body`` from ``me`` to ``receiver`` in ``session`` with sequence number ``seq``."""
+        data = self._encoder.encode(Envelope(WIRE_VERSION, self.run_id, session, self.me, receiver, seq, body))
         return hmac.digest(self.secret, data, "sha256") + data
 
     def open(self, payload: bytes, key_sender: str) -> Envelope:
@@ -255,6 +285,52 @@ class Codec:
         if env.receiver != self.me:
             raise WireError("receiver", env.receiver)
         return env
+
+
+def new_nonce() -> str:
+    """A fresh session nonce (hex)."""
+    return secrets.token_hex(NONCE_HEX // 2)
+
+
+def session_of(coordinator_nonce: str, agent_nonce: str = "") -> str:
+    """The session string of a coordinator–agent pair (``agent_nonce`` empty before the handshake)."""
+    return f"{coordinator_nonce}:{agent_nonce}"
+
+
+def split_session(session: str) -> tuple[str, str]:
+    """``(coordinator nonce, agent nonce)`` of a session string.
+
+    Raises:
+        WireError: ``session`` when it is not two hex nonces (the agent one may be empty).
+    """
+    coordinator, sep, agent = session.partition(":")
+    if not sep or not _is_nonce(coordinator) or not (agent == "" or _is_nonce(agent)):
+        raise WireError("session", f"malformed session {session[:80]!r}")
+    return coordinator, agent
+
+
+def _is_nonce(text: str) -> bool:
+    return len(text) == NONCE_HEX and all(c in "0123456789abcdef" for c in text)
+
+
+def foreign_traffic(rejected: dict[str, dict[str, int]]) -> dict[str, int]:
+    """Reason → count over every process of a run's reject counts.
+
+    A clean run rejects nothing, so anything here came from outside the run (or was lost in transport).
+    """
+    total: dict[str, int] = {}
+    for counts in rejected.values():
+        for reason, count in counts.items():
+            total[reason] = total.get(reason, 0) + count
+    return dict(sorted(total.items()))
+
+
+def describe_foreign_traffic(total: dict[str, int]) -> str:
+    """One line naming what was rejected, e.g. ``12 messages rejected (replay 3, mac 9)``; ``""`` if none."""
+    if not total:
+        return ""
+    kinds = ", ".join(f"{reason} {count}" for reason, count in total.items())
+    return f"{sum(total.values())} foreign message(s) on this run's keys were rejected ({kinds})"
 
 
 class Sequencer:

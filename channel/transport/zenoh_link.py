@@ -14,10 +14,10 @@ import ctypes
 import ctypes.util
 import os
 import queue
-import secrets
 import signal
 import socket
 import sys
+import threading
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
@@ -50,6 +50,9 @@ from channel.transport.wire import (
     Tick,
     WireError,
     liveliness_tag,
+    new_nonce,
+    session_of,
+    split_session,
 )
 from channel.transport.zenoh_config import ZenohOptions, open_session
 
@@ -62,16 +65,21 @@ class Inbound:
 
     Attributes:
         kind: ``message`` (a checked envelope), ``alive``/``lost`` (a member's liveliness token appeared
-            or dropped) or ``gap`` (transport loss detected by the sequence numbers).
+            or dropped), ``gap`` (transport loss detected by the sequence numbers) or ``rival`` (another
+            coordinator claims this run id on the network).
         sender: The member it concerns.
         envelope: The message (``kind == "message"``).
-        detail: What went missing (``kind == "gap"``).
+        detail: What went missing (``kind == "gap"``), the rival's session (``kind == "rival"``).
     """
 
-    kind: Literal["message", "alive", "lost", "gap"]
+    kind: Literal["message", "alive", "lost", "gap", "rival"]
     sender: str
     envelope: Envelope | None = None
     detail: str = ""
+
+
+#: At most this many coordinator sessions an agent answers before one of them starts the mission.
+MAX_OFFERED_SESSIONS = 8
 
 
 class Endpoint:
@@ -81,6 +89,11 @@ class Endpoint:
     Received samples are checked in Zenoh's callback thread (``channel.transport.wire``); what passes goes to
     ``inbox``, what fails is counted in ``rejected`` and dropped, so nothing a stranger publishes can
     raise into the process.
+
+    Each endpoint draws a fresh ``nonce`` when it opens.  The coordinator learns each agent's nonce from
+    its ``HelloAck``; an agent answers every hello of the run (a replayed one included) and binds to the
+    coordinator session whose first command carries its own nonce, which only the live coordinator can
+    send.  From then on a message of any other session is a ``session`` reject.
     """
 
     def __init__(
@@ -94,6 +107,11 @@ class Endpoint:
         self.rejected = RejectCounter()
         self.inbox: queue.Queue[Inbound] = queue.Queue()
         self.sent = 0
+        self.nonce = new_nonce()
+        self.bound: str | None = None  # agent: the coordinator nonce of the session it serves
+        self._offered: list[str] = []  # agent: coordinator nonces it answered a hello of
+        self._peer_nonce: dict[str, str] = {}  # coordinator: agent name -> its nonce
+        self._session_lock = threading.Lock()
         self._tags = {p: liveliness_tag(secret, p) for p in self.peers}
         self._accepts: tuple[type, ...] = (
             (HelloAck, Output, Failure) if me == COORDINATOR else (Hello, Tick, Deliver, Finish, Stop)
@@ -113,6 +131,9 @@ class Endpoint:
         liveliness = self.session.liveliness()
         self._entities.append(self.session.declare_subscriber(inbound, self._on_sample))
         self._entities.append(liveliness.declare_subscriber(watch, self._on_alive, history=True))
+        if is_coordinator:
+            self._entities.append(liveliness.declare_subscriber(self.keys.claims, self._on_claim, history=True))
+            self._entities.append(liveliness.declare_token(self.keys.claim(self.nonce)))
         self._publishers = {
             peer: self.session.declare_publisher(
                 self.keys.cmd(peer) if is_coordinator else self.keys.reply(self.me),
@@ -145,7 +166,12 @@ class Endpoint:
                     raise WireError("unexpected", f"{type(env.body).__name__} without a sequence number")
             elif isinstance(env.body, Hello | HelloAck):
                 raise WireError("unexpected", "handshake with a sequence number")
-            else:
+            with self._session_lock:
+                if self.me == COORDINATOR:
+                    self._check_reply_session(sender, env)
+                else:
+                    self._check_command_session(env)
+            if env.seq != 0:
                 self.sequencer.accept(sender, env.seq)
         except WireError as exc:
             self.rejected.add(exc.reason)
@@ -156,6 +182,44 @@ class Endpoint:
             self.rejected.add("malformed")
             return
         self.inbox.put(Inbound("message", sender, env))
+
+    def _check_reply_session(self, sender: str, env: Envelope) -> None:
+        """Coordinator side: a reply must carry this coordinator's nonce and the agent's own nonce."""
+        coordinator, agent = split_session(env.session)
+        if coordinator != self.nonce:
+            raise WireError("session", f"from {sender}: another session of run {self.keys.run_id!r}")
+        known = self._peer_nonce.get(sender)
+        if isinstance(env.body, HelloAck):
+            if not agent:
+                raise WireError("session", f"hello answer of {sender} without its nonce")
+            if known is None:
+                self._peer_nonce[sender] = agent
+            elif known != agent:
+                raise WireError("session", f"a second process answers as {sender}")
+        elif known is None or agent != known:
+            raise WireError("session", f"from {sender}: not the session it joined")
+
+    def _check_command_session(self, env: Envelope) -> None:
+        """Agent side: see the class docstring."""
+        coordinator, agent = split_session(env.session)
+        if isinstance(env.body, Hello):
+            if agent or coordinator != env.body.nonce:
+                raise WireError("session", "a hello whose session is not its nonce")
+            if self.bound is not None and coordinator != self.bound:
+                raise WireError("session", "a hello of another session after the mission started")
+            if coordinator not in self._offered:
+                if len(self._offered) >= MAX_OFFERED_SESSIONS:
+                    raise WireError("session", f"more than {MAX_OFFERED_SESSIONS} sessions offered")
+                self._offered.append(coordinator)
+            return
+        if isinstance(env.body, Stop) and not agent and coordinator in self._offered:
+            return  # a coordinator that failed before it heard this agent's answer
+        if agent != self.nonce or coordinator not in self._offered:
+            raise WireError("session", "another session of this run id (replayed or from another run)")
+        if self.bound is None:
+            self.bound = coordinator
+        elif coordinator != self.bound:
+            raise WireError("session", "a session other than the one this agent serves")
 
     def _on_alive(self, sample: Any) -> None:
         import zenoh
@@ -171,10 +235,28 @@ class Endpoint:
         except Exception:
             self.rejected.add("malformed")
 
+    def _on_claim(self, sample: Any) -> None:
+        import zenoh
+
+        try:
+            session = self.keys.parse_claim(str(sample.key_expr))
+            if session is not None and session != self.nonce and sample.kind == zenoh.SampleKind.PUT:
+                self.inbox.put(Inbound("rival", COORDINATOR, detail=session))
+        except Exception:
+            self.rejected.add("malformed")
+
+    def session_for(self, peer: str, body: Body) -> str:
+        """The session string a message ``body`` to ``peer`` is sealed in."""
+        if self.me == COORDINATOR:
+            return session_of(self.nonce, "" if isinstance(body, Hello) else self._peer_nonce.get(peer, ""))
+        if isinstance(body, HelloAck):
+            return session_of(body.nonce, self.nonce)
+        return session_of(self.bound or "", self.nonce)
+
     def send(self, peer: str, body: Body, seq: int | None = None) -> int:
         """Seal ``body`` for ``peer`` with the next sequence number (or ``seq``) and publish it."""
         number = self.sequencer.next_out(peer) if seq is None else seq
-        self._publishers[peer].put(self.codec.seal(peer, number, body))
+        self._publishers[peer].put(self.codec.seal(peer, number, body, self.session_for(peer, body)))
         self.sent += 1
         return number
 
@@ -217,7 +299,7 @@ class ZenohLink:
     ) -> dict[str, HelloAck]:
         """Wait until every agent is up and has accepted ``spec`` (``on_join`` hears of each); return them."""
         self._on_join = on_join
-        nonce = secrets.token_hex(8)
+        nonce = self.ep.nonce
         deadline = time.monotonic() + timeout_s
         last_hello: dict[str, float] = {}
         while len(self.members) < len(self.agents):
@@ -237,7 +319,15 @@ class ZenohLink:
                 self._on_join_item(item, nonce)
         return dict(self.members)
 
+    def _rival(self, item: Inbound) -> RunFailed:
+        return RunFailed(
+            f"run id {self.ep.keys.run_id!r} is already in use on this network (another coordinator, session "
+            f"{item.detail[:8]}...); give each run its own --run-id"
+        )
+
     def _on_join_item(self, item: Inbound, nonce: str) -> None:
+        if item.kind == "rival":
+            raise self._rival(item)
         if item.kind == "alive":
             self._alive.add(item.sender)
         elif item.kind == "lost":
@@ -316,6 +406,8 @@ class ZenohLink:
             )
         if item.kind == "gap":
             raise RunFailed(f"transport loss at {what}: {item.detail}")
+        if item.kind == "rival":
+            raise self._rival(item)
         if item.envelope is None:
             return
         body, sender = item.envelope.body, item.sender
