@@ -1,0 +1,168 @@
+"""The information cost of CE training (``cost.kind = "information"``), in numpy and in torch.
+
+Along a rollout each slave carries the information J (m⁻²) of its position, by the recursion of
+``agents.estimation.information`` (the posterior Cramér–Rao bound the evaluation reports):
+
+    J_0 = P_0⁻¹,    J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_i p_i · h_i h_iᵀ / σ_r²,
+
+Q_k the model-A odometry covariance of the slave's planned displacement over cycle k
+(``agents.models.kinematics.odometry_covariance_m2``), h_i the unit vector from master i to the slave at
+node k+1, σ_r the range noise and p_i the probability that master i's range reaches the slave.  The node
+cost replaces the angle cost R¹ of eq. (16):
+
+    R¹_k = Σ_slaves trace(J_k⁻¹)   (m², the predicted position variance; nodes 1..N)
+
+and R² is the distance penalty of ``training.cost.distance_cost``.  One master serves as well as several:
+every range adds information along its own direction, whatever the other masters do.
+
+The recursion itself is written once, in ``agents.estimation.information``: the numpy cost calls it, the
+torch cost calls the same closed forms on tensors (only the range term is restated for torch: numpy's
+masked division has no torch twin), and ``training.kernel_information`` restates it in scalars, tested
+equal (``tests/test_information_cost.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.estimation import information as info
+from agents.models.kinematics import odometry_covariance_m2
+from agents.planning.planners import PlanningProblem
+from channel.common.errors import BadInput
+from training.config import CostConfig
+from training.cost import distance_cost, ordered_sum
+
+
+@dataclass(frozen=True)
+class InformationModel:
+    """What the information cost predicts a slave's localisation with, for one planning problem.
+
+    Attributes:
+        initial_m2: J_0 = P_0⁻¹ of every slave as the components (a, b, c) of [[a, b], [b, c]], (S, 3), m⁻².
+        process_m2: Q_k of every slave over cycles k = 0..N-1 as components, (N, S, 3), m².
+        weights_per_m2: p_i / σ_r² of every master, (M,), m⁻².
+    """
+
+    initial_m2: np.ndarray
+    process_m2: np.ndarray
+    weights_per_m2: np.ndarray
+
+
+def range_variance_m2(range_std_m: float) -> float:
+    """σ_r², with σ_r = 0 read as 1e-6 m (a near-perfect range), as ``information.range_information`` does."""
+    return range_std_m**2 if range_std_m > 0.0 else 1e-12
+
+
+def information_model(problem: PlanningProblem) -> InformationModel:
+    """The model of ``problem``'s slaves from its sensing model (planned displacements, noise, launch std).
+
+    Every master's range reaches every slave (p_i = 1), as on the ideal channel.
+
+    Raises:
+        BadInput: the problem carries no sensing model.
+    """
+    sensing = problem.sensing
+    if sensing is None:
+        raise BadInput("cost.kind: 'information' needs the scenario's noise and filter (a problem with sensing)")
+    nodes = np.asarray(problem.slave_nodes_m, dtype=float)  # (S, N+1, 2)
+    steps = nodes[:, 1:] - nodes[:, :-1]
+    q = np.empty((problem.steps, nodes.shape[0], 3))
+    for k in range(problem.steps):
+        for j in range(nodes.shape[0]):
+            dx, dy = steps[j, k]
+            m = odometry_covariance_m2(
+                float(math.hypot(dx, dy)), float(math.atan2(dy, dx)), sensing.distance_std_m, sensing.heading_std_rad
+            )
+            q[k, j] = (m[0, 0], 0.5 * (m[0, 1] + m[1, 0]), m[1, 1])
+    initial = np.zeros((nodes.shape[0], 3))
+    initial[:, 0] = initial[:, 2] = 1.0 / sensing.initial_std_m**2
+    masters = len(problem.master_names)
+    return InformationModel(initial, q, np.full(masters, 1.0 / range_variance_m2(sensing.range_std_m)))
+
+
+def _components(array: Any, xp: Any) -> info.Sym2:
+    """A (..., 3) array as a ``Sym2`` of views."""
+    if xp is np:
+        return info.Sym2(array[..., 0], array[..., 1], array[..., 2])
+    return info.Sym2(*array.unbind(-1))
+
+
+def _range_terms_torch(dx: Any, dy: Any, weights: Any) -> info.Sym2:
+    """``information.range_information`` in torch: w_i · h hᵀ per pair, zero where master and slave coincide."""
+    import torch
+
+    norm2 = dx * dx + dy * dy
+    scale = torch.where(norm2 > 0.0, weights / torch.where(norm2 > 0.0, norm2, 1.0), 0.0)
+    return info.Sym2(scale * dx * dx, scale * dx * dy, scale * dy * dy)
+
+
+def trace_costs(
+    master_x_m: Any, master_y_m: Any, slave_x_m: Any, slave_y_m: Any, model: InformationModel, xp: Any = np
+) -> Any:
+    """R¹_k = Σ_slaves trace(J_k⁻¹) at nodes k = 1..N of every trajectory, (N, T), m².
+
+    Args:
+        master_x_m, master_y_m: Master positions at nodes 0..N of T trajectories, (N+1, T, M), metres.
+        slave_x_m, slave_y_m: Planned slave positions at nodes 0..N, (N+1, S), metres.
+        model: The slaves' information model (numpy arrays; moved to the tensors' device for torch).
+        xp: ``np`` (the numpy recursion of ``agents.estimation.information``) or ``torch``.
+
+    Returns:
+        The cost per node; a NaN (a broken geometry) becomes +inf, as in ``training.cost.node_costs``.
+    """
+    n, t = master_x_m.shape[0] - 1, master_x_m.shape[1]
+    s = slave_x_m.shape[1]
+    if xp is np:
+        initial, process, weights = model.initial_m2, model.process_m2, model.weights_per_m2
+        out = np.empty((n, t))
+    else:
+        dev = master_x_m.device
+        initial, process, weights = (
+            xp.as_tensor(a, dtype=xp.float64, device=dev)
+            for a in (model.initial_m2, model.process_m2, model.weights_per_m2)
+        )
+        out = xp.empty((n, t), dtype=xp.float64, device=dev)
+    j0 = _components(initial, xp)
+    j = info.Sym2(*(np.broadcast_to(c, (t, s)) if xp is np else c.expand(t, s) for c in j0))
+    for k in range(1, n + 1):
+        ranges = _range_terms(master_x_m[k], master_y_m[k], slave_x_m[k], slave_y_m[k], weights, model, xp)
+        j = info.information_step(j, _components(process[k - 1], xp), ranges)
+        out[k - 1] = ordered_sum(info.trace_of_inverse_m2(j), xp)
+    inf = float("inf")
+    return xp.nan_to_num(out, nan=inf, posinf=inf)
+
+
+def _range_terms(mx: Any, my: Any, sx: Any, sy: Any, weights: Any, model: InformationModel, xp: Any) -> info.Sym2:
+    """Σ_i p_i h_i h_iᵀ / σ_r² of every (trajectory, slave) at one node: masters (T, M), slaves (S,) → (T, S)."""
+    if xp is np:
+        slave = np.stack([sx, sy], axis=-1)[None, :, None, :]  # (1, S, 1, 2)
+        master = np.stack([mx, my], axis=-1)[:, None, :, :]  # (T, 1, M, 2)
+        terms = info.range_information(slave, master, 1.0, weights)  # σ_r = 1: the weights hold p_i / σ_r²
+    else:
+        terms = _range_terms_torch(sx[None, :, None] - mx[:, None, :], sy[None, :, None] - my[:, None, :], weights)
+    return info.Sym2(*(ordered_sum(c, xp) for c in terms))
+
+
+def information_node_costs(
+    master_x_m: Any,
+    master_y_m: Any,
+    slave_x_m: Any,
+    slave_y_m: Any,
+    ranges_m: Any,
+    model: InformationModel,
+    cost: CostConfig,
+    xp: Any = np,
+) -> tuple[Any, Any]:
+    """``(R¹, R²)`` of the information cost at nodes 1..N, (N, T) each.
+
+    ``ranges_m`` (N+1, T, M, S) is the rollout's geometry (for the distance penalty R²); the other
+    arguments are those of ``trace_costs``.
+    """
+    r1 = trace_costs(master_x_m, master_y_m, slave_x_m, slave_y_m, model, xp)
+    r2 = distance_cost(ranges_m[1:], cost, xp)
+    inf = float("inf")
+    return r1, xp.nan_to_num(r2, nan=inf, posinf=inf)
