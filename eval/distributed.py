@@ -1,19 +1,20 @@
 """Distributed missions: one OS process per agent plus the channel coordinator, meeting over Zenoh.
 
 ``run_distributed`` writes the scenario to ``DIR/distributed/``, starts ``cenav channel`` and one
-``cenav agent`` per AUV as separate processes (each in its own session, so Ctrl-C reaches only the
+AUV process per agent as separate processes (each in its own session, so Ctrl-C reaches only the
 launcher, which then stops them), writes ``DIR/processes.json`` (name → pid, coordinator included) as
 soon as every agent has joined, waits for the coordinator's result and stops every process, on success,
 failure and Ctrl-C alike.  The run secret reaches the children through their environment only.
 
-The agents build exactly the cores ``eval.mission.run_inproc`` builds, from the same scenario, method
-and seed, so a distributed run gives the in-process trace bit for bit.
+Each agent is a ``python -P -m agents.process`` process that loads the agents' part of the scenario
+from ``DIR/distributed/agent-mission.json`` and imports nothing from ``eval``.  It builds its core with
+``agents.cores.mission``, the wiring ``eval.mission.run_inproc`` uses, from the same method and seed, so
+a distributed run gives the in-process trace bit for bit.
 """
 
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import queue
@@ -31,92 +32,17 @@ from typing import IO, TYPE_CHECKING, Any
 import msgspec
 import numpy as np
 
+from agents.process.startup import check_agent_names, write_agent_mission
 from channel.common.errors import BadInput, Interrupted, RunFailed
-from channel.transport.wire import COORDINATOR, SECRET_ENV, MissionSpec, check_process_name, check_run_id
+from channel.transport.wire import COORDINATOR, SECRET_ENV, check_run_id
 from channel.transport.zenoh_config import check_endpoint, loopback_endpoint
-from eval.methods import Method, make_method
+from eval.methods import make_method
+from eval.mission import agent_mission
 from eval.scenario import Scenario, to_toml
 
-if TYPE_CHECKING:  # heavy (filterpy, scipy): imported where used, so the coordinator starts fast
-    from agents.cores.core import AgentCore
+if TYPE_CHECKING:
     from channel.transport.zenoh_link import CoordinatorResult
     from eval.mission import MissionResult
-
-
-def scenario_digest(scenario: Scenario) -> str:
-    """A short digest of every field of ``scenario`` (agents check they run the coordinator's)."""
-    return hashlib.sha256(msgspec.msgpack.encode(scenario)).hexdigest()[:32]
-
-
-def file_digest(path: Path) -> str:
-    """SHA-256 of a file's bytes."""
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()[:32]
-    except OSError as exc:
-        raise BadInput(f"{path}: cannot read ({exc.__class__.__name__})") from None
-
-
-def check_agent_names(scenario: Scenario) -> list[str]:
-    """The agent names, each checked to be usable in a Zenoh key."""
-    for group in ("masters", "slaves"):
-        for i, agent in enumerate(getattr(scenario, group)):
-            check_process_name(agent.name, f"{group}[{i}].name")
-    return sorted(scenario.agent_names)
-
-
-def mission_spec(scenario: Scenario, method: Method, seed: int, policy: Path | None) -> MissionSpec:
-    """What the coordinator tells every agent in its hello."""
-    return MissionSpec(
-        method=method.name,
-        filter_kind=method.filter_kind,
-        seed=seed,
-        scenario_digest=scenario_digest(scenario),
-        policy_digest=file_digest(policy) if policy is not None else None,
-        steps=scenario.mission.steps,
-        dt_s=scenario.mission.dt,
-    )
-
-
-def build_agent_core(scenario: Scenario, spec: MissionSpec, name: str, policy: Path | None) -> AgentCore:
-    """Build the one core ``name`` of the mission ``spec`` (as ``eval.mission.build_mission_cores`` does).
-
-    Raises:
-        BadInput: the scenario or policy differ from the coordinator's, or ``name`` is not an agent.
-    """
-    from agents.cores.factory import build_master, build_slave
-    from eval.mission import mission_plan
-
-    if spec.scenario_digest != scenario_digest(scenario):
-        raise BadInput(f"--scenario: not the scenario the coordinator runs (digest {spec.scenario_digest})")
-    masters = [m.name for m in scenario.masters]
-    for s in scenario.slaves:
-        if s.name == name:
-            return build_slave(
-                s,
-                mission=scenario.mission,
-                noise=scenario.noise,
-                filter_config=msgspec.structs.replace(scenario.filter, kind=spec.filter_kind),
-                channel=scenario.channel,
-                master_names=masters,
-                seed=spec.seed,
-            )
-    if name not in masters:
-        raise BadInput(f"--name {name!r}: no agent of that name in scenario {scenario.name!r}")
-    if spec.policy_digest is not None and (policy is None or file_digest(policy) != spec.policy_digest):
-        raise BadInput("--policy: missing or not the policy file the coordinator was given")
-    method = make_method(spec.method, scenario, policy)
-    plan = mission_plan(scenario, method, spec.seed)
-    index = masters.index(name)
-    return build_master(
-        index,
-        scenario.masters[index],
-        mission=scenario.mission,
-        noise=scenario.noise,
-        channel=scenario.channel,
-        plan=plan,
-        actions_rps=np.asarray(scenario.mdp.actions_rps),
-        seed=spec.seed,
-    )
 
 
 @dataclass(frozen=True)
@@ -184,12 +110,13 @@ def run_distributed(
             ``MissionResult`` computed so far (``None`` when nothing was).
     """
     opts = DistributedOptions.from_kwargs(options)
-    check_agent_names(scenario)
+    check_agent_names(agent_mission(scenario))
     make_method(method, scenario, policy)  # a bad method or policy fails here, before any process starts
     work = Path(out_dir) / "distributed"
     (work / "logs").mkdir(parents=True, exist_ok=True)
     scenario_file = work / "scenario.toml"
     scenario_file.write_text(to_toml(scenario), encoding="utf-8")
+    write_agent_mission(agent_mission(scenario), work / AGENT_MISSION_FILE)
     run_id = opts.run_id or f"{re.sub(r'[^A-Za-z0-9_.-]', '_', scenario.name)[:40]}-{secrets.token_hex(4)}"
     for attempt in range(3):
         endpoint = opts.listen or loopback_endpoint()
@@ -200,6 +127,9 @@ def run_distributed(
             if opts.listen is not None or opts.router is not None or attempt == 2:
                 raise BadInput(f"listen {endpoint}: address already in use") from None
     raise AssertionError("unreachable")
+
+
+AGENT_MISSION_FILE = "agent-mission.json"
 
 
 class _PortTaken(Exception):
@@ -221,9 +151,16 @@ class _Launch:
         endpoint: str,
         scenario_file: Path,
     ) -> None:
-        self.scenario, self.method, self.seed, self.out_dir, self.policy = scenario, method, seed, out_dir, policy
+        self.scenario, self.method, self.seed, self.out_dir, self.policy = (
+            scenario,
+            method,
+            seed,
+            out_dir,
+            policy,
+        )
         self.opts, self.run_id, self.endpoint, self.scenario_file = opts, run_id, endpoint, scenario_file
         self.work = scenario_file.parent
+        self.agent_mission_file = self.work / AGENT_MISSION_FILE
         self.result_file = self.work / "result.msgpack"
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self.exited_early: dict[str, int] = {}
@@ -255,9 +192,13 @@ class _Launch:
 
     def _common(self) -> list[str]:
         return [
-            "--scenario", str(self.scenario_file), "--run-id", self.run_id, "--lease-s", repr(self.opts.lease_s),
-            "--parent-pid", str(os.getpid()),
-        ]  # fmt: skip
+            "--run-id",
+            self.run_id,
+            "--lease-s",
+            repr(self.opts.lease_s),
+            "--parent-pid",
+            str(os.getpid()),
+        ]
 
     def _endpoints(self) -> tuple[list[str], list[str]]:
         """Zenoh arguments of the coordinator and of every agent."""
@@ -265,12 +206,18 @@ class _Launch:
             joined = ["--mode", "client", "--connect", self.opts.router]
             return joined, joined
         if self.opts.mode == "router":
-            return ["--mode", "router", "--listen", self.endpoint], ["--mode", "client", "--connect", self.endpoint]
+            return ["--mode", "router", "--listen", self.endpoint], [
+                "--mode",
+                "client",
+                "--connect",
+                self.endpoint,
+            ]
         return ["--listen", self.endpoint], ["--connect", self.endpoint]
 
     def _start_coordinator(self) -> None:
         coordinator = [
-            self.opts.python, "-m", "eval.cli", "channel", *self._common(), *self._endpoints()[0],
+            self.opts.python, "-m", "eval.cli", "channel", "--scenario", str(self.scenario_file), *self._common(),
+            *self._endpoints()[0],
             "--method", self.method,
             "--seed", str(self.seed), "--reply-timeout-s", repr(self.opts.reply_timeout_s),
             "--startup-timeout-s", repr(self.opts.startup_timeout_s), "--out", str(self.work), "--json-events",
@@ -286,9 +233,20 @@ class _Launch:
         while joined < len(self.scenario.agent_names):
             while waiting and len(self.procs) - 1 - joined < self.opts.max_starting:
                 name = waiting.pop(0)
-                argv = [self.opts.python, "-m", "eval.cli", "agent", *self._common(), "--name", name]
+                argv = [
+                    self.opts.python,
+                    "-P",
+                    "-m",
+                    "agents.process",
+                    "--mission",
+                    str(self.agent_mission_file),
+                ]
+                argv += [*self._common(), "--name", name]
                 argv += [*self._endpoints()[1], "--join-timeout-s", repr(self.opts.startup_timeout_s + 10.0)]
-                argv += ["--idle-timeout-s", repr(self.opts.startup_timeout_s + self.opts.reply_timeout_s + 10.0)]
+                argv += [
+                    "--idle-timeout-s",
+                    repr(self.opts.startup_timeout_s + self.opts.reply_timeout_s + 10.0),
+                ]
                 if name in masters and self.policy is not None:
                     argv += ["--policy", str(self.policy)]
                 self._spawn(name, argv)
@@ -347,7 +305,9 @@ class _Launch:
                 if sig is not None:
                     self._signal(name, sig)
                 if sig == signal.SIGTERM:
-                    self._signal(name, signal.SIGCONT)  # a stopped (SIGSTOP) process handles SIGTERM only then
+                    self._signal(
+                        name, signal.SIGCONT
+                    )  # a stopped (SIGSTOP) process handles SIGTERM only then
             for name in self.procs:
                 self._wait_exit(name, deadline - time.monotonic())
             if all(p.poll() is not None for p in self.procs.values()):
@@ -400,9 +360,13 @@ class _Launch:
             if agents and all(n in self.exited_early for n in agents):
                 self._orphaned_since = self._orphaned_since or time.monotonic()
                 if time.monotonic() - self._orphaned_since > self.opts.lease_s + 5.0:
-                    raise RunFailed(f"every agent left and the coordinator did not end ({stage})", self._partial())
+                    raise RunFailed(
+                        f"every agent left and the coordinator did not end ({stage})", self._partial()
+                    )
             if time.monotonic() >= deadline:
-                raise RunFailed(f"{stage} took longer than its timeout; stopped every process", self._partial())
+                raise RunFailed(
+                    f"{stage} took longer than its timeout; stopped every process", self._partial()
+                )
 
     def _note_exits(self) -> None:
         for name, proc in self.procs.items():

@@ -1,4 +1,4 @@
-"""Evaluation methods: which planner the masters run and which filter the slaves run.
+"""Evaluation methods, by name: the user-facing layer over ``agents.cores.mission.make_method``.
 
 ``dr`` is dead reckoning alone; ``straight``, ``zigzag`` and ``random`` are the paper's kind of
 baselines; ``ce`` runs a trained policy greedily.  Any other name is looked up in the planner registry
@@ -7,46 +7,23 @@ baselines; ``ce`` runs a trained policy greedily.  Any other name is looked up i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
-from agents.planning.planners import Planner
-from agents.registry import resolve_planner
+from agents.cores.mission import Method
+from agents.cores.mission import make_method as make_agent_method
 from channel.common.errors import BadInput
+from eval.mission import agent_mission
 from eval.scenario import Scenario
+
+__all__ = ["BUILTIN", "DEFAULT_EVAL", "Method", "make_method", "parse_methods"]
 
 BUILTIN = ("dr", "straight", "zigzag", "random", "ce")
 DEFAULT_EVAL = ("dr", "straight", "zigzag", "random")
 
 
-@dataclass(frozen=True)
-class Method:
-    """A method: a planner for the masters and a filter name for the slaves."""
-
-    name: str
-    planner: Planner
-    filter_kind: str
-
-    @property
-    def uses_ranges(self) -> bool:
-        """Whether the slaves' estimator uses ranges (everything but dead reckoning)."""
-        return self.filter_kind != "dr"
-
-
 def make_method(name: str, scenario: Scenario, policy: Path | None = None) -> Method:
     """Build the method ``name`` for ``scenario`` (``policy`` is the checkpoint ``ce`` needs)."""
-    if name == "dr":
-        return Method(name, resolve_planner("straight")(), "dr")
-    if name == "zigzag":
-        b = scenario.baselines
-        planner = resolve_planner("zigzag")(b.zigzag_course_deg, b.zigzag_amplitude_deg, b.zigzag_leg_steps)
-        return Method(name, planner, scenario.filter.kind)
-    if name in ("ce", "ce-sampled"):  # ce-sampled draws each action from the policy instead of the argmax
-        if policy is None:
-            raise BadInput(f"--methods {name}: needs --policy FILE (a trained policy.pt or its exported .npz)")
-        planner = resolve_planner("ce")(policy=policy, sampled=name == "ce-sampled")
-        return Method(name, planner, scenario.filter.kind)
-    return Method(name, resolve_planner(name)(), scenario.filter.kind)
+    return make_agent_method(name, agent_mission(scenario), policy)
 
 
 def parse_methods(text: str) -> list[str]:

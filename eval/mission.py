@@ -1,20 +1,20 @@
-"""One mission, in process: build the cores, the channel and the coordinator, run, return the trace."""
+"""One mission, in process: the agents' part of the scenario, the cores, the channel, the coordinator.
+
+The scenario → cores wiring is ``agents.cores.mission`` (the one every distributed AUV process uses
+too); this module adds the channel and the coordinator and returns the trace.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import msgspec
 import numpy as np
 
-from agents.cores.core import AgentCore
-from agents.cores.factory import build_cores, compute_plan
 from agents.cores.inproc import InProcessLink
-from agents.planning.planners import planning_problem
+from agents.cores.mission import AgentMission, Method, build_mission_cores, mission_plan
 from channel.acoustic.factory import make_channel
 from channel.common.messages import DeliveryLogEntry, NodeRecord
 from channel.coordinator import Coordinator
-from eval.methods import Method
 from eval.scenario import Scenario
 
 
@@ -39,33 +39,26 @@ class MissionResult:
     plan: np.ndarray
 
 
-def mission_plan(scenario: Scenario, method: Method, seed: int) -> np.ndarray:
-    """The joint plan the masters execute for ``method`` and ``seed``."""
-    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
-    return compute_plan(method.planner, problem, seed)
-
-
-def build_mission_cores(
-    scenario: Scenario, method: Method, seed: int, plan: np.ndarray
-) -> dict[str, AgentCore]:
-    """Every core of the mission, keyed by name."""
-    return build_cores(
+def agent_mission(scenario: Scenario) -> AgentMission:
+    """The agents' part of ``scenario`` (what an AUV process is built from)."""
+    return AgentMission(
+        name=scenario.name,
         mission=scenario.mission,
         masters=scenario.masters,
         slaves=scenario.slaves,
         noise=scenario.noise,
-        filter_config=msgspec.structs.replace(scenario.filter, kind=method.filter_kind),
+        filter=scenario.filter,
         channel=scenario.channel,
-        plan=plan,
-        actions_rps=np.asarray(scenario.mdp.actions_rps),
-        seed=seed,
+        mdp=scenario.mdp,
+        baselines=scenario.baselines,
     )
 
 
 def run_inproc(scenario: Scenario, method: Method, seed: int) -> MissionResult:
     """Run one mission of ``scenario`` with ``method`` and root ``seed`` in this process."""
-    plan = mission_plan(scenario, method, seed)
-    cores = build_mission_cores(scenario, method, seed, plan)
+    mission = agent_mission(scenario)
+    plan = mission_plan(mission, method, seed)
+    cores = build_mission_cores(mission, method, seed, plan)
     coordinator = Coordinator(
         InProcessLink(cores),
         make_channel(scenario.channel, seed),

@@ -104,3 +104,55 @@ def test_evaluation_sees_every_variant_of_a_scenario(paper) -> None:  # type: ig
     for got, want in zip(results, expected, strict=True):
         assert got["methods"]["zigzag"]["slaves"]["slave2"]["avg_error_m"] == want["slave2"]["avg_error_m"]
     assert expected[0] != expected[1]
+
+
+def test_cores_built_one_by_one_from_the_agent_mission_file_give_the_inproc_trace(paper, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """What a spawned AUV process does (load its file, check the hello, build its core by name) in process."""
+    from agents.cores.inproc import InProcessLink
+    from agents.process.startup import build_agent_core, load_agent_mission, mission_spec, write_agent_mission
+    from channel.acoustic.factory import make_channel
+    from channel.coordinator import Coordinator
+    from eval.mission import agent_mission
+    from eval.scenario import with_override
+
+    scenario = with_override(paper, "mission.steps", 30)
+    method = make_method("zigzag", scenario)
+    spec = mission_spec(agent_mission(scenario), method, 3, None)
+    write_agent_mission(agent_mission(scenario), tmp_path / "agent-mission.json")
+    loaded = load_agent_mission(tmp_path / "agent-mission.json")
+    assert loaded == agent_mission(scenario)
+    cores = {name: build_agent_core(loaded, spec, name, None) for name in loaded.agent_names}
+    coordinator = Coordinator(InProcessLink(cores), make_channel(scenario.channel, 3), 30, scenario.mission.dt)
+    expected = run_inproc(scenario, method, 3)
+    assert coordinator.run() == expected.records and len(expected.records) == 5 * 31
+    assert list(coordinator.deliveries) == expected.deliveries
+
+
+def test_an_agent_of_another_scenario_refuses_the_hello(paper) -> None:  # type: ignore[no-untyped-def]
+    from agents.process.startup import build_agent_core, mission_digest, mission_spec
+    from channel.common.errors import BadInput
+    from eval.mission import agent_mission
+    from eval.scenario import with_override
+
+    spec = mission_spec(agent_mission(paper), make_method("straight", paper), 0, None)
+    other = agent_mission(with_override(paper, "noise.range_std_m", 2.5))
+    assert mission_digest(other) != spec.scenario_digest
+    for name in ("master1", "slave1"):
+        with pytest.raises(BadInput, match="not the scenario the coordinator runs"):
+            build_agent_core(other, spec, name, None)
+    with pytest.raises(BadInput, match="no agent of that name"):
+        build_agent_core(agent_mission(paper), spec, "slave9", None)
+
+
+def test_a_bad_agent_mission_file_is_one_line_exit_2(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    import subprocess
+    import sys
+
+    bad = tmp_path / "agent-mission.json"
+    bad.write_text('{"name": "x", "mission": {"steps": -1}}', encoding="utf-8")
+    done = subprocess.run(
+        [sys.executable, "-P", "-m", "agents.process", "--mission", str(bad), "--name", "slave1"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "not an agent-mission file" in done.stderr and str(bad) in done.stderr

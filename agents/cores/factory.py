@@ -13,7 +13,6 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.config import FilterConfig, MasterConfig, MissionConfig, NoiseConfig, SlaveConfig
-from agents.cores.core import AgentCore
 from agents.cores.master import MasterCore, MasterMotion, MasterNavigation
 from agents.cores.slave import SlaveCore, SlaveNoise, SlaveSensors
 from agents.models.noise import gaussian
@@ -110,35 +109,3 @@ def compute_plan(planner: Planner, problem: PlanningProblem, seed: int) -> np.nd
             f"planner returned a plan of shape {plan.shape} (expected {expected}) or bad indices"
         )
     return plan
-
-
-def build_cores(
-    *,
-    mission: MissionConfig,
-    masters: Sequence[MasterConfig],
-    slaves: Sequence[SlaveConfig],
-    noise: NoiseConfig,
-    filter_config: FilterConfig,
-    channel: ChannelConfig,
-    plan: np.ndarray,
-    actions_rps: np.ndarray,
-    seed: int,
-) -> dict[str, AgentCore]:
-    """Build every core of a mission, keyed by agent name."""
-    names = [m.name for m in masters]
-    cores: dict[str, AgentCore] = {}
-    for i, m in enumerate(masters):
-        cores[m.name] = build_master(
-            i, m, mission=mission, noise=noise, channel=channel, plan=plan, actions_rps=actions_rps, seed=seed
-        )
-    for s in slaves:
-        cores[s.name] = build_slave(
-            s,
-            mission=mission,
-            noise=noise,
-            filter_config=filter_config,
-            channel=channel,
-            master_names=names,
-            seed=seed,
-        )
-    return cores

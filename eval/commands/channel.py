@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from eval.commands.agent import (
+from agents.process.args import (
     add_zenoh_arguments,
     positive_float,
     prepare_process,
@@ -28,17 +28,24 @@ from eval.commands.args import existing_file, out_dir, seed_int
 def register(sub: Any) -> None:
     """Add the ``channel`` command."""
     p = sub.add_parser("channel", help="run the channel coordinator of a distributed mission")
+    p.add_argument("--scenario", required=True, help="embedded scenario name (paper) or scenario TOML file")
     add_zenoh_arguments(
         p,
         listen_help="endpoint the agents connect to, e.g. tcp/127.0.0.1:7447 or tcp/0.0.0.0:7447 (repeatable)",
         connect_help="a Zenoh router (or peer) to join instead of, or besides, listening (repeatable)",
     )
-    p.add_argument("--method", default="straight", help="dr, straight, zigzag, random, ce, ... (default straight)")
+    p.add_argument(
+        "--method", default="straight", help="dr, straight, zigzag, random, ce, ... (default straight)"
+    )
     p.add_argument("--policy", type=existing_file, help="trained policy for the ce method")
     p.add_argument("--seed", type=seed_int, help="root seed (default: the scenario's seed)")
     p.add_argument("--reply-timeout-s", type=positive_float, default=10.0, help="longest wait for a reply, s")
-    p.add_argument("--startup-timeout-s", type=positive_float, default=60.0, help="longest wait for agents, s")
-    p.add_argument("--out", type=out_dir, help="write trace.csv, deliveries.csv, result.msgpack (and metrics.json) here")
+    p.add_argument(
+        "--startup-timeout-s", type=positive_float, default=60.0, help="longest wait for agents, s"
+    )
+    p.add_argument(
+        "--out", type=out_dir, help="write trace.csv, deliveries.csv, result.msgpack (and metrics.json) here"
+    )
     p.add_argument("--json-events", action="store_true", help="print one JSON line per event on stdout")
     p.set_defaults(func=run)
 
@@ -47,18 +54,20 @@ def run(args: argparse.Namespace) -> int:
     """Coordinate one mission; exit 0 when it completed, 1 when it failed."""
     import msgspec
 
+    from agents.cores.mission import make_method
+    from agents.process.startup import check_agent_names, mission_spec
     from channel.acoustic.factory import make_channel
     from channel.common.errors import RunFailed
     from channel.transport.wire import check_run_id
     from channel.transport.zenoh_link import CoordinatorSettings, run_coordinator
-    from eval.distributed import check_agent_names, mission_spec
-    from eval.methods import make_method
+    from eval.mission import agent_mission
     from eval.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    agents = check_agent_names(scenario)
+    mission = agent_mission(scenario)
+    agents = check_agent_names(mission)
     seed = scenario.seed if args.seed is None else args.seed
-    spec = mission_spec(scenario, make_method(args.method, scenario, args.policy), seed, args.policy)
+    spec = mission_spec(mission, make_method(args.method, mission, args.policy), seed, args.policy)
     settings = CoordinatorSettings(
         options=zenoh_options(args),
         run_id=check_run_id(args.run_id),
@@ -108,7 +117,9 @@ def _json_events(event: str, data: dict[str, Any]) -> None:
 
 def _human_events(event: str, data: dict[str, Any]) -> None:
     if event == "listening":
-        print(f"cenav channel: listening on {', '.join(data['endpoints']) or '(connect only)'}", file=sys.stderr)
+        print(
+            f"cenav channel: listening on {', '.join(data['endpoints']) or '(connect only)'}", file=sys.stderr
+        )
     elif event == "ready":
         names = ", ".join(n for n in data["processes"] if n != "coordinator")
         print(f"cenav channel: every agent joined ({names}); running", file=sys.stderr)

@@ -1,0 +1,156 @@
+"""One mission's agents: the configs they are built from, the method they run, and the wiring to cores.
+
+``AgentMission`` is the agents' part of a scenario (no training or cost tables).  ``make_method`` maps a
+method name to the masters' planner and the slaves' filter kind, ``mission_plan`` runs the planner, and
+``build_core`` / ``build_mission_cores`` turn the configs into cores.  The in-process run and every
+distributed AUV process go through these functions, so both build the very same cores.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import msgspec
+import numpy as np
+
+from agents.config import (
+    BaselineConfig,
+    FilterConfig,
+    MasterConfig,
+    MdpConfig,
+    MissionConfig,
+    NoiseConfig,
+    SlaveConfig,
+)
+from agents.cores.core import AgentCore
+from agents.cores.factory import build_master, build_slave, compute_plan
+from agents.planning.planners import Planner, planning_problem
+from agents.registry import resolve_planner
+from channel.acoustic.config import ChannelConfig
+from channel.common.errors import BadInput
+
+
+class AgentMission(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Every config the agents of one mission are built from (the agents' part of a scenario).
+
+    Attributes:
+        name: Scenario name.
+        mission: Cycles and cycle length.
+        masters: Master AUVs, in scenario order (the plan's column order).
+        slaves: Slave AUVs, in scenario order.
+        noise: Sensor noise.
+        filter: Slave estimator (its ``kind`` is the default of methods that do not choose one).
+        channel: Acoustic channel (sound speed, TDMA slots).
+        mdp: Action set and state discretisation.
+        baselines: Hand-made planners' parameters.
+    """
+
+    name: Annotated[str, msgspec.Meta(min_length=1, max_length=128)]
+    mission: MissionConfig
+    masters: Annotated[list[MasterConfig], msgspec.Meta(min_length=1)]
+    slaves: Annotated[list[SlaveConfig], msgspec.Meta(min_length=1)]
+    noise: NoiseConfig
+    filter: FilterConfig
+    channel: ChannelConfig
+    mdp: MdpConfig
+    baselines: BaselineConfig
+
+    @property
+    def agent_names(self) -> list[str]:
+        """Every agent name, masters first."""
+        return [m.name for m in self.masters] + [s.name for s in self.slaves]
+
+
+@dataclass(frozen=True)
+class Method:
+    """A method: a planner for the masters and a filter kind for the slaves."""
+
+    name: str
+    planner: Planner
+    filter_kind: str
+
+    @property
+    def uses_ranges(self) -> bool:
+        """Whether the slaves' estimator uses ranges (everything but dead reckoning)."""
+        return self.filter_kind != "dr"
+
+
+def make_method(name: str, mission: AgentMission, policy: Path | None = None) -> Method:
+    """Build the method ``name`` for ``mission`` (``policy`` is the checkpoint ``ce`` needs).
+
+    ``dr`` is dead reckoning (straight masters, the ``dr`` filter); ``zigzag`` reads its legs from
+    ``mission.baselines``; ``ce`` / ``ce-sampled`` run a trained policy greedily / by sampling; any other
+    name is a registered planner (or ``module:attr``) run with the mission's filter.
+
+    Raises:
+        BadInput: an unknown planner, or ``ce`` without a policy.
+    """
+    if name == "dr":
+        return Method(name, resolve_planner("straight")(), "dr")
+    if name == "zigzag":
+        b = mission.baselines
+        planner = resolve_planner("zigzag")(b.zigzag_course_deg, b.zigzag_amplitude_deg, b.zigzag_leg_steps)
+        return Method(name, planner, mission.filter.kind)
+    if name in ("ce", "ce-sampled"):
+        if policy is None:
+            raise BadInput(
+                f"--methods {name}: needs --policy FILE (a trained policy.pt or its exported .npz)"
+            )
+        planner = resolve_planner("ce")(policy=policy, sampled=name == "ce-sampled")
+        return Method(name, planner, mission.filter.kind)
+    return Method(name, resolve_planner(name)(), mission.filter.kind)
+
+
+def mission_plan(mission: AgentMission, method: Method, seed: int) -> np.ndarray:
+    """The joint plan (N, M) the masters execute for ``method`` and root ``seed``."""
+    problem = planning_problem(mission.mission, mission.masters, mission.slaves, mission.mdp)
+    return compute_plan(method.planner, problem, seed)
+
+
+def build_core(
+    mission: AgentMission, name: str, *, filter_kind: str, seed: int, plan: np.ndarray | None
+) -> AgentCore:
+    """Build the one core ``name`` (a master needs the joint ``plan``; a slave ignores it).
+
+    Raises:
+        BadInput: ``name`` is not an agent of ``mission``, or a master was given no plan.
+    """
+    masters = [m.name for m in mission.masters]
+    for s in mission.slaves:
+        if s.name == name:
+            return build_slave(
+                s,
+                mission=mission.mission,
+                noise=mission.noise,
+                filter_config=msgspec.structs.replace(mission.filter, kind=filter_kind),
+                channel=mission.channel,
+                master_names=masters,
+                seed=seed,
+            )
+    if name not in masters:
+        raise BadInput(f"--name {name!r}: no agent of that name in scenario {mission.name!r}")
+    if plan is None:
+        raise BadInput(f"--name {name!r}: a master needs the joint plan")
+    index = masters.index(name)
+    return build_master(
+        index,
+        mission.masters[index],
+        mission=mission.mission,
+        noise=mission.noise,
+        channel=mission.channel,
+        plan=plan,
+        actions_rps=np.asarray(mission.mdp.actions_rps),
+        seed=seed,
+    )
+
+
+def build_mission_cores(
+    mission: AgentMission, method: Method, seed: int, plan: np.ndarray
+) -> dict[str, AgentCore]:
+    """Every core of the mission, keyed by name, masters first."""
+    return {
+        name: build_core(mission, name, filter_kind=method.filter_kind, seed=seed, plan=plan)
+        for name in mission.agent_names
+    }
