@@ -31,6 +31,14 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
             ζ = 1); ``"sine"`` is |sin Δθ|, the two-range geometry factor when the range noise does not
             grow with range (this project's ranging model): det of the information of the two ranges
             is sin²Δθ/σ_r⁴.  Not in the paper.
+        kind: What R¹ measures: ``"paper"`` is the angle cost (16); ``"information"`` (not in the paper)
+            is the slaves' predicted position variance Σ_slaves trace(J_k⁻¹), m², J the information of
+            the posterior Cramér–Rao recursion carried along the rollout with the scenario's odometry
+            and range noise (``training.cost_information``).  It works for any number of masters, one
+            included.
+        penalty: The shape of R² outside [r_min, r_fit]: ``"exponential"`` is eq. (17); ``"linear"``
+            (not in the paper) is C¹·(r_min − r) below and C²·(r − r_fit) above, a cost per metre outside
+            the window; ``"auto"`` is eq. (17) for ``kind = "paper"`` and linear for ``"information"``.
     """
 
     k: NonNegative = 50.0
@@ -41,6 +49,13 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     c2: NonNegative = 50.0
     exponent_clip: Positive = 50.0
     angle_quality: Literal["paper", "sine"] = "paper"
+    kind: Literal["paper", "information"] = "paper"
+    penalty: Literal["auto", "exponential", "linear"] = "auto"
+
+    @property
+    def linear_penalty(self) -> bool:
+        """Whether R² grows linearly outside the window (``penalty``, ``auto`` resolved by ``kind``)."""
+        return self.penalty == "linear" or (self.penalty == "auto" and self.kind == "information")
 
 
 class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]

@@ -13,6 +13,9 @@
   (default 50: e^50 ≈ 5.2e21, far above any angle cost, so any violation still dominates).  A node whose
   cost is NaN (a broken geometry: a NaN range, a master on a slave) costs +inf.
 * Total (18): R_k = R¹_k + R²_k at nodes 1..N (after each move); a trajectory costs Σ_k R_k.
+
+``cost.kind = "information"`` replaces R¹ by the slaves' predicted position variance
+(``training.cost_information``) and, with ``cost.penalty = "auto"``, R² by C · metres outside the window.
 """
 
 from __future__ import annotations
@@ -84,12 +87,16 @@ def distance_penalty(ranges_m: Any, cost: CostConfig, xp: Any = np) -> Any:
     """R² of eq. (17) for every range, elementwise, with the exponent clipped at ``cost.exponent_clip``.
 
     The excess beyond the band is (r_min − r)⁺ + (r − r_fit)⁺ (at most one is positive); NaN stays NaN.
+    With ``cost.linear_penalty`` the penalty is C · excess instead (beyond r_max still the value at the clip).
     """
     excess = xp.clip(cost.r_min_m - ranges_m, 0.0, None) + xp.clip(ranges_m - cost.r_fit_m, 0.0, None)
     coef: Any = cost.c1
     if cost.c1 != cost.c2:
         coef = xp.where(ranges_m < cost.r_min_m, xp.full_like(ranges_m, cost.c1), xp.full_like(ranges_m, cost.c2))
-    out = coef * (xp.exp(xp.clip(excess, None, cost.exponent_clip)) - 1.0)
+    if cost.linear_penalty:  # cost.penalty = "linear": C · metres outside the window, no exponent
+        out = coef * excess
+    else:
+        out = coef * (xp.exp(xp.clip(excess, None, cost.exponent_clip)) - 1.0)
     if math.isfinite(cost.r_max_m):
         beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)
         out = xp.where(ranges_m > cost.r_max_m, xp.full_like(ranges_m, beyond), out)
