@@ -1,0 +1,56 @@
+"""``cenav leaderboard [--scenarios A,B] [--methods M,...] [--seeds N] [--train-seeds K] --out DIR``."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from eval.commands.args import out_dir, positive_int
+
+
+def register(sub: Any) -> None:
+    """Add the ``leaderboard`` command."""
+    from eval.leaderboard import DEFAULT_ENTRIES, SUITE
+
+    p = sub.add_parser(
+        "leaderboard",
+        help="every method on every scenario of a suite, with paired 95 %% confidence intervals",
+    )
+    p.add_argument(
+        "--scenarios",
+        help=f"comma-separated embedded names or scenario files (default: the suite, {','.join(SUITE)})",
+    )
+    p.add_argument(
+        "--methods",
+        help="comma-separated entries METHOD[@KEY=VALUE...], e.g. fim@planner.horizon=3 "
+        f"(default: {','.join(DEFAULT_ENTRIES)})",
+    )
+    p.add_argument("--seeds", type=positive_int, default=100, help="Monte Carlo noise seeds (default 100)")
+    p.add_argument(
+        "--train-seeds", type=positive_int, default=3, help="training seeds of each ce entry (default 3)"
+    )
+    p.add_argument("--jobs", type=positive_int, help="worker processes (default: one per core)")
+    p.add_argument("--out", type=out_dir, required=True, help="output directory (reused: resumes)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the leaderboard into ``--out`` and print where it is."""
+    from eval.leaderboard import SUITE, leaderboard, parse_entries, parse_scenarios
+
+    scenarios = parse_scenarios(args.scenarios) if args.scenarios else list(SUITE)
+    entries = parse_entries(args.methods) if args.methods else None
+    result = leaderboard(
+        args.out,
+        scenarios=scenarios,
+        entries=entries,
+        seeds=args.seeds,
+        train_seeds=args.train_seeds,
+        progress=not args.no_progress,
+        jobs=args.jobs,
+    )
+    for scenario, best in result["best"].items():
+        print(f"{scenario}: best {best}")
+    print(f"wrote {args.out / 'leaderboard.md'}, leaderboard.csv, pairwise.csv, leaderboard.png")
+    return 0
