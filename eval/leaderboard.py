@@ -314,7 +314,7 @@ def score_rows(
                     "diff_ci_high_m": dhi,
                     "vs_best": "best" if label == best else verdict(dlo, dhi),
                     "lost_tracks": lost,
-                    "runs": int(len(values)),
+                    "runs": len(values),
                     "pcrlb_m": float(np.nanmean(bound)),
                     "training_s": cell.training_s,
                     "planning_s": cell.planning_s,
