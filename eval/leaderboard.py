@@ -212,12 +212,14 @@ def train_entry(scenario: Scenario, entry: Entry, train_seeds: Sequence[int], ou
 
 def planning_seconds(scenario: Scenario, method: str, policy: Path | None, seed: int) -> float:
     """Wall time of planning one mission of ``scenario`` with ``method``, seconds."""
+    from agents.cores.mission import mission_plan
     from eval.methods import make_method
-    from eval.mission import mission_plan
+    from eval.mission import agent_mission
 
     built = make_method(method, scenario, policy)
+    mission = agent_mission(scenario)
     start = time.perf_counter()
-    mission_plan(scenario, built, seed)
+    mission_plan(mission, built, seed)
     return time.perf_counter() - start
 
 
