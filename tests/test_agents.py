@@ -106,3 +106,68 @@ def test_harness_refuses_deliveries_from_the_past() -> None:
     h.tick()
     with pytest.raises(ValueError):
         h.deliver(scripted_delivery("master1", cycle=0, beacon_m=(0.0, 0.0), range_m=1.0, time_s=0.0))
+
+
+# --- registries -----------------------------------------------------------------------------------
+
+
+def test_built_in_names_resolve_lazily_to_their_classes() -> None:
+    from agents.estimation.filters import DeadReckoningFilter, RangeEkf
+    from agents.planning.planners import RandomPlanner, StraightPlanner, ZigzagPlanner
+    from agents.registry import resolve_filter, resolve_planner
+
+    assert resolve_filter("ekf") is RangeEkf and resolve_filter("dr") is DeadReckoningFilter
+    assert [resolve_planner(n) for n in ("straight", "random", "zigzag")] == [
+        StraightPlanner,
+        RandomPlanner,
+        ZigzagPlanner,
+    ]
+    assert resolve_planner("agents.planning.planners:StraightPlanner") is StraightPlanner
+
+
+@pytest.mark.parametrize(
+    ("name", "needle"),
+    [
+        ("os:system", "planner 'os:system': <built-in function system> is not a planner class"),
+        ("agents.estimation.filters:RangeEkf", "is not a planner class (a planner class has plan)"),
+        ("nowhere.module:Thing", "cannot import 'nowhere.module:Thing'"),
+        ("agents.planning.planners:Nope", "cannot import"),
+        ("agents.planning.planners:", "expected 'module:attribute'"),
+        ("kalman9000", "planner 'kalman9000' is not known (known: ce, "),
+    ],
+)
+def test_a_name_that_is_no_planner_is_one_line_bad_input(name: str, needle: str) -> None:
+    from agents.registry import resolve_planner
+    from channel.common.errors import BadInput
+
+    with pytest.raises(BadInput) as info:
+        resolve_planner(name)
+    assert needle in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_planner_is_no_filter() -> None:
+    from agents.registry import resolve_filter
+    from channel.common.errors import BadInput
+
+    with pytest.raises(BadInput, match="is not a filter class"):
+        resolve_filter("agents.planning.planners:StraightPlanner")
+
+
+def test_a_third_party_entry_point_is_found_without_importing_its_module_first(tmp_path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import sys
+
+    from agents.registry import PLANNER_GROUP, PLANNERS, known_names, resolve_planner
+
+    (tmp_path / "acme_nav.py").write_text(
+        "class Spiral:\n    def plan(self, problem, rng):\n        return None\n", encoding="utf-8"
+    )
+    dist = tmp_path / "acme_nav-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: acme-nav\nVersion: 1.0\n", encoding="utf-8")
+    (dist / "entry_points.txt").write_text(f"[{PLANNER_GROUP}]\nspiral = acme_nav:Spiral\n", encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "acme_nav" not in sys.modules
+    assert "spiral" in known_names(PLANNERS, PLANNER_GROUP)
+    planner = resolve_planner("spiral")
+    assert planner.__module__ == "acme_nav" and planner.__name__ == "Spiral"
+    monkeypatch.delitem(sys.modules, "acme_nav")

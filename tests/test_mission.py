@@ -122,7 +122,9 @@ def test_cores_built_one_by_one_from_the_agent_mission_file_give_the_inproc_trac
     loaded = load_agent_mission(tmp_path / "agent-mission.json")
     assert loaded == agent_mission(scenario)
     cores = {name: build_agent_core(loaded, spec, name, None) for name in loaded.agent_names}
-    coordinator = Coordinator(InProcessLink(cores), make_channel(scenario.channel, 3), 30, scenario.mission.dt)
+    coordinator = Coordinator(
+        InProcessLink(cores), make_channel(scenario.channel, 3), 30, scenario.mission.dt
+    )
     expected = run_inproc(scenario, method, 3)
     assert coordinator.run() == expected.records and len(expected.records) == 5 * 31
     assert list(coordinator.deliveries) == expected.deliveries
@@ -155,4 +157,8 @@ def test_a_bad_agent_mission_file_is_one_line_exit_2(tmp_path) -> None:  # type:
         capture_output=True, text=True, timeout=60, check=False,
     )  # fmt: skip
     assert done.returncode == 2, done.stderr
-    assert done.stderr.count("\n") == 1 and "not an agent-mission file" in done.stderr and str(bad) in done.stderr
+    assert (
+        done.stderr.count("\n") == 1
+        and "not an agent-mission file" in done.stderr
+        and str(bad) in done.stderr
+    )

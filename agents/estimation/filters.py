@@ -3,16 +3,22 @@
 State is the slave's position (x, y) in metres; its heading is measured directly.  Prediction adds the
 dead-reckoning increment with the linearised odometry covariance Q; each range to a master updates
 the estimate with R = σ_r².
+
+A slave that may re-run its filter from an earlier node (late ranges) keeps the filter's state there:
+``snapshot()`` returns it (copies, never views of live arrays) and ``restore(state)`` puts it back, so
+that predicting and updating after ``restore`` gives bit for bit what the filter gave after the
+``snapshot``.  The state holds everything ``predict`` and ``update_range`` read or change (a counter of
+rejected ranges included).  A filter without the pair is deep-copied instead (``snapshot_filter``).
 """
 
 from __future__ import annotations
 
+import copy
 from typing import Protocol
 
 import numpy as np
 
 from agents.models.kinematics import range_jacobian, range_m
-from agents.registry import register_filter
 
 
 class SlaveFilter(Protocol):
@@ -43,6 +49,39 @@ class SlaveFilter(Protocol):
         ...
 
 
+class RestorableFilter(SlaveFilter, Protocol):
+    """A filter that can hand out its state and be put back into it (cheaper than a deep copy)."""
+
+    def snapshot(self) -> object:
+        """The filter's state now: copies of everything predict and update read or change."""
+        ...
+
+    def restore(self, state: object) -> None:
+        """Put the filter back into a state ``snapshot`` returned (which stays usable afterwards)."""
+        ...
+
+
+class _DeepCopy:
+    """The snapshot of a filter without ``snapshot``/``restore``: a deep copy of the whole filter."""
+
+    def __init__(self, filt: SlaveFilter) -> None:
+        self.filter = copy.deepcopy(filt)
+
+
+def snapshot_filter(filt: SlaveFilter) -> object:
+    """``filt.snapshot()`` where the filter has one, else a deep copy of it."""
+    snapshot = getattr(filt, "snapshot", None)
+    return snapshot() if snapshot is not None else _DeepCopy(filt)
+
+
+def restore_filter(filt: SlaveFilter, state: object) -> SlaveFilter:
+    """The filter in ``state`` (from ``snapshot_filter(filt)``): ``filt`` restored in place, or a copy."""
+    if isinstance(state, _DeepCopy):
+        return copy.deepcopy(state.filter)
+    filt.restore(state)  # type: ignore[attr-defined]
+    return filt
+
+
 class DeadReckoningFilter:
     """Dead reckoning only: ranges are ignored."""
 
@@ -70,6 +109,15 @@ class DeadReckoningFilter:
     ) -> None:
         """Ignore the range."""
 
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of (x, P)."""
+        return self._x.copy(), self._p.copy()
+
+    def restore(self, state: object) -> None:
+        """Set (x, P) to copies of a snapshot's."""
+        x, p = state  # type: ignore[misc]
+        self._x, self._p = x.copy(), p.copy()
+
 
 class RangeEkf:
     """EKF on (x, y) with range updates, on filterpy's ``ExtendedKalmanFilter`` (Joseph-form update)."""
@@ -82,6 +130,15 @@ class RangeEkf:
         self._ekf.P = np.asarray(initial_covariance_m2, dtype=float).copy()
         self._ekf.F = np.eye(2)
         self._ekf.B = np.eye(2)
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of (x, P): filterpy's other attributes are outputs of the last step, or set before use."""
+        return self._ekf.x.copy(), self._ekf.P.copy()
+
+    def restore(self, state: object) -> None:
+        """Set (x, P) to copies of a snapshot's."""
+        x, p = state  # type: ignore[misc]
+        self._ekf.x, self._ekf.P = x.copy(), p.copy()
 
     @property
     def position_m(self) -> np.ndarray:
@@ -116,6 +173,3 @@ def range_m_of(state: np.ndarray, beacon_m: np.ndarray) -> float:
     """Range from a filter state column to the beacon, metres."""
     return range_m(state.reshape(2), beacon_m)
 
-
-register_filter("ekf")(RangeEkf)
-register_filter("dr")(DeadReckoningFilter)

@@ -16,7 +16,6 @@ import numpy as np
 from agents.config import FilterConfig, MasterConfig, MdpConfig, MissionConfig, NoiseConfig, SlaveConfig
 from agents.models.kinematics import advance_pose, wrap_angle_rad
 from agents.models.paths import build_trajectory
-from agents.registry import register_planner
 from channel.acoustic.config import ChannelConfig
 
 
@@ -139,7 +138,6 @@ def _zero_action(problem: PlanningProblem) -> int:
     return int(np.argmin(np.abs(problem.actions_rps)))
 
 
-@register_planner("straight")
 class StraightPlanner:
     """Masters hold their initial heading (the action nearest zero turn rate)."""
 
@@ -148,7 +146,6 @@ class StraightPlanner:
         return np.full((problem.steps, len(problem.master_names)), _zero_action(problem), dtype=np.int64)
 
 
-@register_planner("random")
 class RandomPlanner:
     """Uniform random actions from the planner's generator."""
 
@@ -157,7 +154,6 @@ class RandomPlanner:
         return rng.integers(0, len(problem.actions_rps), size=(problem.steps, len(problem.master_names)))
 
 
-@register_planner("zigzag")
 class ZigzagPlanner:
     """Legs of ``leg_steps`` cycles at ``course ± amplitude``, masters in anti-phase.
 

@@ -31,7 +31,6 @@ import numpy as np
 from agents.config import MdpConfig
 from agents.models.kinematics import advance_pose
 from agents.planning.planners import PlanningProblem
-from agents.registry import register_planner
 from channel.common.errors import BadInput
 
 FORMAT_VERSION = 1
@@ -459,7 +458,6 @@ def policy_rollout(problem: PlanningProblem, policy: Policy, rng: np.random.Gene
     return PolicyTrace(plan, np.stack(feats), np.stack(probs), visited)
 
 
-@register_planner("ce")
 class PolicyPlanner:
     """The masters' trained CE policy, run on the planned positions (greedy by default).
 
