@@ -1,0 +1,350 @@
+"""``fim``: a receding-horizon information planner for the masters.
+
+Every cycle k the planner looks ``horizon`` cycles ahead over the joint actions of all masters (Aᴹ per
+cycle: every master picks one turn rate of eq. (28)), predicts each slave's position information along its
+planned path with the recursion of ``agents.estimation.information``
+
+    J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_i p_i · h_i h_iᵀ / σ_r²
+
+(Q_k the slave's odometry covariance linearised at its planned displacement, p_i the probability that
+master i's ping reaches the slave) and scores a candidate sequence by
+
+    Σ_{h=1..H} Σ_slaves trace J_{k+h}⁻¹   (criterion "trace", m², A-optimal)
+    Σ_{h=1..H} Σ_slaves −log det J_{k+h}  (criterion "logdet", D-optimal)
+
+plus ``penalty`` × the metres by which every master–slave range falls outside [r_min, r_fit] (eq. 18's
+window measured in metres, so that an infeasible geometry still points back to the window).  It executes
+the first joint action of the cheapest sequence, carries the J of that action forward and plans again.
+Like the paper's policy it plans from planned (noise-free) positions, so the plan is a deterministic
+function of the planning problem.
+
+The search expands the tree level by level: each master's own positions, range information and range
+penalty are computed once per own action sequence (Aˡ per master at depth l) and shared by every joint
+node that contains that sequence; a joint node adds its masters' terms by broadcasting.  The search is
+exhaustive while the tree has at most ``max_leaves`` leaves; a larger tree keeps, at each level, only the
+cheapest parents that fit the budget (a beam: then the result may differ from the exhaustive optimum).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from agents.estimation import information as info
+from agents.models.kinematics import advance_pose, odometry_covariance_m2
+from agents.planning.planners import PlanningProblem, SensingModel
+from channel.acoustic.config import ChannelConfig, packet_duration_s
+from channel.acoustic.model import success_probability
+from channel.common.errors import BadInput
+
+Criterion = Literal["trace", "logdet"]
+DeliveryFn = Callable[[np.ndarray], np.ndarray]
+
+LEAF_CHUNK = 8192  # leaves scored per chunk (the chunk's arrays stay in cache)
+DELIVERY_GRID_STEP_M = 5.0  # the loss model's delivery probability is tabulated at this spacing ...
+DELIVERY_GRID_MAX_M = 50_000.0  # ... up to this range (held constant beyond)
+
+
+def delivery_probability(channel: ChannelConfig, master_count: int) -> DeliveryFn | None:
+    """Probability that a master's ping reaches a slave at range r, as the planner predicts it.
+
+    ``None`` when every ping is delivered (the ideal channel; an acoustic channel without loss or slot
+    limit).  Otherwise the loss model's delivery probability of the path length (tabulated every
+    ``DELIVERY_GRID_STEP_M`` metres, linear in between), times 0 beyond the reach of a TDMA slot,
+    (slot − packet)·c, when several masters share the cycle (a later arrival runs into the next slot).
+    Collisions of pings sent at once (no TDMA) are not predicted.
+    """
+    if channel.kind == "ideal":
+        return None
+    reach_m = float("inf")
+    if channel.tdma.enabled and master_count > 1:
+        reach_m = (channel.tdma.slot_s - packet_duration_s(channel)) * channel.sound_speed_mps
+    if channel.loss.model == "none" and reach_m == float("inf"):
+        return None
+    grid_m = np.arange(0.0, DELIVERY_GRID_MAX_M + DELIVERY_GRID_STEP_M, DELIVERY_GRID_STEP_M)
+    table = np.array([success_probability(channel, float(r)) for r in grid_m])
+
+    def probability(range_m: np.ndarray) -> np.ndarray:
+        p = np.interp(range_m, grid_m, table)
+        return np.where(range_m <= reach_m, p, 0.0)
+
+    return probability
+
+
+@dataclass(frozen=True)
+class _Levels:
+    """Each master's own action sequences of depth 1..H from the current poses.
+
+    ``terms[l]``: the range information of every (master, slave, own sequence of depth l+1), components of
+    shape (M, S, A^(l+1)), m⁻²; ``penalty[l]``: the metres outside the range window summed over the slaves,
+    shape (M, A^(l+1)).  Sequence indices are prefix-major (index = prefix·A + last action).
+    """
+
+    terms: list[info.Sym2]
+    penalty: list[np.ndarray]
+
+
+class FimPlanner:
+    """Receding-horizon planner minimising the slaves' predicted covariance (see the module docstring).
+
+    Args:
+        horizon: Cycles looked ahead H (at least 1).
+        criterion: ``"trace"`` (Σ trace J⁻¹, m²) or ``"logdet"`` (Σ −log det J).
+        penalty: Weight of one metre of range outside [r_min, r_fit], per pair and cycle, in the units of
+            the criterion (m² per metre for ``"trace"``).
+        max_leaves: Largest tree searched exhaustively; deeper levels of a larger tree keep only the
+            cheapest parents that fit (a beam).
+    """
+
+    def __init__(
+        self,
+        horizon: int = 2,
+        criterion: Criterion = "trace",
+        penalty: float = 10.0,
+        max_leaves: int = 250_000,
+    ) -> None:
+        if int(horizon) < 1:
+            raise BadInput(f"planner.horizon: {horizon} (must be at least 1)")
+        if criterion not in ("trace", "logdet"):
+            raise BadInput(f"planner.criterion: {criterion!r} (expected 'trace' or 'logdet')")
+        if not penalty >= 0.0:
+            raise BadInput(f"planner.penalty: {penalty} (must be non-negative)")
+        if int(max_leaves) < 1:
+            raise BadInput(f"planner.max_leaves: {max_leaves} (must be at least 1)")
+        self.horizon, self.criterion = int(horizon), criterion
+        self.penalty, self.max_leaves = float(penalty), int(max_leaves)
+
+    # -- mission --------------------------------------------------------------------------------------
+
+    def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
+        """The joint plan (N, M): the first action of the best sequence, replanned every cycle."""
+        mission = _Mission.of(problem)
+        n, m = problem.steps, len(problem.master_names)
+        plan = np.zeros((n, m), dtype=np.int64)
+        x, y = problem.master_starts_m[:, 0].astype(float), problem.master_starts_m[:, 1].astype(float)
+        heading = problem.master_headings_rad.astype(float)
+        j = mission.initial
+        for k in range(n):
+            joint, j = self.decide(mission, k, x, y, heading, j)
+            plan[k] = joint
+            x, y, heading = advance_pose(
+                x, y, heading, problem.master_speeds_mps, problem.actions_rps[joint], problem.dt_s
+            )
+        return plan
+
+    # -- one decision ---------------------------------------------------------------------------------
+
+    def decide(
+        self,
+        mission: _Mission,
+        step: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
+        information: info.Sym2,
+    ) -> tuple[np.ndarray, info.Sym2]:
+        """The joint action (M,) to take at node ``step`` and the slaves' information after it (S,).
+
+        Args:
+            mission: The mission's precomputed data.
+            step: The node k the action is taken at.
+            x_m, y_m, heading_rad: The masters' planned poses at node k, shape (M,).
+            information: Every slave's J_k, components of shape (S,).
+        """
+        depth = min(self.horizon, mission.steps - step)
+        levels = mission.levels(step, depth, x_m, y_m, heading_rad)
+        m, a = mission.masters, mission.actions
+        width = a**m  # joint actions per node
+        digits = np.array(np.unravel_index(np.arange(width), (a,) * m), dtype=np.int64).T  # (Aᴹ, M)
+        seqs = np.zeros((1, m), dtype=np.int64)  # each node's own sequence index per master (root: empty)
+        cost = np.zeros(1)
+        roots = np.zeros(1, dtype=np.int64)
+        j = info.Sym2(*(c[:, None] for c in information))  # nodes on the last axis: (S, n)
+        first = j
+        for level in range(depth):
+            if level:
+                keep = self._beam(cost, width)
+                seqs, cost, roots = seqs[keep], cost[keep], roots[keep]
+                j = info.Sym2(*(c[:, keep] for c in j))
+            pred = mission.predicted(step + level, j)
+            if level == 0 or level + 1 < depth:
+                j = _children(pred, levels.terms[level], seqs, a)
+                cost = (self._score(j, levels.penalty[level], seqs, a) + cost[None, :]).reshape(-1)
+            else:  # the leaves: scored in cache-sized chunks of parents, their J never stored
+                cost = self._leaf_costs(pred, levels, level, seqs, cost).reshape(-1)
+            seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
+            roots = np.arange(width) if level == 0 else np.tile(roots, width)
+            if level == 0:
+                first = j
+        best = int(roots[cost == cost.min()].min())  # ties: the lowest first joint action
+        return digits[best], info.Sym2(*(c[:, best] for c in first))
+
+    def _beam(self, cost: np.ndarray, width: int) -> np.ndarray:
+        """Indices (ascending) of the parents kept for the next level: all, or the cheapest that fit."""
+        budget = max(1, self.max_leaves // width)
+        if len(cost) <= budget:
+            return np.arange(len(cost))
+        return np.sort(np.argsort(cost, kind="stable")[:budget])
+
+    def _leaf_costs(
+        self, pred: info.Sym2, levels: _Levels, level: int, seqs: np.ndarray, cost: np.ndarray
+    ) -> np.ndarray:
+        """Cumulative cost of every leaf (Aᴹ, n) below parents (``pred`` (S, n), ``cost`` (n,))."""
+        n, m = seqs.shape
+        width = levels.penalty[0].shape[1] ** m
+        out = np.empty((width, n))
+        chunk = max(1, LEAF_CHUNK // width)
+        for lo in range(0, n, chunk):
+            hi = min(n, lo + chunk)
+            part = info.Sym2(*(c[:, lo:hi] for c in pred))
+            j = _children(part, levels.terms[level], seqs[lo:hi], _actions(levels))
+            out[:, lo:hi] = (
+                self._score(j, levels.penalty[level], seqs[lo:hi], _actions(levels)) + cost[None, lo:hi]
+            )
+        return out
+
+    def _score(self, j: info.Sym2, penalty_m: np.ndarray, seqs: np.ndarray, actions: int) -> np.ndarray:
+        """Cost of every child (Aᴹ, n): the criterion summed over slaves plus the weighted window excess."""
+        n, m = seqs.shape
+        crit = info.trace_of_inverse_m2(j) if self.criterion == "trace" else info.negative_log_determinant(j)
+        total = crit.sum(axis=0).reshape((actions,) * m + (n,))
+        if self.penalty > 0.0:
+            for i in range(m):
+                total = total + self.penalty * _own(penalty_m[i][None, :], seqs[:, i], m, i, actions)[0]
+        return total.reshape(actions**m, n)
+
+
+def _children(pred: info.Sym2, terms: info.Sym2, seqs: np.ndarray, actions: int) -> info.Sym2:
+    """J of every child (S, Aᴹ·n): the parents' prediction (S, n) plus each master's own range terms.
+
+    Child d·n + p is parent p followed by joint action d (the parent index runs fastest, so every
+    broadcast runs along the long node axis).
+
+    Args:
+        pred: (Q + J⁻¹)⁻¹ of the parents, components (S, n).
+        terms: Every master's range information at this depth, components (M, S, A^(l+1)).
+        seqs: The parents' own sequence index per master, (n, M).
+        actions: A.
+    """
+    n, m = seqs.shape
+    out = []
+    for comp_pred, comp_terms in zip(pred, terms, strict=True):
+        total = comp_pred.reshape((-1,) + (1,) * m + (n,))
+        for i in range(m):
+            total = total + _own(comp_terms[i], seqs[:, i], m, i, actions)
+        out.append(total.reshape(-1, actions**m * n))
+    return info.Sym2(*out)
+
+
+def _own(values: np.ndarray, prefix: np.ndarray, masters: int, master: int, actions: int) -> np.ndarray:
+    """Master ``master``'s per-sequence values (S, A^(l+1)) for the children of the nodes whose own prefix
+    is ``prefix`` (n,), shaped (S, 1, .., A, .., 1, n) with A on that master's axis (broadcastable)."""
+    rows = values.shape[0]
+    per_child = values.reshape(rows, -1, actions).transpose(0, 2, 1)[:, :, prefix]  # (S, A, n)
+    shape = [rows] + [1] * masters + [len(prefix)]
+    shape[1 + master] = actions
+    return per_child.reshape(shape)
+
+
+def _actions(levels: _Levels) -> int:
+    """A: the number of actions (depth 1 holds A own sequences per master)."""
+    return int(levels.penalty[0].shape[1])
+
+
+@dataclass(frozen=True)
+class _Mission:
+    """What one mission's decisions share: slave nodes, odometry covariances, noise, window, delivery."""
+
+    steps: int
+    masters: int
+    actions: int
+    dt_s: float
+    speeds_mps: np.ndarray
+    turn_rates_rps: np.ndarray
+    slave_nodes_m: np.ndarray  # (S, N+1, 2)
+    process: info.Sym2  # Q_k per slave, components (N, S)
+    initial: info.Sym2  # J_0 per slave, components (S,)
+    range_std_m: float
+    window_m: tuple[float, float]
+    delivery: DeliveryFn | None
+
+    @classmethod
+    def of(cls, problem: PlanningProblem) -> _Mission:
+        """Precompute a problem's mission data; raise ``BadInput`` without a sensing model."""
+        sensing = problem.sensing
+        if sensing is None:
+            raise BadInput(
+                "planner fim: the planning problem carries no sensing model (noise, channel, window)"
+            )
+        return cls(
+            steps=problem.steps,
+            masters=len(problem.master_names),
+            actions=len(problem.actions_rps),
+            dt_s=problem.dt_s,
+            speeds_mps=np.asarray(problem.master_speeds_mps, dtype=float),
+            turn_rates_rps=np.asarray(problem.actions_rps, dtype=float),
+            slave_nodes_m=np.asarray(problem.slave_nodes_m, dtype=float),
+            process=_process_covariances(problem.slave_nodes_m, sensing),
+            initial=info.sym2(
+                np.broadcast_to(np.eye(2) / sensing.initial_std_m**2, (len(problem.slave_names), 2, 2))
+            ),
+            range_std_m=sensing.range_std_m,
+            window_m=sensing.range_window_m,
+            delivery=delivery_probability(sensing.channel, len(problem.master_names)),
+        )
+
+    def predicted(self, step: int, information: info.Sym2) -> info.Sym2:
+        """(Q_k + J⁻¹)⁻¹ over cycle ``step`` → ``step`` + 1 of every node's J (S, n)."""
+        q = info.Sym2(*(c[step][:, None] for c in self.process))
+        return info.predict(information, q)
+
+    def levels(
+        self, step: int, depth: int, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray
+    ) -> _Levels:
+        """Each master's own sequences of depth 1..``depth`` from its pose at node ``step``."""
+        terms: list[info.Sym2] = []
+        penalty: list[np.ndarray] = []
+        m = self.masters
+        x, y, h = x_m[:, None], y_m[:, None], heading_rad[:, None]  # (M, 1): one own sequence of depth 0
+        speed = self.speeds_mps[:, None, None]
+        lo, hi = self.window_m
+        for level in range(depth):
+            x, y, h = advance_pose(
+                x[:, :, None],
+                y[:, :, None],
+                h[:, :, None],
+                speed,
+                self.turn_rates_rps[None, None, :],
+                self.dt_s,
+            )
+            x, y, h = x.reshape(m, -1), y.reshape(m, -1), h.reshape(m, -1)  # (M, A^(l+1)), prefix-major
+            slaves = self.slave_nodes_m[:, step + level + 1][None, :, None, :]  # (1, S, 1, 2)
+            master_m = np.stack([x, y], axis=-1)[:, None, :, :]  # (M, 1, A^(l+1), 2)
+            dx = master_m[..., 0] - slaves[..., 0]
+            dy = master_m[..., 1] - slaves[..., 1]
+            ranges = np.sqrt(dx * dx + dy * dy)  # (M, S, A^(l+1))
+            p = 1.0 if self.delivery is None else self.delivery(ranges)
+            terms.append(info.range_information(slaves, master_m, self.range_std_m, p))
+            excess = np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)
+            penalty.append(excess.sum(axis=1))
+        return _Levels(terms, penalty)
+
+
+def _process_covariances(slave_nodes_m: np.ndarray, sensing: SensingModel) -> info.Sym2:
+    """Q_k of every slave and cycle, linearised at the planned displacement, components (N, S), m²."""
+    nodes = np.asarray(slave_nodes_m, dtype=float)
+    steps = np.diff(nodes, axis=1)  # (S, N, 2)
+    q = np.empty((steps.shape[1], steps.shape[0], 2, 2))
+    for s in range(steps.shape[0]):
+        for k in range(steps.shape[1]):
+            dx, dy = steps[s, k]
+            q[k, s] = odometry_covariance_m2(
+                float(np.hypot(dx, dy)),
+                float(np.arctan2(dy, dx)),
+                sensing.distance_std_m,
+                sensing.heading_std_rad,
+            )
+    return info.sym2(q)
