@@ -183,3 +183,22 @@ class BaselineConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     zigzag_course_deg: Finite = 45.0
     zigzag_amplitude_deg: Annotated[float, msgspec.Meta(ge=0.0, le=180.0)] = 45.0
     zigzag_leg_steps: Annotated[int, msgspec.Meta(ge=1)] = 10
+
+
+class PlannerConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[planner]``: options of the information planner ``fim`` (``docs/planning.md``).
+
+    Attributes:
+        horizon: Cycles looked ahead H; the joint search tree has (A^M)^H leaves.
+        criterion: ``"trace"`` (Σ trace J⁻¹ of the slaves' predicted information, A-optimal, m²) or
+            ``"logdet"`` (Σ −log det J, D-optimal).
+        penalty: Weight of one metre of master–slave range outside [cost.r_min_m, cost.r_fit_m], per pair
+            and cycle, in the criterion's units per metre.
+        max_leaves: Largest tree searched exhaustively; a larger one keeps, level by level, only the
+            cheapest nodes that fit (a beam).
+    """
+
+    horizon: Annotated[int, msgspec.Meta(ge=1, le=8)] = 2
+    criterion: Literal["trace", "logdet"] = "trace"
+    penalty: NonNegative = 10.0
+    max_leaves: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] = 250_000

@@ -24,6 +24,7 @@ from agents.config import (
     MdpConfig,
     MissionConfig,
     NoiseConfig,
+    PlannerConfig,
     SlaveConfig,
 )
 from channel.acoustic.config import ChannelConfig, check_channel
@@ -58,6 +59,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         mdp: Actions and state discretisation.
         training: CE trainer.
         baselines: Hand-made planners' parameters.
+        planner: Options of the information planner ``fim``.
     """
 
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=128)]
@@ -72,6 +74,7 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     mdp: MdpConfig = msgspec.field(default_factory=MdpConfig)
     training: TrainingConfig = msgspec.field(default_factory=TrainingConfig)
     baselines: BaselineConfig = msgspec.field(default_factory=BaselineConfig)
+    planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)
 
     @property
     def agent_names(self) -> list[str]:
