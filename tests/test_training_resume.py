@@ -16,9 +16,9 @@ import pytest
 
 from agents.planning.policy import load_policy
 from channel.common.errors import BadInput
-from eval.commands.train import training_job
 from eval.scenario import Scenario, parse_scenario
 from tests.conftest import REPO, SMALL_SCENARIO, run_cli
+from training.job import training_job
 from training.session import Session
 
 TRAINING = """
@@ -138,3 +138,56 @@ def test_train_cli_applies_a_variant(tmp_path: Path) -> None:
     summary = json.loads((out / "training.json").read_text())
     assert summary["spec"]["time_bins"] == 12 and summary["training"]["elite_window"] == 12
     assert summary["iterations"] == 3
+
+
+# --- integrity of what is written ----------------------------------------------------------------------
+
+
+def _flip(path: Path, byte: int, bit: int) -> None:
+    data = bytearray(path.read_bytes())
+    data[byte] ^= 1 << bit
+    path.write_bytes(bytes(data))
+
+
+def test_a_flipped_bit_anywhere_or_a_truncation_is_one_bad_input_line(tmp_path: Path) -> None:
+    from channel.common.atomic import MAX_SEALED_BYTES
+    from training.checkpoint import load_checkpoint
+
+    good = tmp_path / "good"
+    Session(training_job(_scenario(iterations=2, every=1), [4]), good).run(progress=False)
+    rng = np.random.default_rng(20261215)
+    for name, load in (("policy.pt", load_checkpoint), ("policy.npz", load_policy)):
+        original = (good / name).read_bytes()
+        assert len(original) < MAX_SEALED_BYTES
+        load(good / name)  # the intact file loads
+        positions = [*rng.choice(len(original), size=40, replace=False).tolist(), 0, len(original) - 1]
+        for byte in positions:
+            bad = tmp_path / f"{byte}" / name
+            bad.parent.mkdir(exist_ok=True)
+            bad.write_bytes(original)
+            _flip(bad, byte, int(rng.integers(8)))
+            with pytest.raises(BadInput, match=r"corrupted|not a cenav") as info:
+                load(bad)
+            assert str(bad) in str(info.value) and "\n" not in str(info.value)
+        for size in (0, 1, len(original) // 2, len(original) - 1):
+            cut = tmp_path / f"cut{size}-{name}" / name
+            cut.parent.mkdir()
+            cut.write_bytes(original[:size])
+            with pytest.raises(BadInput):
+                load(cut)
+
+
+@pytest.mark.parametrize("command", ["resume", "run"])
+def test_the_cli_refuses_a_corrupted_policy_with_exit_2(tmp_path: Path, command: str) -> None:
+    scenario = tmp_path / "small.toml"
+    scenario.write_text(SMALL_SCENARIO + TRAINING.format(iterations=2, every=1, patience=10))
+    out = tmp_path / "out"
+    assert run_cli("train", str(scenario), "--out", str(out), "--no-progress").returncode == 0
+    name = "policy.pt" if command == "resume" else "policy.npz"
+    _flip(out / name, (out / name).stat().st_size // 3, 5)
+    if command == "resume":
+        result = run_cli("train", str(scenario), "--out", str(out), "--resume", "--no-progress")
+    else:
+        result = run_cli("run", str(scenario), "--policy", str(out / "policy.pt"), "--out", str(tmp_path / "m"))
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.count("\n") == 1 and "corrupted" in result.stderr and "Traceback" not in result.stderr

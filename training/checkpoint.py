@@ -2,13 +2,16 @@
 
 A checkpoint holds the policy (visited-state table or factored logits), the optimiser state of the
 gradient update, every run's status and generator state, the history, the configs it was trained with and
-the library versions.  It is written to a temporary file and renamed, so a killed run leaves either the
-previous or the new checkpoint, never half of one; ``torch.load(weights_only=True)`` reads it back.
+the library versions.  It is written to a temporary file, fsynced and renamed
+(``channel.common.atomic``), so a killed run or a full disk leaves either the previous or the new
+checkpoint, never half of one.  The file is an ordinary ``torch.save`` archive whose zip comment is the
+SHA-256 of every byte before it: ``load_checkpoint`` checks it before unpickling anything, so a truncated
+file or one flipped bit is one ``BadInput`` line; ``torch.load(weights_only=True)`` still reads it.
 """
 
 from __future__ import annotations
 
-import os
+import io
 import platform
 from importlib import metadata
 from pathlib import Path
@@ -17,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from channel.common.atomic import atomic_write, open_sealed_zip, seal_zip
 from channel.common.errors import BadInput
 
 FORMAT = 1
@@ -35,22 +39,23 @@ def versions() -> dict[str, str]:
 def save_checkpoint(path: Path, trainer_state: dict[str, Any], config: dict[str, Any]) -> None:
     """Write ``{format, trainer, config, versions}`` to ``path`` atomically."""
     payload = {"format": FORMAT, "kind": KIND, "trainer": trainer_state, "config": config, "versions": versions()}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
+    atomic_write(path, seal_zip(buffer.getvalue()))
 
 
 def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:
     """Read a checkpoint written by ``save_checkpoint``.
 
     Raises:
-        BadInput: a missing or unreadable file, or one that is not a cenav checkpoint.
+        BadInput: a missing or unreadable file, one that is not a cenav checkpoint, or one whose digest
+            does not match (truncated or altered).
     """
     if not path.is_file():
         raise BadInput(f"{path}: no checkpoint to resume from")
+    sealed = open_sealed_zip(path, "checkpoint")
     try:
-        payload = torch.load(path, map_location=device, weights_only=True)
+        payload = torch.load(io.BytesIO(sealed), map_location=device, weights_only=True)
     except Exception as exc:  # torch raises many kinds for a damaged file
         raise BadInput(f"{path}: not a readable checkpoint ({exc.__class__.__name__})") from None
     if not isinstance(payload, dict) or payload.get("kind") != KIND or payload.get("format") != FORMAT:

@@ -19,8 +19,10 @@ initial (uniform) distribution when sampled.
 
 from __future__ import annotations
 
+import io
 import json
 import math
+import zipfile
 from dataclasses import dataclass, field
 from itertools import combinations
 from pathlib import Path
@@ -31,6 +33,7 @@ import numpy as np
 from agents.config import MdpConfig
 from agents.models.kinematics import advance_pose
 from agents.planning.planners import PlanningProblem
+from channel.common.atomic import atomic_write, open_sealed_zip, seal_zip
 from channel.common.errors import BadInput
 
 FORMAT_VERSION = 1
@@ -332,11 +335,9 @@ def write_policy_npz(policy: Policy, path: Path) -> None:
         arrays |= {"keys": policy.keys.astype(np.int64), "probs": policy.probs.astype(float)}
     else:
         arrays |= {"offsets": policy.offsets, "weights": policy.weights, "bias": policy.bias}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as fh:
-        np.savez(fh, **arrays)  # type: ignore[arg-type]
-    tmp.replace(path)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]
+    atomic_write(path, seal_zip(buffer.getvalue()))  # its last bytes: a digest checked by load_policy
 
 
 def export_path(path: Path) -> Path:
@@ -353,11 +354,12 @@ def load_policy(path: Path) -> Policy:
     npz = export_path(Path(path))
     if not npz.is_file():
         raise BadInput(f"{path}: no exported policy {npz.name} beside it (cenav train writes one)")
+    sealed = open_sealed_zip(npz, "policy")  # a truncated or altered file stops here
     try:
-        with np.load(npz, allow_pickle=False) as data:
+        with np.load(io.BytesIO(sealed), allow_pickle=False) as data:
             header = json.loads(bytes(data["header"]).decode("utf-8"))
             arrays = {k: data[k] for k in data.files if k != "header"}
-    except (OSError, ValueError, KeyError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
         raise BadInput(f"{npz}: not a cenav policy file ({exc.__class__.__name__}: {exc})") from None
     return _policy_from(header, arrays, npz)
 
