@@ -1,0 +1,263 @@
+"""The ``fim`` planner against an exhaustive itertools search written with np.linalg, and its options."""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable
+
+import msgspec
+import numpy as np
+import pytest
+
+from agents.config import FilterConfig, NoiseConfig
+from agents.models.kinematics import advance_pose, odometry_covariance_m2, range_jacobian
+from agents.planning.fim import FimPlanner, _Mission, delivery_probability
+from agents.planning.planners import PlanningProblem, SensingModel, master_tracks_m, sensing_model
+from agents.registry import resolve_planner
+from channel.acoustic.config import ChannelConfig
+from channel.common.errors import BadInput
+
+Delivery = Callable[[np.ndarray], np.ndarray] | None
+WINDOW_M = (100.0, 700.0)
+
+
+def _problem(
+    masters: int, slaves: int, steps: int, *, channel: ChannelConfig | None = None
+) -> PlanningProblem:
+    """A small problem: slaves on gently curving paths, masters spread around them, three turn rates."""
+    rng = np.random.default_rng(masters * 10 + slaves)
+    heading = rng.uniform(0.0, 2 * np.pi, (slaves, 1)) + 0.1 * np.arange(steps + 1)
+    step_m = np.stack([np.cos(heading), np.sin(heading)], -1) * 30.0
+    nodes = rng.uniform(-200.0, 200.0, (slaves, 1, 2)) + np.concatenate(
+        [np.zeros((slaves, 1, 2)), np.cumsum(step_m[:, :-1], axis=1)], axis=1
+    )
+    sensing = sensing_model(NoiseConfig(), FilterConfig(), channel or ChannelConfig(), WINDOW_M)
+    return PlanningProblem(
+        steps=steps,
+        dt_s=10.0,
+        master_names=tuple(f"m{i}" for i in range(masters)),
+        master_starts_m=rng.uniform(-500.0, 500.0, (masters, 2)),
+        master_headings_rad=rng.uniform(0.0, 2 * np.pi, masters),
+        master_speeds_mps=np.full(masters, 3.0),
+        slave_names=tuple(f"s{i}" for i in range(slaves)),
+        slave_nodes_m=nodes,
+        actions_rps=np.array([-0.08, 0.0, 0.05]),
+        sensing=sensing,
+    )
+
+
+def _brute_decision(
+    problem: PlanningProblem,
+    step: int,
+    poses: np.ndarray,
+    information: list[np.ndarray],
+    horizon: int,
+    criterion: str,
+    penalty: float,
+    delivery: Delivery,
+) -> tuple[tuple[int, ...], list[np.ndarray]]:
+    """Every joint sequence by itertools.product, scored with np.linalg; the first action (lowest on ties)."""
+    sensing = problem.sensing
+    assert sensing is not None
+    m, actions = len(problem.master_names), range(len(problem.actions_rps))
+    depth = min(horizon, problem.steps - step)
+    best: tuple[float, tuple[int, ...]] | None = None
+    after: dict[tuple[int, ...], list[np.ndarray]] = {}
+    for seq in itertools.product(itertools.product(actions, repeat=m), repeat=depth):
+        pose = poses.copy()
+        js = [j.copy() for j in information]
+        total = 0.0
+        for h, joint in enumerate(seq):
+            k = step + h
+            for i in range(m):
+                x, y, psi = advance_pose(
+                    pose[i, 0], pose[i, 1], pose[i, 2], problem.master_speeds_mps[i],
+                    problem.actions_rps[joint[i]], problem.dt_s,
+                )  # fmt: skip
+                pose[i] = (x, y, psi)
+            for s, nodes in enumerate(problem.slave_nodes_m):
+                d = nodes[k + 1] - nodes[k]
+                q = odometry_covariance_m2(
+                    math.hypot(*d), math.atan2(d[1], d[0]), sensing.distance_std_m, sensing.heading_std_rad
+                )
+                j = np.linalg.inv(q + np.linalg.inv(js[s]))
+                for i in range(m):
+                    r = math.hypot(*(nodes[k + 1] - pose[i, :2]))
+                    p = 1.0 if delivery is None else float(delivery(np.array(r)))
+                    hv = range_jacobian(nodes[k + 1], pose[i, :2])
+                    j = j + p * (hv.T @ hv) / sensing.range_std_m**2
+                    lo, hi = sensing.range_window_m
+                    total += penalty * (max(0.0, lo - r) + max(0.0, r - hi))
+                js[s] = j
+                inv = np.linalg.inv(j)
+                total += float(np.trace(inv)) if criterion == "trace" else -math.log(np.linalg.det(j))
+            if h == 0:
+                after.setdefault(joint, list(js))
+        if (
+            best is None
+            or total < best[0] - 1e-9 * abs(best[0])
+            or (abs(total - best[0]) <= 1e-9 * abs(best[0]) and seq[0] < best[1])
+        ):
+            best = (total, seq[0])
+    assert best is not None
+    return best[1], after[best[1]]
+
+
+def _fim_decision(
+    planner: FimPlanner, problem: PlanningProblem, step: int, poses: np.ndarray, information: list[np.ndarray]
+) -> tuple[tuple[int, ...], np.ndarray]:
+    from agents.estimation import information as info
+
+    mission = _Mission.of(problem)
+    joint, j = planner.decide(
+        mission,
+        step,
+        poses[:, 0].copy(),
+        poses[:, 1].copy(),
+        poses[:, 2].copy(),
+        info.sym2(np.stack(information)),
+    )
+    return tuple(int(v) for v in joint), info.matrix(j)
+
+
+def _start(problem: PlanningProblem) -> tuple[np.ndarray, list[np.ndarray]]:
+    poses = np.column_stack([problem.master_starts_m, problem.master_headings_rad])
+    assert problem.sensing is not None
+    return poses, [np.eye(2) / problem.sensing.initial_std_m**2 for _ in problem.slave_names]
+
+
+@pytest.mark.parametrize(
+    ("masters", "slaves", "horizon", "criterion", "penalty"),
+    [
+        (2, 2, 1, "trace", 10.0),
+        (2, 2, 2, "trace", 10.0),
+        (2, 3, 3, "trace", 1.0),
+        (2, 2, 2, "logdet", 0.01),
+        (1, 2, 3, "trace", 10.0),
+        (3, 1, 2, "trace", 10.0),
+    ],
+)
+def test_a_decision_equals_the_exhaustive_search(
+    masters: int, slaves: int, horizon: int, criterion: str, penalty: float
+) -> None:
+    problem = _problem(masters, slaves, steps=6)
+    planner = FimPlanner(horizon=horizon, criterion=criterion, penalty=penalty)  # type: ignore[arg-type]
+    poses, js = _start(problem)
+    for step in (0, 4):  # step 4: the horizon is cut at the mission's end for horizon 3
+        expected, after = _brute_decision(problem, step, poses, js, horizon, criterion, penalty, None)
+        joint, j = _fim_decision(planner, problem, step, poses, js)
+        assert joint == expected
+        assert np.allclose(j, np.stack(after), rtol=1e-10)
+
+
+def test_the_whole_plan_replans_every_cycle_and_carries_j_forward() -> None:
+    problem = _problem(2, 2, steps=5)
+    plan = FimPlanner(horizon=2).plan(problem, np.random.default_rng(0))
+    poses, js = _start(problem)
+    for k in range(problem.steps):
+        joint, js = _brute_decision(problem, k, poses, js, 2, "trace", 10.0, None)
+        assert tuple(plan[k]) == joint
+        for i, a in enumerate(joint):
+            x, y, psi = advance_pose(
+                poses[i, 0], poses[i, 1], poses[i, 2], 3.0, problem.actions_rps[a], problem.dt_s
+            )
+            poses[i] = (x, y, psi)
+    assert plan.shape == (5, 2) and plan.dtype == np.int64
+    assert np.array_equal(plan, FimPlanner(horizon=2).plan(problem, np.random.default_rng(9)))  # no rng used
+
+
+def test_under_a_loss_model_ranges_are_weighted_by_their_delivery_probability() -> None:
+    channel = msgspec.convert(
+        {"kind": "acoustic", "loss": {"model": "range", "half_range_m": 400.0, "width_m": 100.0}},
+        ChannelConfig,
+    )
+    problem = _problem(2, 2, steps=4, channel=channel)
+    delivery = delivery_probability(channel, 2)
+    assert delivery is not None
+    reach_m = (1.5 - 256 / 1000) * 1500.0  # TDMA slot minus one packet, at the speed of sound
+    p = delivery(np.array([0.0, 400.0, 500.0, reach_m - 1.0, reach_m + 1.0]))
+    assert np.allclose(
+        p[:4], [1 / (1 + math.exp(-4.0)), 0.5, 1 / (1 + math.e), 1 / (1 + math.exp(14.65))], atol=1e-4
+    )
+    assert p[4] == 0.0  # beyond the slot's reach
+    poses, js = _start(problem)
+    expected, after = _brute_decision(problem, 0, poses, js, 2, "trace", 10.0, delivery)
+    joint, j = _fim_decision(FimPlanner(horizon=2), problem, 0, poses, js)
+    assert joint == expected and np.allclose(j, np.stack(after), rtol=1e-10)
+
+
+def test_delivery_is_certain_on_the_ideal_channel_and_constant_under_bernoulli_loss() -> None:
+    assert delivery_probability(ChannelConfig(), 2) is None
+    bern = msgspec.convert(
+        {"kind": "acoustic", "tdma": {"enabled": False}, "loss": {"model": "bernoulli", "probability": 0.3}},
+        ChannelConfig,
+    )
+    fn = delivery_probability(bern, 2)
+    assert fn is not None and np.allclose(fn(np.array([10.0, 5000.0])), 0.7)
+
+
+def test_the_window_penalty_counts_metres_and_steers_back_into_the_window() -> None:
+    """A master 1.2 km from a slow slave, heading away: the penalty is the metres beyond r_fit, and it
+    brings the master back inside the window (without it the master is free to stay out)."""
+    base = _problem(1, 1, steps=30)
+    nodes = np.array([0.0, 0.5])[None, None, :] * np.arange(31)[None, :, None]
+    problem = PlanningProblem(
+        **{
+            **base.__dict__,
+            "slave_nodes_m": nodes,
+            "master_starts_m": np.array([[1200.0, 0.0]]),
+            "master_headings_rad": np.array([0.0]),
+            "actions_rps": np.array([-0.08, 0.0, 0.08]),
+        }
+    )
+    levels = _Mission.of(problem).levels(0, 1, np.array([1200.0]), np.array([0.0]), np.array([0.0]))
+    mid_rad = 0.4 * np.array([-1.0, 0.0, 1.0])  # mid-cycle heading of each turn rate
+    ranges = np.hypot(1200.0 + 30.0 * np.cos(mid_rad), 30.0 * np.sin(mid_rad) - 0.5)
+    assert np.allclose(levels.penalty[0][0], ranges - 700.0)  # metres beyond r_fit
+    excess = {}
+    for weight in (0.0, 10.0):
+        pos = master_tracks_m(
+            problem, FimPlanner(horizon=2, penalty=weight).plan(problem, np.random.default_rng(0))
+        )[0]
+        r = np.hypot(*(pos[0, 1:] - nodes[0, 1:]).T)
+        excess[weight] = np.clip(r - 700.0, 0.0, None)
+    assert excess[10.0][-1] == 0.0 and excess[10.0].sum() < 0.5 * excess[0.0].sum()
+
+
+def test_a_beam_is_used_only_beyond_max_leaves() -> None:
+    problem = _problem(3, 2, steps=4)
+    exhaustive = FimPlanner(horizon=2).plan(problem, np.random.default_rng(0))
+    assert np.array_equal(
+        FimPlanner(horizon=2, max_leaves=27**2).plan(problem, np.random.default_rng(0)), exhaustive
+    )
+    beam = FimPlanner(horizon=3, max_leaves=27 * 5).plan(problem, np.random.default_rng(0))
+    assert beam.shape == (4, 3) and beam.min() >= 0 and beam.max() < 3
+
+
+def test_options_sensing_and_registry() -> None:
+    assert resolve_planner("fim") is FimPlanner
+    problem = _problem(2, 1, steps=2)
+    with pytest.raises(BadInput, match="no sensing model"):
+        FimPlanner().plan(PlanningProblem(**{**problem.__dict__, "sensing": None}), np.random.default_rng(0))
+    for bad, match in (
+        ({"horizon": 0}, "planner.horizon"),
+        ({"criterion": "volume"}, "planner.criterion"),
+        ({"penalty": -1.0}, "planner.penalty"),
+        ({"max_leaves": 0}, "planner.max_leaves"),
+    ):
+        with pytest.raises(BadInput, match=match):
+            FimPlanner(**bad)  # type: ignore[arg-type]
+    assert isinstance(problem.sensing, SensingModel)
+
+
+def test_paper_horizon_two_keeps_every_range_in_the_window() -> None:
+    from agents.planning.planners import planning_problem
+    from eval.scenario import load_scenario
+
+    sc = load_scenario("paper")
+    sensing = sensing_model(sc.noise, sc.filter, sc.channel, (sc.cost.r_min_m, sc.cost.r_fit_m))
+    problem = planning_problem(sc.mission, sc.masters, sc.slaves, sc.mdp, sensing=sensing)
+    pos, _ = master_tracks_m(problem, FimPlanner(horizon=2).plan(problem, np.random.default_rng(0)))
+    ranges = np.linalg.norm(pos[:, None, 1:] - problem.slave_nodes_m[None, :, 1:], axis=-1)
+    assert ranges.min() >= 100.0 and ranges.max() <= 701.0  # a soft penalty: within a metre of r_fit
