@@ -23,19 +23,20 @@ A delivery handed over between nodes waits for the next tick, so a node's record
 reached the vehicle by that node's time.  A delay-aware range handed over after its cycle closed
 (hand-over delays past the node, or out of order) is inserted into the kept history at that tick and the
 filter is re-run from that cycle's start node (buffer and re-filter); one older than ``max_lag_cycles``
-is dropped and counted in ``late_dropped``.  Records already emitted stay as they were.
+is dropped and counted in ``late_dropped``.  Records already emitted stay as they were.  The history
+holds the filter's own state at each cycle's start node (``snapshot``), not copies of the filter, and
+is not kept at all where no range can be late (naive timing, or ``late_ranges`` off: the ``ideal``
+channel).
 """
 
 from __future__ import annotations
 
-import copy
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.estimation.filters import SlaveFilter
-from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_m2
+from agents.estimation.filters import FilterState, SlaveFilter, restore_filter, snapshot_filter
+from agents.models.odometry import OdometryModel
 from agents.models.paths import Trajectory
 from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord
 
@@ -53,6 +54,8 @@ class SlaveSensors:
         sound_speed_mps: Sound speed the slave assumes to turn time of flight into range, m/s.
         delay_aware: Time each range by its time of flight and re-filter late ones (else: naive).
         max_lag_cycles: Cycles of history kept for re-filtering late ranges (delay-aware only).
+        late_ranges: Whether a range can reach the slave after the node that closes its cycle (not on
+            the ``ideal`` channel, where every range arrives when it is taken); off, no history is kept.
     """
 
     distance_std_m: float
@@ -61,6 +64,12 @@ class SlaveSensors:
     sound_speed_mps: float = 1500.0
     delay_aware: bool = True
     max_lag_cycles: int = 10
+    late_ranges: bool = True
+
+    @property
+    def keeps_history(self) -> bool:
+        """Whether the slave keeps the cycles it may have to re-filter."""
+        return self.delay_aware and self.late_ranges and self.max_lag_cycles > 0
 
 
 @dataclass(frozen=True)
@@ -104,7 +113,8 @@ class CycleStep:
         end_s: Node time it ends at, seconds.
         increment_m: Dead-reckoning increment of the cycle, metres.
         covariance_m2: Its covariance Q, m².
-        before: A copy of the filter at the start node.
+        before: The filter's state at the start node (``snapshot_filter``); ``None`` where no history is
+            kept.
         ranges: Ranges taken inside the cycle.
     """
 
@@ -112,7 +122,7 @@ class CycleStep:
     end_s: float
     increment_m: np.ndarray
     covariance_m2: np.ndarray
-    before: SlaveFilter
+    before: FilterState
     ranges: list[RangeMeasurement] = field(default_factory=list)
 
 
@@ -154,9 +164,11 @@ class SlaveCore:
     ) -> None:
         self.name, self.trajectory, self.dt_s = name, trajectory, dt_s
         self.filter, self.sensors, self.noise = filt, sensors, noise
+        self.odometry = OdometryModel(sensors.distance_std_m, sensors.heading_std_rad)
         self.clock_s = 0.0
         self.cycle = 0
-        self.dr_m = trajectory.position_at(0.0).copy()
+        self.track = trajectory.sample_nodes(len(noise.odometry), dt_s)
+        self.dr_m = self.track.position_m(0.0, 0).copy()
         self.pending: list[Delivery] = []
         self.applied_from: list[str] = []
         self.history: list[CycleStep] = []
@@ -199,9 +211,8 @@ class SlaveCore:
 
     def true_state(self) -> KinematicState:
         """True kinematics now."""
-        p = self.trajectory.position_at(self.clock_s)
-        v = self.trajectory.velocity_at(self.clock_s)
-        return KinematicState(self.clock_s, (float(p[0]), float(p[1])), (float(v[0]), float(v[1])))
+        p = self.track.position_m(self.clock_s, self.cycle)
+        return KinematicState(self.clock_s, (float(p[0]), float(p[1])), self.track.velocity_mps(self.clock_s, self.cycle))
 
     def measured_range_m(self, delivery: Delivery) -> float:
         """The range this slave measures from a delivery, metres (c·time of flight + noise)."""
@@ -251,38 +262,37 @@ class SlaveCore:
             first = min(first, index)
         if first == len(self.history):
             return
-        filt = copy.deepcopy(self.history[first].before)
+        filt = restore_filter(self.filter, self.history[first].before)
         for step in self.history[first:]:
-            step.before = copy.deepcopy(filt)
+            step.before = snapshot_filter(filt)
             run_cycle(filt, step, self._range_var_m2)
         self.filter = filt
 
     def _close_cycle(self, t0_s: float, t1_s: float, cycle: int) -> None:
         """Dead reckon cycle ``cycle`` and run the filter through it with the ranges taken inside it."""
-        increment, q = self._dead_reckon(t0_s, t1_s, cycle)
+        increment, q = self._dead_reckon(t0_s, t1_s, self.cycle, cycle)
         due = [d for d in self.pending if self.measurement_time_s(d) <= t1_s + TIME_EPS_S]
         self.pending = [d for d in self.pending if self.measurement_time_s(d) > t1_s + TIME_EPS_S]
-        keep = self.sensors.delay_aware and self.sensors.max_lag_cycles > 0
-        step = CycleStep(t0_s, t1_s, increment, q, copy.deepcopy(self.filter) if keep else self.filter)
+        keep = self.sensors.keeps_history
+        step = CycleStep(t0_s, t1_s, increment, q, snapshot_filter(self.filter) if keep else None)
         step.ranges.extend(self._measurement(d, self.measurement_time_s(d)) for d in due)
         run_cycle(self.filter, step, self._range_var_m2)
         self.applied_from.extend(m.sender for m in step.ranges)
         if keep:
             self.history = [*self.history, step][-self.sensors.max_lag_cycles :]
 
-    def _dead_reckon(self, t0_s: float, t1_s: float, cycle: int) -> tuple[np.ndarray, np.ndarray]:
-        """Model-A odometry of one cycle: update the DR track, return the increment and its covariance."""
-        chord = self.trajectory.position_at(t1_s) - self.trajectory.position_at(t0_s)
-        w_d, w_psi = self.noise.odometry[cycle - 1]
-        d_hat = float(np.hypot(*chord)) + w_d
-        psi_hat = math.atan2(chord[1], chord[0]) + w_psi
-        inc = np.array(dead_reckoning_increment_m(d_hat, psi_hat, xp=math))
-        q = odometry_covariance_m2(d_hat, psi_hat, self.sensors.distance_std_m, self.sensors.heading_std_rad)
+    def _dead_reckon(self, t0_s: float, t1_s: float, node0: int, cycle: int) -> tuple[np.ndarray, np.ndarray]:
+        """Model-A odometry of cycle ``cycle`` (node ``node0`` at ``t0_s`` to node ``cycle`` at ``t1_s``):
+        update the DR track, return the increment and its covariance."""
+        chord = self.track.position_m(t1_s, cycle) - self.track.position_m(t0_s, node0)
+        d_hat, psi_hat = self.odometry.measure(chord, self.noise.odometry[cycle - 1])
+        inc = self.odometry.increment_m(d_hat, psi_hat)
+        q = self.odometry.covariance_m2(d_hat, psi_hat)
         self.dr_m = self.dr_m + inc
         return inc, q
 
     def _record(self) -> NodeRecord:
-        p = self.trajectory.position_at(self.clock_s)
+        p = self.track.position_m(self.clock_s, self.cycle)
         x, cov = self.filter.position_m, self.filter.covariance_m2
         return NodeRecord(
             agent=self.name,

@@ -14,7 +14,7 @@ rejected ranges included).  A filter without the pair is deep-copied instead (``
 from __future__ import annotations
 
 import copy
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -49,14 +49,17 @@ class SlaveFilter(Protocol):
         ...
 
 
+FilterState = Any  # what a filter's snapshot() returns and its restore() takes: the filter's own choice
+
+
 class RestorableFilter(SlaveFilter, Protocol):
     """A filter that can hand out its state and be put back into it (cheaper than a deep copy)."""
 
-    def snapshot(self) -> object:
+    def snapshot(self) -> FilterState:
         """The filter's state now: copies of everything predict and update read or change."""
         ...
 
-    def restore(self, state: object) -> None:
+    def restore(self, state: FilterState) -> None:
         """Put the filter back into a state ``snapshot`` returned (which stays usable afterwards)."""
         ...
 
@@ -68,13 +71,13 @@ class _DeepCopy:
         self.filter = copy.deepcopy(filt)
 
 
-def snapshot_filter(filt: SlaveFilter) -> object:
+def snapshot_filter(filt: SlaveFilter) -> FilterState:
     """``filt.snapshot()`` where the filter has one, else a deep copy of it."""
     snapshot = getattr(filt, "snapshot", None)
     return snapshot() if snapshot is not None else _DeepCopy(filt)
 
 
-def restore_filter(filt: SlaveFilter, state: object) -> SlaveFilter:
+def restore_filter(filt: SlaveFilter, state: FilterState) -> SlaveFilter:
     """The filter in ``state`` (from ``snapshot_filter(filt)``): ``filt`` restored in place, or a copy."""
     if isinstance(state, _DeepCopy):
         return copy.deepcopy(state.filter)
@@ -113,9 +116,9 @@ class DeadReckoningFilter:
         """Copies of (x, P)."""
         return self._x.copy(), self._p.copy()
 
-    def restore(self, state: object) -> None:
+    def restore(self, state: tuple[np.ndarray, np.ndarray]) -> None:
         """Set (x, P) to copies of a snapshot's."""
-        x, p = state  # type: ignore[misc]
+        x, p = state
         self._x, self._p = x.copy(), p.copy()
 
 
@@ -135,9 +138,9 @@ class RangeEkf:
         """Copies of (x, P): filterpy's other attributes are outputs of the last step, or set before use."""
         return self._ekf.x.copy(), self._ekf.P.copy()
 
-    def restore(self, state: object) -> None:
+    def restore(self, state: tuple[np.ndarray, np.ndarray]) -> None:
         """Set (x, P) to copies of a snapshot's."""
-        x, p = state  # type: ignore[misc]
+        x, p = state
         self._ekf.x, self._ekf.P = x.copy(), p.copy()
 
     @property

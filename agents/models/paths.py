@@ -35,9 +35,13 @@ class Trajectory:
 
     def position_at(self, time_s: float) -> np.ndarray:
         """True position at ``time_s`` (linear between samples), metres."""
-        x = np.interp(time_s, self.times_s, self.positions_m[:, 0])
-        y = np.interp(time_s, self.times_s, self.positions_m[:, 1])
-        return np.array([x, y])
+        return self.positions_at(np.array([time_s]))[0]
+
+    def positions_at(self, times_s: np.ndarray) -> np.ndarray:
+        """True positions at every time of ``times_s`` (linear between samples), shape (T, 2), metres."""
+        x = np.interp(times_s, self.times_s, self.positions_m[:, 0])
+        y = np.interp(times_s, self.times_s, self.positions_m[:, 1])
+        return np.column_stack([x, y])
 
     def heading_at(self, time_s: float) -> float:
         """Heading held at ``time_s``, radians."""
@@ -51,7 +55,49 @@ class Trajectory:
 
     def nodes_m(self, steps: int, dt_s: float) -> np.ndarray:
         """Positions at the nodes k·Δt, k = 0..steps, shape (steps+1, 2), metres."""
-        return np.stack([self.position_at(k * dt_s) for k in range(steps + 1)])
+        return self.positions_at(np.array(node_times_s(steps, dt_s)))
+
+    def sample_nodes(self, steps: int, dt_s: float) -> NodeSamples:
+        """The path sampled once at the nodes k·Δt, k = 0..steps (what a mission asks of it)."""
+        times = node_times_s(steps, dt_s)
+        velocities = tuple(tuple(float(v) for v in self.velocity_at(t)) for t in times)
+        return NodeSamples(self, times, self.positions_at(np.array(times)), velocities)  # type: ignore[arg-type]
+
+
+def node_times_s(steps: int, dt_s: float) -> tuple[float, ...]:
+    """Node times k·Δt, k = 0..steps, computed as the coordinator computes them, seconds."""
+    return tuple(k * dt_s for k in range(steps + 1))
+
+
+@dataclass(frozen=True)
+class NodeSamples:
+    """A trajectory sampled at the mission's nodes; other times fall back to the trajectory.
+
+    Attributes:
+        trajectory: The sampled path.
+        times_s: Node times, shape (N+1,), seconds.
+        positions_m: Positions at the nodes, shape (N+1, 2), metres.
+        velocities_mps: Velocities at the nodes, m/s.
+    """
+
+    trajectory: Trajectory
+    times_s: tuple[float, ...]
+    positions_m: np.ndarray
+    velocities_mps: tuple[tuple[float, float], ...]
+
+    def _node(self, time_s: float, cycle: int) -> bool:
+        return 0 <= cycle < len(self.times_s) and self.times_s[cycle] == time_s
+
+    def position_m(self, time_s: float, cycle: int) -> np.ndarray:
+        """True position at ``time_s``, the time of node ``cycle`` (any other time is interpolated), metres."""
+        return self.positions_m[cycle] if self._node(time_s, cycle) else self.trajectory.position_at(time_s)
+
+    def velocity_mps(self, time_s: float, cycle: int) -> tuple[float, float]:
+        """True velocity at ``time_s``, the time of node ``cycle`` (else computed), m/s."""
+        if self._node(time_s, cycle):
+            return self.velocities_mps[cycle]
+        v = self.trajectory.velocity_at(time_s)
+        return float(v[0]), float(v[1])
 
 
 def build_trajectory(slave: SlaveConfig, duration_s: float) -> Trajectory:
