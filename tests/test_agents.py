@@ -171,3 +171,29 @@ def test_a_third_party_entry_point_is_found_without_importing_its_module_first(t
     planner = resolve_planner("spiral")
     assert planner.__module__ == "acme_nav" and planner.__name__ == "Spiral"
     monkeypatch.delitem(sys.modules, "acme_nav")
+
+
+# --- one equation, one place ---------------------------------------------------------------------
+
+
+def test_odometry_model_a_measures_dead_reckons_and_linearises() -> None:
+    from agents.models.odometry import OdometryModel
+
+    model = OdometryModel(distance_std_m=15.0, heading_std_rad=0.5)
+    d, psi = model.measure((30.0, 40.0), (1.0, 0.25))
+    assert d == 51.0 and psi == math.atan2(40.0, 30.0) + 0.25
+    np.testing.assert_allclose(model.increment_m(51.0, math.pi / 2), [0.0, 51.0], atol=1e-12)
+    q = model.covariance_m2(30.0, 0.0)  # J = [[1, 0], [0, 30]]: Q = diag(σ_d², (30 σ_ψ)²)
+    np.testing.assert_allclose(q, [[225.0, 0.0], [0.0, 225.0]])
+    np.testing.assert_array_equal(
+        model.chord_covariance_m2((0.0, 30.0)), model.covariance_m2(30.0, math.pi / 2)
+    )
+
+
+def test_the_range_and_the_zero_turn_action_have_one_definition() -> None:
+    from agents.models.kinematics import range_m, zero_turn_action
+    from channel.acoustic.physics import distance_m
+
+    assert range_m(np.array([3.0, 0.0]), np.array([0.0, 4.0])) == distance_m((3.0, 0.0), (0.0, 4.0)) == 5.0
+    assert zero_turn_action([-0.08, -0.03, 0.03, 0.08]) == 1  # a tie: the first nearest zero
+    assert zero_turn_action([-0.05, 0.0, 0.05]) == 1 and zero_turn_action([0.2]) == 0

@@ -384,8 +384,3 @@ def window_costs(node_cost: torch.Tensor, window: int) -> torch.Tensor:
     for w in range(1, window):
         out += padded[w : w + n]
     return out
-
-
-def cost_to_go(node_cost: torch.Tensor) -> torch.Tensor:
-    """out[k] = Σ_{i ≥ k} node_cost[i] over the node axis (N, ...), summed from the end in a fixed order."""
-    return torch.flip(torch.cumsum(torch.flip(node_cost, [0]), dim=0), [0])

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.models.kinematics import advance_pose, dead_reckoning_increment_m
+from agents.models.kinematics import advance_pose
+from agents.models.odometry import OdometryModel
 from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Ping, Transmission
 
 
@@ -32,6 +33,10 @@ class MasterMotion:
     speed_mps: float
     actions: np.ndarray
     turn_rates_rps: np.ndarray
+
+
+ODOMETRY = OdometryModel(distance_std_m=0.0, heading_std_rad=0.0)
+"""The masters' model-A odometry (a master fuses no covariance, so its σ are not needed here)."""
 
 
 @dataclass(frozen=True)
@@ -107,10 +112,9 @@ class MasterCore:
             x0, y0, h0, self.motion.speed_mps, omega, self.dt_s, xp=math
         )
         if self.navigation.dead_reckon and self.navigation.odometry_noise is not None:
-            w_d, w_psi = self.navigation.odometry_noise[cycle - 1]
-            chord = math.hypot(self.x_m - x0, self.y_m - y0) + w_d
-            psi = math.atan2(self.y_m - y0, self.x_m - x0) + w_psi
-            self.nav_m = self.nav_m + np.array(dead_reckoning_increment_m(chord, psi, xp=math))
+            chord = (self.x_m - x0, self.y_m - y0)
+            d_hat, psi_hat = ODOMETRY.measure(chord, self.navigation.odometry_noise[cycle - 1])
+            self.nav_m = self.nav_m + ODOMETRY.increment_m(d_hat, psi_hat)
         else:
             self.nav_m = np.array([self.x_m, self.y_m])
 

@@ -11,6 +11,13 @@ from typing import Any
 
 import numpy as np
 
+from channel.acoustic.physics import distance_m
+
+
+def zero_turn_action(actions_rps: Any) -> int:
+    """Index of the turn rate nearest zero in an action set (the first such; "hold the heading")."""
+    return int(np.argmin(np.abs(np.asarray(actions_rps, dtype=float))))
+
 
 def wrap_angle_rad(angle_rad: Any, xp: Any = np) -> Any:
     """Wrap an angle (or array of angles) to [-π, π)."""
@@ -51,8 +58,8 @@ def odometry_covariance_m2(
 
 
 def range_m(position_m: np.ndarray, beacon_m: np.ndarray) -> float:
-    """Euclidean range from ``position_m`` to ``beacon_m``, metres."""
-    return float(math.hypot(position_m[0] - beacon_m[0], position_m[1] - beacon_m[1]))
+    """Euclidean range from ``position_m`` to ``beacon_m``, metres (the channel's ``distance_m``)."""
+    return distance_m(position_m, beacon_m)  # type: ignore[arg-type]
 
 
 def range_jacobian(position_m: np.ndarray, beacon_m: np.ndarray) -> np.ndarray:

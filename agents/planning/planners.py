@@ -14,7 +14,7 @@ from typing import Protocol
 import numpy as np
 
 from agents.config import FilterConfig, MasterConfig, MdpConfig, MissionConfig, NoiseConfig, SlaveConfig
-from agents.models.kinematics import advance_pose, wrap_angle_rad
+from agents.models.kinematics import advance_pose, wrap_angle_rad, zero_turn_action
 from agents.models.paths import build_trajectory
 from channel.acoustic.config import ChannelConfig
 
@@ -134,16 +134,12 @@ class Planner(Protocol):
         ...
 
 
-def _zero_action(problem: PlanningProblem) -> int:
-    return int(np.argmin(np.abs(problem.actions_rps)))
-
-
 class StraightPlanner:
     """Masters hold their initial heading (the action nearest zero turn rate)."""
 
     def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
         """Hold course."""
-        return np.full((problem.steps, len(problem.master_names)), _zero_action(problem), dtype=np.int64)
+        return np.full((problem.steps, len(problem.master_names)), zero_turn_action(problem.actions_rps), dtype=np.int64)
 
 
 class RandomPlanner:
