@@ -30,6 +30,7 @@ from channel.common.errors import BadInput
 from channel.common.seeding import child_seed_sequence
 from training.config import CostConfig, TrainingConfig
 from training.cost import ordered_sum
+from training.cost_information import InformationModel, information_model
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import FactoredPolicy, TabularPolicy, TorchPolicy
 from training.rollout import (
@@ -271,6 +272,8 @@ class CETrainer:
             raise BadInput(f"engine: {exc}") from None
         self.engine = engine
         self.numpy_problem, self.spec, self.cost, self.cfg = problem, spec, cost, cfg
+        # cost.kind = "information": the slaves' information model, from the problem's sensing model
+        self.information: InformationModel | None = information_model(problem) if cost.kind == "information" else None
         self.problem: TorchProblem = torch_problem(problem, self.device)
         self.encoder = TorchEncoder(spec, self.device)
         self.runs = len(seeds)
@@ -341,6 +344,7 @@ class CETrainer:
                 self.engine,
                 self.cost,
                 keep_geometry=False,
+                information=self.information,
             )
             assert batch.node_costs is not None
             n1, n2 = batch.node_costs
@@ -435,7 +439,7 @@ class CETrainer:
     def greedy(self) -> tuple[Rollouts, torch.Tensor, torch.Tensor]:
         """The greedy trajectory of every run (L = 1) and its angle and distance cost (B, 1)."""
         batch = rollout(self.problem, self.encoder, self.policy, self.runs, 1, None, engine=self.engine)
-        r1, r2 = trajectory_costs(self.problem, self.encoder, batch, self.cost, self.engine)
+        r1, r2 = trajectory_costs(self.problem, self.encoder, batch, self.cost, self.engine, self.information)
         return batch, r1, r2
 
     def export(self, run: int, meta: dict[str, Any] | None = None) -> Policy:

@@ -32,7 +32,9 @@ Also here:
   (``node_costs``), the arithmetic of ``training.cost`` (e^x is the C library's);
 * the counting update of eq. (25) (``new_keys``, ``merge_keys``, ``counting_update``), the same insertion
   and arithmetic as ``training.ce.CountingUpdate`` and ``training.table.VisitedIndex.insert``;
-* the windowed elite of each node (``window_elite``), the stable order of ``torch.sort(stable=True)``.
+* the windowed elite of each node (``window_elite``), the stable order of ``torch.sort(stable=True)``;
+* with ``cost.kind = "information"``, R¹ is the slaves' predicted position variance, carried per slave along
+  the rollout by ``training.kernel_information.information_update``.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ import numba
 import numpy as np
 
 from agents.models.kinematics import advance_pose
+from training.kernel_information import information_start, information_update
 
 # OpenMP where numba has it (a parallel launch costs ~2 µs there, ~100 µs with workqueue), workqueue otherwise;
 # a NUMBA_THREADING_LAYER set by the user wins
@@ -116,14 +119,17 @@ def _clamp(v: float, lo: float, hi: float) -> float:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _penalty(r: float, r_min: float, r_fit: float, r_max: float, c1: float, c2: float, clip: float, beyond: float) -> float:
-    """``training.cost.distance_penalty`` of one range (eq. 17); the exponent only outside the band (e^0 − 1 = 0)."""
+def _penalty(
+    r: float, r_min: float, r_fit: float, r_max: float, c1: float, c2: float, clip: float, beyond: float, linear: float
+) -> float:
+    """``training.cost.distance_penalty`` of one range (eq. 17, or C · excess when ``linear``); 0 inside the band."""
     if r != r:
         return r  # NaN stays NaN (the node then costs +inf)
     excess = max(r_min - r, 0.0) + max(r - r_fit, 0.0)
     out = 0.0
     if excess > 0.0:
-        out = (c1 if r < r_min else c2) * (math.exp(min(excess, clip)) - 1.0)
+        coef = c1 if r < r_min else c2
+        out = coef * excess if linear != 0.0 else coef * (math.exp(min(excess, clip)) - 1.0)
     if r > r_max:
         out = beyond
     return out
@@ -133,7 +139,8 @@ def _penalty(r: float, r_min: float, r_fit: float, r_max: float, c1: float, c2: 
 def _node_cost(rr: Any, cc: Any, pair_i: Any, pair_j: Any, params: Any, sine: bool) -> tuple[float, float]:
     """``training.cost.node_costs`` of one node: ranges ``rr`` (M, S), |cos| ``cc`` (P, S) → (R¹, R²).
 
-    ``params``: K, r_min, r_fit, r_max, C¹, C², the exponent clip and the cost beyond r_max.  Sums run in
+    ``params``: K, r_min, r_fit, r_max, C¹, C², the exponent clip, the cost beyond r_max and 1 for the
+    linear penalty (``cost_params``).  Sums run in
     ``training.cost.ordered_sum``'s order (slaves, then pairs or masters); NaN and +inf become +inf.
     """
     k_w, inf = params[0], math.inf
@@ -164,7 +171,9 @@ def _node_cost(rr: Any, cc: Any, pair_i: Any, pair_j: Any, params: Any, sine: bo
     for i in range(m):
         inner = 0.0
         for j in range(s):
-            term = _penalty(rr[i, j], params[1], params[2], params[3], params[4], params[5], params[6], params[7])
+            term = _penalty(
+                rr[i, j], params[1], params[2], params[3], params[4], params[5], params[6], params[7], params[8]
+            )
             inner = term if j == 0 else inner + term
         r2 = inner if i == 0 else r2 + inner
     return (inf if (r1 != r1 or r1 == inf) else r1), (inf if (r2 != r2 or r2 == inf) else r2)
@@ -198,6 +207,9 @@ def rollout_tabular(
     floor_m: float,
     cost_params: Any,
     sine: bool,
+    info_initial: Any,
+    info_process: Any,
+    info_weights: Any,
     ranges_out: Any,
     cos_out: Any,
     states_out: Any,
@@ -225,6 +237,9 @@ def rollout_tabular(
         samples: L (trajectory t belongs to run t // L).
         floor_m: The norm floor of the |cos| (``agents.planning.policy.DISTANCE_FLOOR_M``).
         cost_params, sine: The cost (``node_costs``).
+        info_initial, info_process, info_weights: With ``cost.kind = "information"``: J_0 (S, 3), Q (N, S, 3)
+            and p_i / σ_r² (M,) (``training.cost_information.InformationModel``), and R¹ is
+            Σ_slaves trace(J⁻¹); ``info_initial`` of shape (0, 3) for the angle cost.
         ranges_out, cos_out: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S), or first
             dimension 0 to keep none.
         states_out: Keys (N, T); actions_out: (N, T, M).
@@ -235,10 +250,14 @@ def rollout_tabular(
     s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
     sampled = uniforms.shape[0] > 0
     keep, keep_geometry, costed = track_out.shape[0] > 0, ranges_out.shape[0] > 0, r1_out.shape[0] > 0
+    informed = costed and info_initial.shape[0] > 0
     for t in numba.prange(t_all):
         run = t // samples
         x, y, h = start[0].copy(), start[1].copy(), start[2].copy()
         dx, dy, rr, cc = np.empty((m, s)), np.empty((m, s)), np.empty((m, s)), np.empty((p, s))
+        ja, jb, jc = np.empty(s), np.empty(s), np.empty(s)  # the slaves' information (cost.kind = "information")
+        if informed:
+            information_start(info_initial, ja, jb, jc)
         for k in range(n + 1):
             for i in range(m):  # geometry of node k
                 for j in range(s):
@@ -255,6 +274,10 @@ def rollout_tabular(
                 cos_out[k, t] = cc
             if costed and k > 0:
                 r1_out[k - 1, t], r2_out[k - 1, t] = _node_cost(rr, cc, pair_i, pair_j, cost_params, sine)
+                if informed:
+                    r1_out[k - 1, t] = information_update(
+                        ja, jb, jc, info_process[k - 1], x, y, slave_x[k], slave_y[k], info_weights
+                    )
             if keep:
                 for i in range(m):
                     track_out[k, t, 0, i], track_out[k, t, 1, i], track_out[k, t, 2, i] = x[i], y[i], h[i]
@@ -297,8 +320,8 @@ def node_costs(
     Args:
         ranges, cos_abs: A rollout's geometry (N+1, T, M, S) and (N+1, T, P, S).
         pair_i, pair_j: The master pairs (P,).
-        params: K, r_min, r_fit, r_max, C¹, C², the exponent clip and the cost beyond r_max (8,)
-            (``cost_params``).
+        params: K, r_min, r_fit, r_max, C¹, C², the exponent clip, the cost beyond r_max and the linear
+            flag (9,) (``cost_params``).
         sine: D = |sin Δθ| instead of eq. (16)'s D.
         r1_out, r2_out: Angle and distance cost (N, T).
 
@@ -474,8 +497,12 @@ def cost_params(cost: Any) -> np.ndarray:
     """The ``params`` of ``node_costs`` from a ``training.config.CostConfig``."""
     beyond = cost.c2 * (math.exp(cost.exponent_clip) - 1.0)  # eq. (17) at the clip (training.cost)
     return np.array(
-        [cost.k, cost.r_min_m, cost.r_fit_m, cost.r_max_m, cost.c1, cost.c2, cost.exponent_clip, beyond], dtype=float
-    )
+        [
+            cost.k, cost.r_min_m, cost.r_fit_m, cost.r_max_m, cost.c1, cost.c2, cost.exponent_clip, beyond,
+            1.0 if cost.linear_penalty else 0.0,
+        ],
+        dtype=float,
+    )  # fmt: skip
 
 
 def empty_merge() -> tuple[np.ndarray, ...]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+import msgspec
 import numpy as np
 import torch
 
@@ -20,6 +21,7 @@ from agents.models.kinematics import advance_pose
 from agents.planning.policy import DISTANCE_FLOOR_M
 from training.config import CostConfig
 from training.cost import node_costs, ordered_sum
+from training.cost_information import InformationModel, trace_costs
 from training.mdp import TorchEncoder, TorchProblem
 from training.policy import TabularPolicy, TorchPolicy
 
@@ -115,6 +117,7 @@ def rollout(
     engine: str = "auto",
     cost: CostConfig | None = None,
     keep_geometry: bool = True,
+    information: InformationModel | None = None,
 ) -> Rollouts:
     """Roll out ``samples`` trajectories per run; sampled with ``uniforms`` (N, B, L, M), greedy if None.
 
@@ -124,8 +127,12 @@ def rollout(
     ``RolloutBuffers``), into fresh ones otherwise, with ``engine`` (see the module docstring; a factored
     policy always takes the torch path).  With ``cost``, the result carries the per-node costs
     (``node_costs_of``); the kernel then computes them on the fly, and ``keep_geometry=False`` lets it
-    skip storing the geometry (``ranges_m`` and ``cos_abs`` are then empty).
+    skip storing the geometry (``ranges_m`` and ``cos_abs`` are then empty).  A ``cost.kind = "information"``
+    cost needs the slaves' ``information`` model (the torch paths then keep the master tracks to cost them).
     """
+    informed = cost is not None and cost.kind == "information"
+    if informed and information is None:
+        raise ValueError("cost.kind 'information' needs the slaves' InformationModel")
     compiled = use_kernel(engine, problem.start_x_m.device)
     if policy.runs != runs:
         raise ValueError(f"the policy holds {policy.runs} runs, the rollout asks for {runs}")
@@ -134,14 +141,15 @@ def rollout(
             buffers = RolloutBuffers(problem, encoder, runs, samples)
         if compiled:
             return _rollout_kernel(
-                problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers, cost, keep_geometry
+                problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers, cost, keep_geometry,
+                information,
             )
-        batch = _rollout_keys(problem, policy, runs, samples, uniforms, keep_positions, buffers)
+        batch = _rollout_keys(problem, policy, runs, samples, uniforms, keep_positions or informed, buffers)
     else:
-        batch = _rollout_features(problem, encoder, policy, runs, samples, uniforms, keep_positions)
+        batch = _rollout_features(problem, encoder, policy, runs, samples, uniforms, keep_positions or informed)
     if cost is None:
         return batch
-    return replace(batch, node_costs=node_costs_of(problem, encoder, batch, cost, engine))
+    return replace(batch, node_costs=node_costs_of(problem, encoder, batch, cost, engine, information))
 
 
 def _rollout_features(
@@ -287,6 +295,7 @@ def _rollout_kernel(
     buf: RolloutBuffers,
     cost: CostConfig | None,
     keep_geometry: bool,
+    information: InformationModel | None = None,
 ) -> Rollouts:
     """``rollout`` of a tabular policy with the compiled CPU loop of ``training.kernel`` (costs on the fly)."""
     from training import kernel
@@ -301,12 +310,12 @@ def _rollout_kernel(
     track = buf.track if keep_positions else buf.track[:0]
     ranges, cosines = (buf.ranges, buf.cosines) if keep_geometry or cost is None else (buf.ranges[:0], buf.cosines[:0])
     costs = buf.node_costs if cost is not None else buf.node_costs[:, :0]
-    params = kernel.cost_params(cost) if cost is not None else np.zeros(8)
+    params = kernel.cost_params(cost) if cost is not None else np.zeros(9)
     kernel.run_rollout(
         *_kernel_constants(problem, encoder, buf),
         *buf.hashed_index(policy), rows // b,
         v(policy.cdf_flat).reshape(rows, m, problem.n_actions), v(greedy), u, samples, DISTANCE_FLOOR_M,
-        params, cost is not None and cost.angle_quality == "sine",
+        params, cost is not None and cost.angle_quality == "sine", *_kernel_information(cost, information, problem.slaves),
         v(ranges), v(cosines), v(buf.states), v(buf.actions).reshape(n, t, m), v(track), v(costs[0]), v(costs[1]),
     )  # fmt: skip
     shape = (n + 1, b, samples, m) if keep_positions else (0, b, samples, m)
@@ -323,15 +332,66 @@ def _rollout_kernel(
     )
 
 
+def _kernel_information(
+    cost: CostConfig | None, information: InformationModel | None, slaves: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel's information arguments (J_0, Q, p_i / σ_r²) for ``cost.kind = "information"``, empty otherwise."""
+    if cost is None or cost.kind != "information" or information is None:
+        return np.zeros((0, 3)), np.zeros((0, slaves, 3)), np.zeros(0)
+    return _model_arrays(information)
+
+
+def _model_arrays(information: InformationModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """J_0 (S, 3), Q (N, S, 3) and p_i / σ_r² (M,) of ``information``, C-contiguous float64 (for the kernel)."""
+    c = np.ascontiguousarray
+    return c(information.initial_m2), c(information.process_m2), c(information.weights_per_m2)
+
+
+def _information_traces(
+    problem: TorchProblem, batch: Rollouts, information: InformationModel | None, compiled: bool
+) -> torch.Tensor:
+    """R¹ = Σ_slaves trace(J_k⁻¹) at nodes 1..N of a rollout's master track, (N, T) (``training.cost_information``)."""
+    if information is None:
+        raise ValueError("cost.kind 'information' needs the slaves' InformationModel")
+    if batch.x_m.shape[0] == 0:
+        raise ValueError("cost.kind 'information' costs a rollout from its master track (keep_positions=True)")
+    n1, m = batch.x_m.shape[0], batch.x_m.shape[-1]
+    x, y = batch.x_m.reshape(n1, -1, m), batch.y_m.reshape(n1, -1, m)
+    if not compiled:
+        return trace_costs(x, y, problem.slave_x_m, problem.slave_y_m, information, xp=torch)
+    from training import kernel, kernel_information
+
+    kernel_threads()
+    out = torch.empty((n1 - 1, x.shape[1]), dtype=torch.float64)
+    v = kernel.as_numpy
+    kernel_information.run_trace_costs(
+        v(x.contiguous()), v(y.contiguous()), v(problem.slave_x_m.contiguous()), v(problem.slave_y_m.contiguous()),
+        *_model_arrays(information), v(out),
+    )  # fmt: skip
+    return out
+
+
 def node_costs_of(
-    problem: TorchProblem, encoder: TorchEncoder, batch: Rollouts, cost: CostConfig, engine: str = "auto"
+    problem: TorchProblem,
+    encoder: TorchEncoder,
+    batch: Rollouts,
+    cost: CostConfig,
+    engine: str = "auto",
+    information: InformationModel | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Angle and distance cost R¹_k, R²_k at nodes k = 1..N of every trajectory, each (N, B, L).
+
+    With ``cost.kind = "information"``, R¹ is the slaves' predicted position variance along the master
+    track (``information`` the slaves' model) and R² the distance penalty of ``cost``.
 
     ``engine`` as in ``rollout``: ``training.cost.node_costs`` in torch, or its compiled loop
     (``training.kernel.node_costs``) on the CPU.
     """
     n, shape = problem.steps, batch.actions.shape[:3]
+    if cost.kind == "information":
+        paper = msgspec.structs.replace(cost, kind="paper", penalty="linear" if cost.linear_penalty else "exponential")
+        _, r2 = node_costs_of(problem, encoder, batch, paper, engine)
+        return _information_traces(problem, batch, information, use_kernel(engine, batch.ranges_m.device)).view(shape), r2
     if use_kernel(engine, batch.ranges_m.device):
         return _node_costs_kernel(encoder, batch, cost, shape)
     per_node = batch.ranges_m[0].numel()
@@ -365,10 +425,15 @@ def _node_costs_kernel(
 
 
 def trajectory_costs(
-    problem: TorchProblem, encoder: TorchEncoder, batch: Rollouts, cost: CostConfig, engine: str = "auto"
+    problem: TorchProblem,
+    encoder: TorchEncoder,
+    batch: Rollouts,
+    cost: CostConfig,
+    engine: str = "auto",
+    information: InformationModel | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Angle and distance cost of every trajectory, each (B, L), summed over nodes 1..N."""
-    r1, r2 = node_costs_of(problem, encoder, batch, cost, engine)
+    """Angle and distance cost of every trajectory, each (B, L), summed over nodes 1..N (``node_costs_of``)."""
+    r1, r2 = node_costs_of(problem, encoder, batch, cost, engine, information)
     return ordered_sum(r1, torch, 0), ordered_sum(r2, torch, 0)
 
 
