@@ -1,0 +1,158 @@
+"""Innovation gating of range updates: a χ² test on the normalised innovation squared (NIS).
+
+A range z to a beacon has innovation ν = z − ĥ (ĥ the filter's predicted range) with variance
+S = H P Hᵀ + R (EKF) or its unscented equivalent.  The NIS ν²/S of a correct model is χ² with one degree
+of freedom, so a gate of probability p accepts a range when
+
+    ν² / S ≤ γ(p),   γ(p) = F⁻¹_{χ²₁}(p) = Φ⁻¹((1 + p)/2)²
+
+(the closed form of the one-dof χ² quantile through the standard normal Φ).  With p = 1 the gate is
+open (γ = ∞) and every range is used.  A rejected range is not fused and is counted, so a long multipath
+range does not drag the estimate, and the metrics can report how many were dropped.
+
+``GatedRangeEkf`` is the on-board EKF with this gate in front of its update.
+"""
+
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+import numpy as np
+
+from agents.config import FilterConfig
+from agents.estimation.filters import RangeEkf
+from agents.models.kinematics import range_jacobian, range_m
+from channel.common.errors import BadInput
+
+
+def gate_threshold(probability: float) -> float:
+    """γ(p): the one-dof χ² quantile of ``probability`` (``inf`` for p = 1, the open gate).
+
+    Raises:
+        BadInput: ``probability`` outside (0, 1], naming ``filter.gate_probability``.
+    """
+    if not 0.0 < probability <= 1.0:
+        raise BadInput(f"filter.gate_probability: {probability:g} is not in (0, 1]")
+    if probability == 1.0:
+        return math.inf
+    return NormalDist().inv_cdf(0.5 * (1.0 + probability)) ** 2
+
+
+def normalised_innovation_squared(innovation_m: float, innovation_var_m2: float) -> float:
+    """ν²/S, dimensionless (``inf`` when S is not positive and ν is not zero)."""
+    if innovation_var_m2 <= 0.0:
+        return 0.0 if innovation_m == 0.0 else math.inf
+    return innovation_m**2 / innovation_var_m2
+
+
+class RangeGate:
+    """The χ² gate of one filter, with the count of the ranges it accepted and rejected.
+
+    Attributes:
+        probability: Gate probability p in (0, 1]; 1 is the open gate.
+        threshold: γ(p), the largest accepted NIS.
+        accepted: Ranges that passed.
+        rejected: Ranges that failed (not fused).
+    """
+
+    def __init__(self, probability: float = 1.0) -> None:
+        self.probability = probability
+        self.threshold = gate_threshold(probability)
+        self.accepted = 0
+        self.rejected = 0
+
+    def counts(self) -> tuple[int, int]:
+        """(accepted, rejected): the part of a filter's snapshot that is the gate's."""
+        return self.accepted, self.rejected
+
+    def set_counts(self, counts: tuple[int, int]) -> None:
+        """Put the counts of ``counts()`` back (a filter's restore)."""
+        self.accepted, self.rejected = counts
+
+    def passes(self, nis: float) -> bool:
+        """Whether a range of normalised innovation squared ``nis`` is accepted (no counting)."""
+        return nis <= self.threshold
+
+    def admit(self, nis: float) -> bool:
+        """Test one range of normalised innovation squared ``nis`` and count the outcome."""
+        ok = self.passes(nis)
+        if ok:
+            self.accepted += 1
+        else:
+            self.rejected += 1
+        return ok
+
+
+def ekf_range_nis(
+    position_m: np.ndarray, covariance_m2: np.ndarray, range_m_measured: float, beacon_m: np.ndarray, variance_m2: float
+) -> float:
+    """NIS of a range for a Gaussian (x̂, P): ν = z − ‖x̂ − b‖, S = H P Hᵀ + R with H the range Jacobian."""
+    h = range_jacobian(position_m, beacon_m)
+    innovation_var = float((h @ covariance_m2 @ h.T)[0, 0]) + variance_m2
+    return normalised_innovation_squared(range_m_measured - range_m(position_m, beacon_m), innovation_var)
+
+
+class GatedRangeEkf:
+    """The on-board EKF (``RangeEkf``) with a χ² innovation gate in front of each range update.
+
+    With ``gate_probability = 1`` it is ``RangeEkf`` exactly (every range passes).
+
+    Attributes:
+        gate: The gate and its accepted/rejected counts.
+    """
+
+    def __init__(
+        self, start_m: np.ndarray, initial_covariance_m2: np.ndarray, *, gate_probability: float = 1.0
+    ) -> None:
+        self._ekf = RangeEkf(start_m, initial_covariance_m2)
+        self.gate = RangeGate(gate_probability)
+
+    @classmethod
+    def from_config(
+        cls, start_m: np.ndarray, initial_covariance_m2: np.ndarray, config: FilterConfig, rng: np.random.Generator
+    ) -> GatedRangeEkf:
+        """The filter of a scenario's ``[filter]`` table (``rng`` unused: the EKF draws nothing)."""
+        return cls(start_m, initial_covariance_m2, gate_probability=config.gate_probability)
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """Filtered position, metres."""
+        return self._ekf.position_m
+
+    @property
+    def covariance_m2(self) -> np.ndarray:
+        """Filter covariance, m²."""
+        return self._ekf.covariance_m2
+
+    @property
+    def rejected_ranges(self) -> int:
+        """Ranges the gate rejected so far."""
+        return self.gate.rejected
+
+    def snapshot(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, int]]:
+        """Copies of the EKF's (x, P) and the gate's counts."""
+        return self._ekf.snapshot(), self.gate.counts()
+
+    def restore(self, state: tuple[tuple[np.ndarray, np.ndarray], tuple[int, int]]) -> None:
+        """Put (x, P) and the gate's counts back."""
+        ekf_state, counts = state
+        self._ekf.restore(ekf_state)
+        self.gate.set_counts(counts)
+
+    def range_nis(self, range_m: float, beacon_m: np.ndarray, variance_m2: float) -> float:
+        """NIS of a range against the current estimate (no update)."""
+        return ekf_range_nis(self.position_m, self.covariance_m2, range_m, beacon_m, variance_m2)
+
+    def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
+        """x ← x + u, P ← P + Q."""
+        self._ekf.predict(increment_m, process_covariance_m2)
+
+    def update_range(
+        self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
+    ) -> None:
+        """Fuse the range if its NIS passes the gate (see the module docstring), else count it."""
+        shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
+        beacon = np.asarray(beacon_m, dtype=float) - shift
+        if self.gate.admit(self.range_nis(range_m, beacon, variance_m2)):
+            self._ekf.update_range(range_m, beacon_m, variance_m2, offset_m)
