@@ -108,6 +108,28 @@ class MasterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     speed: Positive = 3.0
 
 
+class RangeOutlierConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[noise.range_outliers]``: multipath outliers (a reflected arrival taken for the direct one).
+
+    With probability ``probability`` a range is long by an excess drawn uniformly from
+    [``excess_min_m``, ``excess_max_m``] (on top of its Gaussian noise); the draws come from their own
+    generators, so turning outliers on leaves the Gaussian noise of every run as it was.
+
+    Attributes:
+        probability: Probability that one range is an outlier, in [0, 1].
+        excess_min_m: Smallest excess path of an outlier, metres.
+        excess_max_m: Largest excess path of an outlier, metres (at least ``excess_min_m``).
+    """
+
+    probability: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
+    excess_min_m: NonNegative = 50.0
+    excess_max_m: NonNegative = 200.0
+
+    def __post_init__(self) -> None:
+        if self.excess_max_m < self.excess_min_m:
+            raise ValueError("excess_max_m is smaller than excess_min_m")
+
+
 class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     """``[noise]``: sensor noise of Table 1 (white, Gaussian, standard deviations).
 
@@ -118,6 +140,7 @@ class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         master_distance_std_m: Master distance noise per cycle (used when masters dead-reckon), metres.
         master_heading_std_rad: Master heading noise (used when masters dead-reckon), radians.
         masters_dead_reckon: Masters broadcast their own dead-reckoned position instead of the truth.
+        range_outliers: Multipath outliers added to the slaves' ranges.
     """
 
     slave_distance_std_m: NonNegative = 15.0
@@ -126,6 +149,7 @@ class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     master_distance_std_m: NonNegative = 0.5
     master_heading_std_rad: NonNegative = 0.1
     masters_dead_reckon: bool = False
+    range_outliers: RangeOutlierConfig = msgspec.field(default_factory=RangeOutlierConfig)
 
 
 class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
@@ -139,12 +163,26 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         initial_std_m: Standard deviation of the known launch position, metres.
         max_lag_cycles: Delay-aware filter: how many closed cycles a late range may reach back to be
             re-filtered; older ones are dropped and counted.
+        gate_probability: χ² innovation gate of the Kalman filters (``ekf``, ``ukf``, ``gsf``): a range
+            whose normalised innovation squared exceeds the one-dof χ² quantile of this probability is
+            rejected and counted; 1 (the default) uses every range.
+        particles: Particle count of the ``pf`` filter.
+        assumed_sound_speed_mps: Sound speed the slaves assume to turn time of flight into range, m/s;
+            0 (the default) assumes the channel's ``sound_speed_mps`` (no mismatch).
     """
 
     kind: str = "ekf"
     delay_aware: bool = True
     initial_std_m: Positive = 1.0
     max_lag_cycles: Annotated[int, msgspec.Meta(ge=0, le=10_000)] = 10
+    gate_probability: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 1.0
+    particles: Annotated[int, msgspec.Meta(ge=10, le=1_000_000)] = 2000
+    assumed_sound_speed_mps: Annotated[float, msgspec.Meta(ge=0.0, le=1e5)] = 0.0
+
+    def __post_init__(self) -> None:
+        from agents.registry import check_filter_name  # the registry imports no config: no cycle
+
+        check_filter_name(self.kind)
 
 
 class MdpConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]

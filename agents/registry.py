@@ -31,7 +31,10 @@ FILTER_GROUP = "cenav.filters"
 PLANNER_GROUP = "cenav.planners"
 
 FILTERS: dict[str, str] = {
-    "ekf": "agents.estimation.filters:RangeEkf",
+    "ekf": "agents.estimation.gating:GatedRangeEkf",
+    "ukf": "agents.estimation.ukf:RangeUkf",
+    "pf": "agents.estimation.particle:RangeParticleFilter",
+    "gsf": "agents.estimation.gsf:GaussianSumRangeFilter",
     "dr": "agents.estimation.filters:DeadReckoningFilter",
 }
 PLANNERS: dict[str, str] = {
@@ -62,6 +65,19 @@ def resolve_planner(name: str) -> Callable[..., Any]:
         BadInput: an unknown name, an import that fails, or an object that is not a planner class.
     """
     return _resolve(name, "planner", PLANNERS, PLANNER_GROUP, _PLANNER_METHODS)
+
+
+def check_filter_name(name: str) -> None:
+    """Check, without importing anything, that ``name`` can name a filter (built-in, entry point, or
+    ``module:attr``); ``[filter]`` checks its ``kind`` so when a scenario loads.
+
+    Raises:
+        BadInput: any other name, listing the known ones.
+    """
+    if name in FILTERS or ":" in name or entry_points(group=FILTER_GROUP).select(name=name):
+        return
+    known = ", ".join(known_names(FILTERS, FILTER_GROUP))
+    raise BadInput(f"kind {name!r} is not a known filter (known: {known}, or 'module:attribute')")
 
 
 def known_names(table: dict[str, str], group: str) -> list[str]:

@@ -12,15 +12,37 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from agents.config import FilterConfig, MasterConfig, MissionConfig, NoiseConfig, SlaveConfig
+from agents.config import (
+    FilterConfig,
+    MasterConfig,
+    MissionConfig,
+    NoiseConfig,
+    RangeOutlierConfig,
+    SlaveConfig,
+)
 from agents.cores.master import MasterCore, MasterMotion, MasterNavigation
 from agents.cores.slave import SlaveCore, SlaveNoise, SlaveSensors
+from agents.estimation.filters import SlaveFilter
 from agents.models.noise import gaussian
 from agents.models.paths import build_trajectory
 from agents.planning.planners import Planner, PlanningProblem
 from agents.registry import resolve_filter
 from channel.acoustic.config import ChannelConfig, transmit_offset_s
 from channel.common.seeding import child_rng
+
+
+def range_outliers_m(
+    config: RangeOutlierConfig, count: int, rng: np.random.Generator, draw: bool = True
+) -> np.ndarray:
+    """Excess path of ``count`` ranges, metres: with probability p uniform on [lo, hi], else 0.
+
+    Both draws are made for every range (one uniform for the event, one for the excess), so a higher p
+    makes a superset of the outliers with the same excesses.
+    """
+    if not draw or config.probability == 0.0:
+        return np.zeros(count)
+    event = rng.random(count) < config.probability
+    return np.where(event, rng.uniform(config.excess_min_m, config.excess_max_m, count), 0.0)
 
 
 def slave_noise(
@@ -36,9 +58,22 @@ def slave_noise(
     )
     ranges = {
         m: gaussian(draw, noise.range_std_m, (steps + 1,), child_rng(seed, "slave", slave, "range", m))
+        + range_outliers_m(noise.range_outliers, steps + 1, child_rng(seed, "slave", slave, "outlier", m), draw)
         for m in master_names
     }
     return SlaveNoise(odometry=odometry, ranges_m=ranges)
+
+
+def make_filter(
+    config: FilterConfig, start_m: np.ndarray, initial_covariance_m2: np.ndarray, rng: np.random.Generator
+) -> SlaveFilter:
+    """The slave filter ``config.kind`` names: ``cls.from_config(start, P0, config, rng)`` where the class
+    has it (the built-ins: gate, particle count, the slave's own filter generator), else ``cls(start, P0)``."""
+    cls = resolve_filter(config.kind)
+    from_config = getattr(cls, "from_config", None)
+    if from_config is not None:
+        return from_config(start_m, initial_covariance_m2, config, rng)  # type: ignore[no-any-return]
+    return cls(start_m, initial_covariance_m2)  # type: ignore[no-any-return]
 
 
 def build_slave(
@@ -55,12 +90,12 @@ def build_slave(
     """Build one slave core with its path, filter, sensors and noise."""
     trajectory = build_trajectory(slave, mission.steps * mission.dt)
     p0 = np.eye(2) * filter_config.initial_std_m**2
-    filt = resolve_filter(filter_config.kind)(trajectory.position_at(0.0), p0)
+    filt = make_filter(filter_config, trajectory.position_at(0.0), p0, child_rng(seed, "slave", slave.name, "filter"))
     sensors = SlaveSensors(
         distance_std_m=noise.slave_distance_std_m,
         heading_std_rad=noise.slave_heading_std_rad,
         range_std_m=noise.range_std_m,
-        sound_speed_mps=channel.sound_speed_mps,
+        sound_speed_mps=filter_config.assumed_sound_speed_mps or channel.sound_speed_mps,
         delay_aware=filter_config.delay_aware,
         max_lag_cycles=filter_config.max_lag_cycles,
     )
