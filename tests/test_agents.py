@@ -111,17 +111,17 @@ def test_harness_refuses_deliveries_from_the_past() -> None:
 # --- registries -----------------------------------------------------------------------------------
 
 
-def test_built_in_names_resolve_lazily_to_their_classes() -> None:
-    from agents.estimation.filters import DeadReckoningFilter, RangeEkf
-    from agents.planning.planners import RandomPlanner, StraightPlanner, ZigzagPlanner
-    from agents.registry import resolve_filter, resolve_planner
+def test_every_built_in_row_resolves_to_its_class() -> None:
+    from agents.estimation.filters import DeadReckoningFilter
+    from agents.planning.planners import StraightPlanner
+    from agents.registry import FILTERS, PLANNERS, resolve_filter, resolve_planner
 
-    assert resolve_filter("ekf") is RangeEkf and resolve_filter("dr") is DeadReckoningFilter
-    assert [resolve_planner(n) for n in ("straight", "random", "zigzag")] == [
-        StraightPlanner,
-        RandomPlanner,
-        ZigzagPlanner,
-    ]
+    for table, resolve in ((FILTERS, resolve_filter), (PLANNERS, resolve_planner)):
+        for name, target in table.items():
+            factory = resolve(name)
+            assert f"{factory.__module__}:{factory.__qualname__}" == target, name
+    assert {"ekf", "dr", "straight", "random", "zigzag", "ce"} <= set(FILTERS) | set(PLANNERS)
+    assert resolve_filter("dr") is DeadReckoningFilter
     assert resolve_planner("agents.planning.planners:StraightPlanner") is StraightPlanner
 
 
