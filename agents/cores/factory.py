@@ -58,7 +58,9 @@ def slave_noise(
     )
     ranges = {
         m: gaussian(draw, noise.range_std_m, (steps + 1,), child_rng(seed, "slave", slave, "range", m))
-        + range_outliers_m(noise.range_outliers, steps + 1, child_rng(seed, "slave", slave, "outlier", m), draw)
+        + range_outliers_m(
+            noise.range_outliers, steps + 1, child_rng(seed, "slave", slave, "outlier", m), draw
+        )
         for m in master_names
     }
     return SlaveNoise(odometry=odometry, ranges_m=ranges)
@@ -90,7 +92,9 @@ def build_slave(
     """Build one slave core with its path, filter, sensors and noise."""
     trajectory = build_trajectory(slave, mission.steps * mission.dt)
     p0 = np.eye(2) * filter_config.initial_std_m**2
-    filt = make_filter(filter_config, trajectory.position_at(0.0), p0, child_rng(seed, "slave", slave.name, "filter"))
+    filt = make_filter(
+        filter_config, trajectory.position_at(0.0), p0, child_rng(seed, "slave", slave.name, "filter")
+    )
     sensors = SlaveSensors(
         distance_std_m=noise.slave_distance_std_m,
         heading_std_rad=noise.slave_heading_std_rad,

@@ -85,7 +85,11 @@ class RangeGate:
 
 
 def ekf_range_nis(
-    position_m: np.ndarray, covariance_m2: np.ndarray, range_m_measured: float, beacon_m: np.ndarray, variance_m2: float
+    position_m: np.ndarray,
+    covariance_m2: np.ndarray,
+    range_m_measured: float,
+    beacon_m: np.ndarray,
+    variance_m2: float,
 ) -> float:
     """NIS of a range for a Gaussian (x̂, P): ν = z − ‖x̂ − b‖, S = H P Hᵀ + R with H the range Jacobian."""
     h = range_jacobian(position_m, beacon_m)
@@ -110,7 +114,11 @@ class GatedRangeEkf:
 
     @classmethod
     def from_config(
-        cls, start_m: np.ndarray, initial_covariance_m2: np.ndarray, config: FilterConfig, rng: np.random.Generator
+        cls,
+        start_m: np.ndarray,
+        initial_covariance_m2: np.ndarray,
+        config: FilterConfig,
+        rng: np.random.Generator,
     ) -> GatedRangeEkf:
         """The filter of a scenario's ``[filter]`` table (``rng`` unused: the EKF draws nothing)."""
         return cls(start_m, initial_covariance_m2, gate_probability=config.gate_probability)

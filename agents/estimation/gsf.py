@@ -120,7 +120,11 @@ class GaussianSumRangeFilter:
 
     @classmethod
     def from_config(
-        cls, start_m: np.ndarray, initial_covariance_m2: np.ndarray, config: FilterConfig, rng: np.random.Generator
+        cls,
+        start_m: np.ndarray,
+        initial_covariance_m2: np.ndarray,
+        config: FilterConfig,
+        rng: np.random.Generator,
     ) -> GaussianSumRangeFilter:
         """The filter of a scenario's ``[filter]`` table (``rng`` unused: the GSF draws nothing)."""
         return cls(start_m, initial_covariance_m2, gate_probability=config.gate_probability)
@@ -213,7 +217,9 @@ class GaussianSumRangeFilter:
         for w, (x, p) in zip(list(self.weights), existing, strict=True):
             mirror = reflect_across_line_m(x, a_m, b_m)
             d2 = _mahalanobis2(mirror - x, p)
-            covered = any(_mahalanobis2(mirror - xk, pk) <= COVER_DISTANCE2 for xk, pk in existing if xk is not x)
+            covered = any(
+                _mahalanobis2(mirror - xk, pk) <= COVER_DISTANCE2 for xk, pk in existing if xk is not x
+            )
             if d2 <= limit and not covered:
                 self.weights.append(w * math.exp(-0.5 * d2))
                 self.means_m.append(mirror)

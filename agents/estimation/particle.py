@@ -50,7 +50,11 @@ def covariance_root(covariance_m2: np.ndarray) -> np.ndarray:
     Closed form, l₁₁ = √a, l₂₁ = b/l₁₁, l₂₂ = √(c − l₂₁²), with a semi-definite Σ (a zero or
     rounding-negative pivot) giving a zero column instead of an error.
     """
-    a, b, c = float(covariance_m2[0, 0]), 0.5 * float(covariance_m2[0, 1] + covariance_m2[1, 0]), float(covariance_m2[1, 1])
+    a, b, c = (
+        float(covariance_m2[0, 0]),
+        0.5 * float(covariance_m2[0, 1] + covariance_m2[1, 0]),
+        float(covariance_m2[1, 1]),
+    )
     l11 = math.sqrt(a) if a > 0.0 else 0.0
     l21 = b / l11 if l11 > 0.0 else 0.0
     l22 = math.sqrt(max(c - l21 * l21, 0.0))
@@ -101,7 +105,11 @@ class RangeParticleFilter:
 
     @classmethod
     def from_config(
-        cls, start_m: np.ndarray, initial_covariance_m2: np.ndarray, config: FilterConfig, rng: np.random.Generator
+        cls,
+        start_m: np.ndarray,
+        initial_covariance_m2: np.ndarray,
+        config: FilterConfig,
+        rng: np.random.Generator,
     ) -> RangeParticleFilter:
         """The filter of a scenario's ``[filter]`` table, drawing from the slave's filter generator ``rng``."""
         return cls(start_m, initial_covariance_m2, rng=rng, particles=config.particles)

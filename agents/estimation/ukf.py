@@ -46,7 +46,9 @@ class RangeUkf:
         from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter  # pulls in scipy
 
         self._points = MerweScaledSigmaPoints(2, alpha=SIGMA_ALPHA, beta=SIGMA_BETA, kappa=SIGMA_KAPPA)
-        self._ukf = UnscentedKalmanFilter(dim_x=2, dim_z=1, dt=1.0, hx=_range_to, fx=_move, points=self._points)
+        self._ukf = UnscentedKalmanFilter(
+            dim_x=2, dim_z=1, dt=1.0, hx=_range_to, fx=_move, points=self._points
+        )
         self._ukf.x = np.asarray(start_m, dtype=float).copy()
         self._ukf.P = np.asarray(initial_covariance_m2, dtype=float).copy()
         self.gate = RangeGate(gate_probability)
@@ -63,7 +65,11 @@ class RangeUkf:
 
     @classmethod
     def from_config(
-        cls, start_m: np.ndarray, initial_covariance_m2: np.ndarray, config: FilterConfig, rng: np.random.Generator
+        cls,
+        start_m: np.ndarray,
+        initial_covariance_m2: np.ndarray,
+        config: FilterConfig,
+        rng: np.random.Generator,
     ) -> RangeUkf:
         """The filter of a scenario's ``[filter]`` table (``rng`` unused: the UKF draws nothing)."""
         return cls(start_m, initial_covariance_m2, gate_probability=config.gate_probability)
