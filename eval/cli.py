@@ -38,19 +38,37 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run ``cenav``; return the exit status."""
+    """Run ``cenav``; return the exit status.
+
+    SIGTERM and SIGHUP stop a command as Ctrl-C does (exit 130).  A distributed run's child process
+    (``cenav channel`` started by a launcher) ends here with ``os._exit``, so no library thread can hold
+    up its exit (``channel.transport.process``).
+    """
+    from channel.transport.process import finish, interrupt_on_signals
+
+    if argv is None:
+        interrupt_on_signals()
+    return finish(_main(argv))
+
+
+def _main(argv: Sequence[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         return int(args.func(args))
     except BadInput as exc:
-        print(f"cenav: error: {exc}", file=sys.stderr)
+        print(f"cenav: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except RunFailed as exc:
-        print(f"cenav: run failed: {exc}", file=sys.stderr)
+        print(f"cenav: run failed: {_one_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("cenav: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(exc: Exception) -> str:
+    """The message of ``exc`` on one line (a file name or a value may carry a newline)."""
+    return " ".join(str(exc).split("\n")) or type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -33,8 +33,9 @@ import msgspec
 import numpy as np
 
 from agents.process.startup import check_agent_names, write_agent_mission
+from channel.common.atomic import atomic_write
 from channel.common.errors import BadInput, Interrupted, RunFailed
-from channel.transport.wire import COORDINATOR, SECRET_ENV, check_run_id
+from channel.transport.wire import COORDINATOR, SECRET_ENV, check_run_id, foreign_traffic
 from channel.transport.zenoh_config import check_endpoint, loopback_endpoint
 from eval.methods import make_method
 from eval.mission import agent_mission
@@ -216,7 +217,7 @@ class _Launch:
 
     def _start_coordinator(self) -> None:
         coordinator = [
-            self.opts.python, "-m", "eval.cli", "channel", "--scenario", str(self.scenario_file), *self._common(),
+            self.opts.python, "-P", "-m", "eval.cli", "channel", "--scenario", str(self.scenario_file), *self._common(),
             *self._endpoints()[0],
             "--method", self.method,
             "--seed", str(self.seed), "--reply-timeout-s", repr(self.opts.reply_timeout_s),
@@ -354,6 +355,7 @@ class _Launch:
             except queue.Empty:
                 pass
             self._note_exits()
+            self._check_coordinator_alive(stage)
             if stage == "start-up":
                 self._check_starting({})
             agents = [n for n in self.procs if n != COORDINATOR]
@@ -367,6 +369,28 @@ class _Launch:
                 raise RunFailed(
                     f"{stage} took longer than its timeout; stopped every process", self._partial()
                 )
+
+    def _check_coordinator_alive(self, stage: str) -> None:
+        """Fail, naming the coordinator, once an agent left because the coordinator's token dropped.
+
+        An agent notices a killed or hung (SIGSTOP) coordinator within the lease; the launcher then
+        wakes the coordinator (SIGCONT) and asks it to stop (SIGTERM), so a coordinator that can still
+        run writes its partial result before the run fails.
+        """
+        from agents.process.node import COORDINATOR_LOST_STATUS
+
+        noticed = sorted(n for n, c in self.exited_early.items() if c == COORDINATOR_LOST_STATUS)
+        coordinator = self.procs[COORDINATOR]
+        if not noticed or coordinator.poll() is not None:
+            return
+        self._signal(COORDINATOR, signal.SIGCONT)
+        self._signal(COORDINATOR, signal.SIGTERM)
+        self._wait_exit(COORDINATOR, self.opts.stop_timeout_s + 3.0)
+        raise RunFailed(
+            f"the coordinator (pid {coordinator.pid}) stopped answering during {stage}: {noticed[0]} lost its "
+            f"liveliness token (coordinator hung or killed; lease {self.opts.lease_s:g} s)",
+            self._partial(),
+        )
 
     def _note_exits(self) -> None:
         for name, proc in self.procs.items():
@@ -385,11 +409,8 @@ class _Launch:
         raise RunFailed(f"the coordinator exited with status {code} before the run started: {last}")
 
     def _write_processes(self) -> None:
-        path = self.out_dir / "processes.json"
-        tmp = path.with_suffix(".json.tmp")
         pids = {name: proc.pid for name, proc in sorted(self.procs.items())}
-        tmp.write_text(json.dumps(pids, indent=2) + "\n", encoding="utf-8")
-        tmp.replace(path)
+        atomic_write(self.out_dir / "processes.json", json.dumps(pids, indent=2) + "\n")
 
     # --- result ------------------------------------------------------------------------------
 
@@ -437,13 +458,14 @@ class _Launch:
             "message": result.message,
             "processes": msgspec.to_builtins(result.processes),
             "rejected": result.rejected,
+            "foreign_traffic": foreign_traffic(result.rejected),
             "coordinator_sent": result.sent,
             "last_cycle": result.last_cycle,
             "startup_s": result.startup_s,
             "mission_s": result.mission_s,
             "coordinator_cpu_s": result.coordinator_cpu_s,
         }
-        (self.out_dir / "distributed.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        atomic_write(self.out_dir / "distributed.json", json.dumps(summary, indent=2) + "\n")
 
 
 def plan_from_records(scenario: Scenario, records: list[Any]) -> np.ndarray:

@@ -47,4 +47,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from channel.transport.process import finish
+
+    sys.exit(finish(main()))  # os._exit once guarded: no library thread holds up the exit

@@ -112,10 +112,7 @@ def read_secret(token_file: Path | None) -> bytes:
 
 
 def prepare_process(title: str, parent_pid: int | None) -> None:
-    """Name the process for ``ps``, leave with the launcher, and turn SIGTERM into a clean exit."""
-    from channel.transport.zenoh_link import exit_with_parent, set_process_name, terminate_on_sigterm
+    """Name the process for ``ps``, leave with the launcher, bound its shutdown (``channel.transport.process``)."""
+    from channel.transport.process import guard_process
 
-    set_process_name(title)
-    terminate_on_sigterm()
-    if parent_pid is not None:
-        exit_with_parent(parent_pid)
+    guard_process(title, parent_pid)

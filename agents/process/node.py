@@ -3,7 +3,8 @@
 The node knows nothing of masters or slaves: the coordinator's hello names the mission, ``build`` turns
 it into a core, and from then on each checked command (``channel.transport.wire``) becomes one core call and one
 reply.  The node never acts on its own: it moves only when the coordinator grants a tick or hands it a
-delivery.  It leaves on ``Stop``, when the coordinator's liveliness token drops, or after a timeout.
+delivery.  It leaves on ``Stop``, when the coordinator's liveliness token drops (exit status
+``COORDINATOR_LOST_STATUS``), or after a timeout.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+
+import msgspec
 
 from agents.cores.core import AgentCore
 from channel.common.messages import AgentOutput
@@ -43,19 +46,33 @@ class NodeTimeouts:
     poll_s: float = 0.25
 
 
+#: Exit status of a node that lost the coordinator (its liveliness token dropped: killed, or hung past
+#: the lease), so a launcher can tell a lost coordinator from a failed agent.
+COORDINATOR_LOST_STATUS = 3
+
+
 def serve(endpoint: Endpoint, build: CoreFactory, timeouts: NodeTimeouts = NodeTimeouts()) -> int:
-    """Serve the coordinator until it says stop; return the exit status (0 stopped, 1 lost or timed out)."""
-    core: AgentCore | None = None
-    ack: HelloAck | None = None
+    """Serve the coordinator until it says stop.
+
+    The node answers every hello of its run (``channel.transport.zenoh_link.Endpoint`` bounds how many
+    sessions), and serves the core of the session the endpoint bound to with the first command.
+
+    Returns:
+        0 stopped by the coordinator, 1 timed out, ``COORDINATOR_LOST_STATUS`` the coordinator was lost.
+    """
+    sessions: dict[str, tuple[AgentCore | None, HelloAck]] = {}  # coordinator nonce -> its core and ack
+    built: dict[MissionSpec, tuple[AgentCore | None, HelloAck]] = {}  # one build per distinct mission
     last = time.monotonic()
     while True:
         item = endpoint.next(timeouts.poll_s)
         if item is None:
-            if time.monotonic() - last > (timeouts.idle_s if ack else timeouts.join_s):
-                return _leave(f"no word from the coordinator for {timeouts.idle_s if ack else timeouts.join_s:g} s")
+            limit_s = timeouts.idle_s if sessions else timeouts.join_s
+            if time.monotonic() - last > limit_s:
+                return _leave(f"no word from the coordinator for {limit_s:g} s")
             continue
         if item.kind == "lost":
-            return _leave("the coordinator's liveliness token dropped")
+            _leave("the coordinator's liveliness token dropped (killed, or hung past the lease)")
+            return COORDINATOR_LOST_STATUS
         if item.kind == "gap":
             endpoint.send(COORDINATOR, Failure(0, f"transport loss: {item.detail}"))
             continue
@@ -64,15 +81,15 @@ def serve(endpoint: Endpoint, build: CoreFactory, timeouts: NodeTimeouts = NodeT
         last = time.monotonic()
         env, body = item.envelope, item.envelope.body
         if isinstance(body, Hello):
-            if ack is None:
-                core, ack = _join(body, build)
-            if body.nonce == ack.nonce:
-                endpoint.send(COORDINATOR, ack, seq=0)
-            else:
-                endpoint.rejected.add("late-hello")
+            if body.nonce not in sessions:
+                if body.spec not in built:
+                    built[body.spec] = _join(body, build)
+                core, ack = built[body.spec]
+                sessions[body.nonce] = core, msgspec.structs.replace(ack, nonce=body.nonce)
+            endpoint.send(COORDINATOR, sessions[body.nonce][1], seq=0)
         elif not isinstance(body, Tick | Deliver | Finish):  # Stop
             return 0
-        elif core is None:
+        elif (core := sessions.get(endpoint.bound or "", (None, None))[0]) is None:
             endpoint.rejected.add("not-joined")
         else:
             endpoint.send(COORDINATOR, _answer(core, env, endpoint.rejected.snapshot()))

@@ -10,19 +10,14 @@ transport lease) or that does not answer in time ends the run with ``RunFailed``
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
 import os
 import queue
-import signal
 import socket
-import sys
 import threading
 import time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from types import FrameType
 from typing import Any, Literal
 
 import msgspec
@@ -31,6 +26,7 @@ from channel.acoustic.ideal import Channel
 from channel.common.errors import RunFailed
 from channel.common.messages import AgentOutput, Delivery, DeliveryLogEntry, NodeRecord
 from channel.coordinator import Coordinator
+from channel.transport.process import bounded
 from channel.transport.wire import (
     COORDINATOR,
     Body,
@@ -57,6 +53,8 @@ from channel.transport.wire import (
 from channel.transport.zenoh_config import ZenohOptions, open_session
 
 HELLO_RETRY_S = 0.5
+#: Longest wait for a Zenoh session to close, seconds.
+CLOSE_TIMEOUT_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -267,13 +265,21 @@ class Endpoint:
         except queue.Empty:
             return None
 
-    def close(self) -> None:
-        """Undeclare the token, subscribers and publishers (newest first), then close the session."""
-        while self._entities:
-            with contextlib.suppress(Exception):
-                self._entities.pop().undeclare()
-        with contextlib.suppress(Exception):
-            self.session.close()
+    def close(self, timeout_s: float = CLOSE_TIMEOUT_S) -> bool:
+        """Undeclare the token, subscribers and publishers (newest first), then close the session.
+
+        Gives up after ``timeout_s`` (Zenoh may block on a dead peer); True when everything closed.
+        """
+        entities, self._entities = self._entities, []
+        session = self.session
+
+        def close_all() -> None:
+            for entity in reversed(entities):
+                with contextlib.suppress(Exception):
+                    entity.undeclare()
+            session.close()
+
+        return bounded(close_all, timeout_s)
 
     def __enter__(self) -> Endpoint:
         return self
@@ -551,38 +557,3 @@ def _result(
         mission_s=timing[1],
         coordinator_cpu_s=timing[2],
     )
-
-
-# --- process hygiene (Linux; harmless elsewhere) ----------------------------------------------------
-
-_PR_SET_PDEATHSIG = 1
-_PR_SET_NAME = 15
-
-
-def _prctl(option: int, value: int | bytes) -> None:
-    if not sys.platform.startswith("linux"):
-        return
-    with contextlib.suppress(Exception):
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        libc.prctl(option, value, 0, 0, 0)
-
-
-def set_process_name(name: str) -> None:
-    """Show ``name`` (first 15 bytes) as the process name in ``ps -o comm``, ``top`` and ``pgrep``."""
-    _prctl(_PR_SET_NAME, name.encode()[:15])
-
-
-def exit_with_parent(parent_pid: int) -> None:
-    """Get SIGTERM when the launching process dies; exit now if it already has."""
-    _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
-    if os.getppid() != parent_pid:
-        raise SystemExit(1)
-
-
-def terminate_on_sigterm() -> None:
-    """Turn SIGTERM into ``KeyboardInterrupt`` so the process leaves the run cleanly."""
-
-    def _handler(_signum: int, _frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, _handler)
