@@ -29,7 +29,8 @@ from agents.planning.policy import state_spec
 from eval.reproduce import VARIANTS, apply_variant
 from eval.scenario import Scenario, load_scenario, parse_override_values, with_override
 from training.ce import CETrainer
-from training.rollout import ENGINES
+from training.config import ENGINE_NAMES
+from training.engine import Engine
 
 
 def scenario_of(variant: str, overrides: list[str]) -> Scenario:
@@ -45,7 +46,7 @@ def trainer_for(scenario: Scenario, runs: int, device: str, engine: str = "auto"
     """A fresh trainer of ``runs`` seeds on ``scenario``."""
     problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
     spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
-    return CETrainer(problem, spec, scenario.cost, scenario.training, list(range(runs)), device, engine)
+    return CETrainer(problem, spec, scenario.cost, scenario.training, list(range(runs)), Engine.choose(engine, device))
 
 
 def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> list[float]:
@@ -107,7 +108,7 @@ def main() -> None:
     """Parse flags and run."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--engine", default="auto", choices=ENGINES, help="rollout engine (auto: compiled on the CPU)")
+    p.add_argument("--engine", default="auto", choices=ENGINE_NAMES, help="rollout engine (auto: compiled on the CPU)")
     p.add_argument("--variant", action="append", choices=sorted(VARIANTS), help="default: every variant")
     p.add_argument("--batches", default="1,8,64")
     p.add_argument("--threads", default="1,2")

@@ -112,7 +112,7 @@ def train_variant(
     scenario: Scenario, seeds: Sequence[int], out_dir: Path, device: str, progress: bool, desc: str
 ) -> dict[str, Any]:
     """Train ``seeds`` batched into ``out_dir``; return ``training.json``'s content plus histories."""
-    from eval.commands.train import training_job
+    from training.job import training_job
     from training.session import Session
 
     session = Session(training_job(scenario, list(seeds), device), out_dir)

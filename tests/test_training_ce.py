@@ -17,6 +17,7 @@ from eval.scenario import Scenario, parse_scenario
 from tests.conftest import SMALL_SCENARIO
 from training.ce import CETrainer, CountingUpdate, elite_indices, smoothing
 from training.config import TrainingConfig
+from training.engine import KERNEL, TORCH_CPU, Engine
 from training.policy import TabularPolicy
 
 
@@ -54,7 +55,7 @@ def test_counting_update_by_hand() -> None:
     pol = TabularPolicy(spec, runs=1, n_actions=7, zero_action=3)
     keys = torch.tensor([[10.0, 10.0, 10.0, 20.0]], dtype=torch.float64)
     actions = torch.tensor([[[0, 6], [0, 6], [1, 6], [5, 2]]])
-    CountingUpdate()(pol, keys, actions, torch.tensor([True]), mu1=0.4)
+    CountingUpdate(KERNEL)(pol, keys, actions, torch.tensor([True]), mu1=0.4)
     probs = pol.probabilities(torch.tensor([[10.0, 20.0, 30.0]], dtype=torch.float64))[0]
     u = 1.0 / 7.0
     expected_10_m1 = 0.4 * u + 0.6 * np.array([2, 1, 0, 0, 0, 0, 0]) / 3
@@ -193,7 +194,7 @@ def test_the_engines_train_alike() -> None:
     mdp = msgspec.structs.replace(sc.mdp, time_bins=4)
     problem = planning_problem(sc.mission, sc.masters, sc.slaves, mdp)
     spec = state_spec(mdp, len(sc.masters), len(sc.slaves), sc.mission.steps)
-    kernel, plain = (CETrainer(problem, spec, sc.cost, sc.training, [5, 6], engine=e) for e in ("kernel", "torch"))
+    kernel, plain = (CETrainer(problem, spec, sc.cost, sc.training, [5, 6], engine=e) for e in (KERNEL, TORCH_CPU))
     kernel.train(max_iterations=5)
     plain.train(max_iterations=5)
     for b in range(2):
@@ -202,4 +203,4 @@ def test_the_engines_train_alike() -> None:
         )
         np.testing.assert_array_equal(kernel.export(b).keys, plain.export(b).keys)  # type: ignore[union-attr]
     with pytest.raises(BadInput, match="engine"):
-        CETrainer(problem, spec, sc.cost, sc.training, [5], engine="fast")
+        Engine.choose("fast")

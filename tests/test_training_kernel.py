@@ -12,9 +12,11 @@ import torch
 from agents.models.kinematics import advance_pose
 from agents.planning.planners import PlanningProblem, planning_problem
 from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_keys
+from channel.common.errors import BadInput
 from eval.scenario import Scenario
 from training.config import CostConfig
 from training.cost import node_costs
+from training.engine import KERNEL, TORCH_CPU, Engine
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import TabularPolicy
 from training.rollout import Rollouts, node_costs_of, rollout
@@ -34,7 +36,7 @@ def _visited_policy(problem: PlanningProblem, spec: StateSpec, seed: int) -> Tab
     pol = TabularPolicy(spec, RUNS, ACTIONS, ACTIONS // 2)
     g = torch.Generator().manual_seed(seed)
     u = torch.rand((problem.steps, RUNS, SAMPLES, spec.masters), generator=g, dtype=torch.float64)
-    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="torch")
+    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=TORCH_CPU)
     keys = batch.states.movedim(0, 2).reshape(RUNS, -1)
     pol.insert(keys.contiguous(), torch.ones(RUNS, dtype=torch.bool))
     dirichlet = torch.distributions.Dirichlet(torch.ones(ACTIONS, dtype=torch.float64))
@@ -112,7 +114,7 @@ def test_kernel_rollout_is_bit_identical_to_the_numpy_agent_equations(
     samples = SAMPLES if sampled else 1
     g = torch.Generator().manual_seed(12)
     u = torch.rand((problem.steps, RUNS, samples, 2), generator=g, dtype=torch.float64) if sampled else None
-    got = _as_numpy(rollout(torch_problem(problem), TorchEncoder(spec), pol, RUNS, samples, u, engine="kernel"), samples)
+    got = _as_numpy(rollout(torch_problem(problem), TorchEncoder(spec), pol, RUNS, samples, u, engine=KERNEL), samples)
     ref = _numpy_rollout(problem, spec, pol, samples, u)
     for name in ref:
         assert got[name].shape == ref[name].shape, name
@@ -124,8 +126,8 @@ def test_kernel_rollout_is_bit_identical_to_the_numpy_agent_equations(
 def test_kernel_and_torch_engines_agree(paper: Scenario) -> None:
     """The engines differ only in cos/sin's last bit (torch's vectorised ones): the same states and actions."""
     tp, enc, pol, u = _paper_setup(paper, policy_seed=5, uniform_seed=6, time_bins=10)
-    a = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel")
-    b = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="torch")
+    a = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=KERNEL)
+    b = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=TORCH_CPU)
     assert torch.equal(a.states, b.states) and torch.equal(a.actions, b.actions)
     torch.testing.assert_close(a.x_m, b.x_m, rtol=0, atol=1e-9)
     torch.testing.assert_close(a.ranges_m, b.ranges_m, rtol=0, atol=1e-9)
@@ -152,22 +154,23 @@ def test_kernel_handles_other_agent_counts_and_bins(paper: Scenario, masters: in
     pol = _visited_policy(problem, spec, seed=9)
     u = torch.rand((problem.steps, RUNS, SAMPLES, masters), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
     tp, enc = torch_problem(problem), TorchEncoder(spec)
-    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel", cost=paper.cost)
+    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=KERNEL, cost=paper.cost)
     got = _as_numpy(batch, SAMPLES)
     ref = _numpy_rollout(problem, spec, pol, SAMPLES, u)
     for name in ref:
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
     assert batch.node_costs is not None
-    for a, b in zip(batch.node_costs, node_costs_of(tp, enc, batch, paper.cost, "torch"), strict=True):
+    for a, b in zip(batch.node_costs, node_costs_of(tp, enc, batch, paper.cost, TORCH_CPU), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-14, atol=0.0)
 
 
-def test_engine_is_checked(paper: Scenario) -> None:
-    problem = _problem(paper)
-    spec = StateSpec(masters=2, slaves=3)
-    pol = TabularPolicy(spec, 1, ACTIONS, 3)
-    with pytest.raises(ValueError, match="engine"):
-        rollout(torch_problem(problem), TorchEncoder(spec), pol, 1, 1, None, engine="numba")
+def test_engine_is_chosen_and_checked_once() -> None:
+    assert Engine.choose() == KERNEL and Engine.choose("auto", "cpu").compiled
+    assert Engine.choose("torch") == TORCH_CPU and not TORCH_CPU.compiled
+    with pytest.raises(BadInput, match="engine: 'numba'"):
+        Engine.choose("numba")
+    with pytest.raises(BadInput, match="CPU only"):
+        Engine("kernel", torch.device("meta"))
 
 
 @pytest.mark.parametrize(
@@ -193,7 +196,7 @@ def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
         torch.zeros((n, 1, t)), torch.zeros((n, 1, t, 3), dtype=torch.long), *(torch.zeros(0),) * 3,
         torch.as_tensor(ranges), torch.as_tensor(cos_abs),
     )  # fmt: skip
-    r1, r2 = node_costs_of(SimpleNamespace(steps=n), TorchEncoder(spec), batch, cost, engine="kernel")  # type: ignore[arg-type]
+    r1, r2 = node_costs_of(SimpleNamespace(steps=n), TorchEncoder(spec), batch, cost, engine=KERNEL)  # type: ignore[arg-type]
     with np.errstate(invalid="ignore", divide="ignore"):
         ref1, ref2 = node_costs(ranges[1:], cos_abs[1:], spec.pairs, cost)
     for got, ref in ((r1, ref1), (r2, ref2)):
@@ -205,8 +208,8 @@ def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
 
 def test_engines_give_the_same_costs_on_a_rollout(paper: Scenario) -> None:
     tp, enc, pol, u = _paper_setup(paper, policy_seed=4, uniform_seed=3)
-    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel")
-    for a, b in zip(node_costs_of(tp, enc, batch, paper.cost, "kernel"), node_costs_of(tp, enc, batch, paper.cost, "torch"), strict=True):
+    batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=KERNEL)
+    for a, b in zip(node_costs_of(tp, enc, batch, paper.cost, KERNEL), node_costs_of(tp, enc, batch, paper.cost, TORCH_CPU), strict=True):
         torch.testing.assert_close(a, b, rtol=1e-14, atol=0.0)
 
 
@@ -230,8 +233,8 @@ def test_the_hashed_index_finds_what_the_visited_index_finds() -> None:
     assert (want[:, -1] == 0).all()  # NaN: never visited
 
 
-@pytest.mark.parametrize("engine", ["kernel", "torch"])
-def test_a_costed_rollout_carries_the_node_costs(paper: Scenario, engine: str) -> None:
+@pytest.mark.parametrize("engine", [KERNEL, TORCH_CPU], ids=["kernel", "torch"])
+def test_a_costed_rollout_carries_the_node_costs(paper: Scenario, engine: Engine) -> None:
     """Costs computed on the fly (the kernel) or after the rollout (torch) equal ``node_costs_of``."""
     tp, enc, pol, u = _paper_setup(paper, policy_seed=8, uniform_seed=9)
     full = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=engine)
@@ -240,7 +243,7 @@ def test_a_costed_rollout_carries_the_node_costs(paper: Scenario, engine: str) -
     for got, want in zip(lean.node_costs, node_costs_of(tp, enc, full, paper.cost, engine), strict=True):
         assert got.shape == (tp.steps, RUNS, SAMPLES) and torch.equal(got, want)
     assert torch.equal(lean.states, full.states) and torch.equal(lean.actions, full.actions)
-    if engine == "kernel":
+    if engine.compiled:
         assert lean.ranges_m.numel() == 0 and lean.cos_abs.numel() == 0
 
 
@@ -256,7 +259,7 @@ def test_the_kernel_counting_update_is_bit_identical_to_torch() -> None:
         keys = torch.randint(0, 900, (3, 600), generator=g).double()  # repeats, known keys, growth past 8
         keys[0, :6] = torch.tensor([torch.inf, torch.nan, -torch.inf, 3.0, 3.0, 0.0])  # never inserted: ±inf, NaN
         actions = torch.randint(0, 5, (3, 600, 2), generator=g)
-        for pol, engine in zip(pols, ("kernel", "torch"), strict=True):
+        for pol, engine in zip(pols, (KERNEL, TORCH_CPU), strict=True):
             CountingUpdate(engine)(pol, keys, actions, active, mu1)
         kern, ref = pols
         assert kern.index.capacity == ref.index.capacity, step
@@ -281,7 +284,7 @@ def test_kernel_results_do_not_depend_on_the_thread_count(paper: Scenario) -> No
     try:
         for n in (1, 2):
             torch.set_num_threads(n)
-            batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine="kernel", cost=paper.cost)
+            batch = rollout(tp, enc, pol, RUNS, SAMPLES, u, engine=KERNEL, cost=paper.cost)
             assert batch.node_costs is not None
             results.append([t.clone() for t in (batch.states, batch.actions, batch.x_m, *batch.node_costs)])
     finally:
@@ -317,7 +320,7 @@ def test_kernel_samples_match_the_policy_chi_square(paper: Scenario) -> None:
     pol.refresh()
     samples = 400
     u = torch.rand((problem.steps, 1, samples, 2), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
-    batch = rollout(torch_problem(problem), TorchEncoder(spec), pol, 1, samples, u, engine="kernel")
+    batch = rollout(torch_problem(problem), TorchEncoder(spec), pol, 1, samples, u, engine=KERNEL)
     n = problem.steps * samples
     for m in range(2):
         counts = torch.bincount(batch.actions[..., m].reshape(-1), minlength=ACTIONS).double()
@@ -342,10 +345,11 @@ def test_the_kernel_keeps_torchs_thread_count() -> None:
         "from training.mdp import TorchEncoder, TorchProblem, torch_problem\n"
         "from training.policy import TabularPolicy\n"
         "from training.rollout import rollout\n"
+        "from training.engine import KERNEL\n"
         "sc = load_scenario('paper')\n"
         "problem = torch_problem(planning_problem(sc.mission, sc.masters, sc.slaves, sc.mdp))\n"
         "spec = StateSpec(masters=2, slaves=3)\n"
-        "rollout(problem, TorchEncoder(spec), TabularPolicy(spec, 1, 7, 3), 1, 4, None, engine='kernel')\n"
+        "rollout(problem, TorchEncoder(spec), TabularPolicy(spec, 1, 7, 3), 1, 4, None, engine=KERNEL)\n"
         "print(torch.get_num_threads(), numba.get_num_threads())\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=False)
@@ -362,8 +366,8 @@ def test_one_master_with_a_broken_range_costs_inf_in_both_engines() -> None:
         ranges, torch.zeros((3, 1, 0, 2), dtype=torch.float64),
     )  # fmt: skip
     problem = SimpleNamespace(steps=2)
-    kern = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), "kernel")  # type: ignore[arg-type]
-    ref = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), "torch")  # type: ignore[arg-type]
+    kern = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), KERNEL)  # type: ignore[arg-type]
+    ref = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), TORCH_CPU)  # type: ignore[arg-type]
     assert torch.equal(kern[0], ref[0]) and kern[0].view(-1).tolist() == [float("inf"), 0.0]
 
 
@@ -371,6 +375,6 @@ def test_a_rollout_with_the_wrong_run_count_is_refused(paper: Scenario) -> None:
     problem = _problem(paper)
     spec = StateSpec(masters=2, slaves=3)
     pol = TabularPolicy(spec, 1, ACTIONS, 3)
-    for engine in ("kernel", "torch"):
+    for engine in (KERNEL, TORCH_CPU):
         with pytest.raises(ValueError, match="1 runs"):
             rollout(torch_problem(problem), TorchEncoder(spec), pol, 4, 2, None, engine=engine)

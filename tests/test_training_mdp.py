@@ -10,6 +10,7 @@ from agents.planning.planners import master_tracks_m, planning_problem
 from agents.planning.policy import StateSpec, encode_features, pair_geometry, policy_rollout, state_keys
 from eval.scenario import Scenario
 from training.config import CostConfig
+from training.engine import KERNEL
 from training.mdp import TorchEncoder, torch_problem
 from training.policy import TabularPolicy, sample_from_cdf
 from training.rollout import rollout, trajectory_costs
@@ -93,7 +94,7 @@ def test_batched_greedy_rollout_equals_the_single_agent_step(paper: Scenario) ->
     spec = StateSpec(masters=2, slaves=3)
     tp, enc = torch_problem(problem), TorchEncoder(spec)
     pol = _trained_like_policy(spec, runs=3, seed=0)
-    batch = rollout(tp, enc, pol, runs=3, samples=1, uniforms=None)
+    batch = rollout(tp, enc, pol, runs=3, samples=1, uniforms=None, engine=KERNEL)
     for run in range(3):
         plan = batch.actions[:, run, 0].numpy()
         pos, head = master_tracks_m(problem, plan)  # the numpy single-agent path (agents.models.kinematics)
@@ -110,8 +111,8 @@ def test_sampled_rollout_replays_on_the_single_agent_step(paper: Scenario) -> No
     tp, enc = torch_problem(problem), TorchEncoder(spec)
     pol = _trained_like_policy(spec, runs=2, seed=1)
     u = torch.rand((problem.steps, 2, 5, 2), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
-    batch = rollout(tp, enc, pol, runs=2, samples=5, uniforms=u)
-    r1, r2 = trajectory_costs(tp, enc, batch, CostConfig())
+    batch = rollout(tp, enc, pol, runs=2, samples=5, uniforms=u, engine=KERNEL)
+    r1, r2 = trajectory_costs(tp, enc, batch, CostConfig(), KERNEL)
     for run in range(2):
         for sample in range(5):
             plan = batch.actions[:, run, sample].numpy()

@@ -12,6 +12,7 @@ from agents.models.kinematics import advance_pose
 from agents.planning.planners import planning_problem
 from agents.planning.policy import StateSpec
 from eval.scenario import Scenario
+from training.engine import KERNEL, TORCH_CPU, Engine
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import TabularPolicy
 from training.rollout import RolloutBuffers, Rollouts, rollout
@@ -126,12 +127,12 @@ def test_tabular_rollout_is_bit_identical_to_the_plain_step(paper: Scenario, tim
     tp, enc = torch_problem(problem), TorchEncoder(spec)
     pol = _policy(spec, runs=2, seed=3)
     u = torch.rand((problem.steps, 2, 6, 2), generator=torch.Generator().manual_seed(4), dtype=torch.float64)
-    _equal(rollout(tp, enc, pol, 2, 6, u, engine="torch"), _reference_rollout(tp, enc, pol, 2, 6, u))
-    _equal(rollout(tp, enc, pol, 2, 1, None, engine="torch"), _reference_rollout(tp, enc, pol, 2, 1, None))
+    _equal(rollout(tp, enc, pol, 2, 6, u, engine=TORCH_CPU), _reference_rollout(tp, enc, pol, 2, 6, u))
+    _equal(rollout(tp, enc, pol, 2, 1, None, engine=TORCH_CPU), _reference_rollout(tp, enc, pol, 2, 1, None))
 
 
-@pytest.mark.parametrize("engine", ["torch", "kernel"])
-def test_reused_buffers_give_the_same_rollouts_as_fresh_ones(paper: Scenario, engine: str) -> None:
+@pytest.mark.parametrize("engine", [TORCH_CPU, KERNEL], ids=["torch", "kernel"])
+def test_reused_buffers_give_the_same_rollouts_as_fresh_ones(paper: Scenario, engine: Engine) -> None:
     problem = planning_problem(paper.mission, paper.masters, paper.slaves, paper.mdp)
     spec = StateSpec(masters=2, slaves=3)
     tp, enc = torch_problem(problem), TorchEncoder(spec)

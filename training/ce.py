@@ -31,17 +31,10 @@ from channel.common.seeding import child_seed_sequence
 from training.config import CostConfig, TrainingConfig
 from training.cost import ordered_sum
 from training.cost_information import InformationModel, information_model
+from training.engine import KERNEL, Engine
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import FactoredPolicy, TabularPolicy, TorchPolicy
-from training.rollout import (
-    RolloutBuffers,
-    Rollouts,
-    kernel_threads,
-    rollout,
-    trajectory_costs,
-    use_kernel,
-    window_costs,
-)
+from training.rollout import RolloutBuffers, Rollouts, kernel_threads, rollout, trajectory_costs, window_costs
 
 HISTORY_COLUMNS = ("iteration", "eta", "elite_angle_cost", "elite_distance_cost", "best_cost", "seconds")
 
@@ -85,11 +78,13 @@ class CountingUpdate:
     """Eq. (25) over the elite's visited states.
 
     Args:
-        engine: ``torch`` updates with tensor operations (any device); otherwise a CPU policy is updated by
-            ``training.kernel`` (the same insertion, counts and arithmetic, tested bit-identical).
+        engine: The torch engine updates with tensor operations (any device); the kernel engine updates a
+            probability table by ``training.kernel`` (the same insertion, counts and arithmetic, tested
+            bit-identical; a non-contiguous table, which the kernel cannot update through views, takes
+            the tensor operations).
     """
 
-    def __init__(self, engine: str = "auto") -> None:
+    def __init__(self, engine: Engine) -> None:
         self.engine = engine
 
     def __call__(
@@ -97,7 +92,7 @@ class CountingUpdate:
     ) -> None:
         """Update ``policy`` in place from elite keys (B, K) and actions (B, K, M)."""
         kernel_ok = policy.table.is_contiguous() and policy.cdf_flat.is_contiguous()  # updated through views
-        if use_kernel(self.engine, policy.device) and policy.parametrisation == "probs" and kernel_ok:
+        if self.engine.compiled and policy.parametrisation == "probs" and kernel_ok:
             _counting_update_kernel(policy, states, actions, active, mu1)
             return
         policy.insert(states, active)
@@ -246,10 +241,8 @@ class CETrainer:
         cost: Cost parameters (16)–(18).
         cfg: Trainer parameters.
         seeds: One training seed per run.
-        device: Torch device (``"cpu"`` or ``"cuda"``).
-        engine: How a tabular policy rolls out (``training.rollout.ENGINES``): ``auto`` takes the compiled
-            loop on the CPU and torch on a GPU; ``torch`` forces tensor operations (a CPU run then
-            reproduces a GPU run's trajectories up to cos/sin's last bit).
+        engine: Which code runs and on which device (``training.engine``; default: the kernel on the CPU).
+            The torch engine on the CPU reproduces a GPU run's trajectories up to cos/sin's last bit.
     """
 
     def __init__(
@@ -259,18 +252,13 @@ class CETrainer:
         cost: CostConfig,
         cfg: TrainingConfig,
         seeds: Sequence[int],
-        device: torch.device | str = "cpu",
-        engine: str = "auto",
+        engine: Engine = KERNEL,
     ) -> None:
         check_training_config(cfg)
         if not seeds:
             raise BadInput("training: at least one seed")
-        self.device = torch.device(device)
-        try:
-            use_kernel(engine, self.device)
-        except ValueError as exc:
-            raise BadInput(f"engine: {exc}") from None
         self.engine = engine
+        self.device = engine.device
         self.numpy_problem, self.spec, self.cost, self.cfg = problem, spec, cost, cfg
         # cost.kind = "information": the slaves' information model, from the problem's sensing model
         self.information: InformationModel | None = information_model(problem) if cost.kind == "information" else None
@@ -339,10 +327,10 @@ class CETrainer:
                 self.runs,
                 self.cfg.samples,
                 self.draw_uniforms(self._uniforms if reuse else None),
-                False,
-                self._buffers if reuse else None,
-                self.engine,
-                self.cost,
+                engine=self.engine,
+                keep_positions=False,
+                buffers=self._buffers if reuse else None,
+                cost=self.cost,
                 keep_geometry=False,
                 information=self.information,
             )
@@ -368,7 +356,7 @@ class CETrainer:
 
     def _window_elite(self, node_cost: torch.Tensor) -> torch.Tensor:
         """Per node and run, the elite samples by the cost of the next ``elite_window`` nodes (N, B, E)."""
-        if use_kernel(self.engine, node_cost.device):
+        if self.engine.compiled:
             from training import kernel
 
             kernel_threads()

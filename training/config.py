@@ -15,6 +15,8 @@ Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 
 _STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
 
+ENGINE_NAMES = ("auto", "kernel", "torch")  # the training engines (``training.engine``; ``cenav train --engine``)
+
 
 class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     """``[cost]``: the per-node cost R_k = R¹_k + R²_k.

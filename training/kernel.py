@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import numba
 import numpy as np
@@ -179,73 +179,115 @@ def _node_cost(rr: Any, cc: Any, pair_i: Any, pair_j: Any, params: Any, sine: bo
     return (inf if (r1 != r1 or r1 == inf) else r1), (inf if (r2 != r2 or r2 == inf) else r2)
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
-def rollout_tabular(
-    start: Any,
-    speed: Any,
-    rates: Any,
-    dt: float,
-    slave_x: Any,
-    slave_y: Any,
-    pair_i: Any,
-    pair_j: Any,
-    range_edges: Any,
-    cos_thresholds: Any,
-    heading_scale: float,
-    heading_bins: float,
-    w_heading: Any,
-    w_range: Any,
-    w_angle: Any,
-    offsets: Any,
-    hash_keys: Any,
-    hash_rows: Any,
-    rows_per_run: int,
-    cdf: Any,
-    greedy: Any,
-    uniforms: Any,
-    samples: int,
-    floor_m: float,
-    cost_params: Any,
-    sine: bool,
-    info_initial: Any,
-    info_process: Any,
-    info_weights: Any,
-    ranges_out: Any,
-    cos_out: Any,
-    states_out: Any,
-    actions_out: Any,
-    track_out: Any,
-    r1_out: Any,
-    r2_out: Any,
-) -> None:
-    """Roll out T = B·L trajectories of N nodes (see the module docstring).
+class KernelProblem(NamedTuple):
+    """The rollout's read-only problem and state encoding (numpy views, built once per rollout buffers).
 
-    Args:
+    Attributes:
         start: Master start poses (3, M): x, y, heading.
-        speed, rates, dt: Master speeds (M,), turn rates (A,), cycle length.
+        speed: Master speeds (M,), m/s.
+        rates: Turn rates of the actions (A,), rad/s.
+        dt: Cycle length, s.
         slave_x, slave_y: Planned slave positions at nodes 0..N, (N+1, S).
         pair_i, pair_j: The master pairs (P,).
         range_edges, cos_thresholds: Range edges (Er,); |cos| thresholds (Ea,) of the angle bins.
         heading_scale, heading_bins: Heading bins per radian; H.
         w_heading, w_range, w_angle: Radix weights (M,), (M·S,), (P·S,).
         offsets: The phase term of the key at nodes 0..N-1, (N,).
+        floor_m: The norm floor of the |cos| (``agents.planning.policy.DISTANCE_FLOOR_M``).
+    """
+
+    start: Any
+    speed: Any
+    rates: Any
+    dt: float
+    slave_x: Any
+    slave_y: Any
+    pair_i: Any
+    pair_j: Any
+    range_edges: Any
+    cos_thresholds: Any
+    heading_scale: float
+    heading_bins: float
+    w_heading: Any
+    w_range: Any
+    w_angle: Any
+    offsets: Any
+    floor_m: float
+
+
+class KernelPolicy(NamedTuple):
+    """The policy the rollout samples from, and how.
+
+    Attributes:
         hash_keys, hash_rows: The visited index as hash tables (B, H) (``build_hash``).
         rows_per_run: C+1, the rows of a run in ``cdf`` and ``greedy``.
         cdf: Sampling CDF per flattened row (B·(C+1), M, A).
         greedy: Greedy action per flattened row (B·(C+1), M), used when ``uniforms`` is empty.
         uniforms: (N, T, M) in [0, 1), or shape (0, T, M) for greedy.
         samples: L (trajectory t belongs to run t // L).
-        floor_m: The norm floor of the |cos| (``agents.planning.policy.DISTANCE_FLOOR_M``).
-        cost_params, sine: The cost (``node_costs``).
+    """
+
+    hash_keys: Any
+    hash_rows: Any
+    rows_per_run: int
+    cdf: Any
+    greedy: Any
+    uniforms: Any
+    samples: int
+
+
+class KernelCost(NamedTuple):
+    """The cost computed on the fly (read only when ``KernelOutputs.r1`` has nodes).
+
+    Attributes:
+        params: ``cost_params`` (K, r_min, r_fit, r_max, C¹, C², the clip, the cost beyond r_max, linear).
+        sine: D = |sin Δθ| instead of eq. (16)'s D.
         info_initial, info_process, info_weights: With ``cost.kind = "information"``: J_0 (S, 3), Q (N, S, 3)
             and p_i / σ_r² (M,) (``training.cost_information.InformationModel``), and R¹ is
             Σ_slaves trace(J⁻¹); ``info_initial`` of shape (0, 3) for the angle cost.
-        ranges_out, cos_out: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S), or first
-            dimension 0 to keep none.
-        states_out: Keys (N, T); actions_out: (N, T, M).
-        track_out: Master poses at nodes 0..N (N+1, T, 3, M), or shape (0, T, 3, M) to keep none.
-        r1_out, r2_out: Angle and distance cost at nodes 1..N (N, T) each, or shape (0, T) to cost none.
     """
+
+    params: Any
+    sine: bool
+    info_initial: Any
+    info_process: Any
+    info_weights: Any
+
+
+class KernelOutputs(NamedTuple):
+    """Where the rollout writes (a first dimension 0 keeps nothing of that output).
+
+    Attributes:
+        ranges, cosines: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S).
+        states: Keys (N, T).
+        actions: Actions (N, T, M).
+        track: Master poses at nodes 0..N (N+1, T, 3, M).
+        r1, r2: Angle and distance cost at nodes 1..N (N, T) each.
+    """
+
+    ranges: Any
+    cosines: Any
+    states: Any
+    actions: Any
+    track: Any
+    r1: Any
+    r2: Any
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCost, out: KernelOutputs) -> None:
+    """Roll out T = B·L trajectories of N nodes (see the module docstring); named arguments, none positional."""
+    start, speed, rates, dt = problem.start, problem.speed, problem.rates, problem.dt
+    slave_x, slave_y, pair_i, pair_j = problem.slave_x, problem.slave_y, problem.pair_i, problem.pair_j
+    range_edges, cos_thresholds = problem.range_edges, problem.cos_thresholds
+    heading_scale, heading_bins, offsets, floor_m = problem.heading_scale, problem.heading_bins, problem.offsets, problem.floor_m
+    w_heading, w_range, w_angle = problem.w_heading, problem.w_range, problem.w_angle
+    hash_keys, hash_rows, rows_per_run = policy.hash_keys, policy.hash_rows, policy.rows_per_run
+    cdf, greedy, uniforms, samples = policy.cdf, policy.greedy, policy.uniforms, policy.samples
+    cost_params, sine = cost.params, cost.sine
+    info_initial, info_process, info_weights = cost.info_initial, cost.info_process, cost.info_weights
+    ranges_out, cos_out, states_out, actions_out = out.ranges, out.cosines, out.states, out.actions
+    track_out, r1_out, r2_out = out.track, out.r1, out.r2
     n, t_all, m = actions_out.shape
     s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
     sampled = uniforms.shape[0] > 0

@@ -4,14 +4,15 @@ Each step encodes the state of every trajectory (``training.mdp.TorchEncoder``),
 moves the masters with ``agents.models.kinematics.advance_pose`` — the very equation the agent cores and
 ``agents.planning.planners.master_tracks_m`` use.  Costs (eqs. 16–18) are computed afterwards for all nodes at once.
 
-Two engines roll out a tabular policy: ``torch`` (tensor operations step by step; any device) and
-``kernel`` (``training.kernel``: one compiled loop per trajectory, CPU only, several times faster at paper
-scale because it pays no per-operation dispatch).  ``auto`` takes the kernel on the CPU.
+Two engines roll out a tabular policy (``training.engine.Engine``, chosen once by the job): ``torch``
+(tensor operations step by step; any device) and ``kernel`` (``training.kernel``: one compiled loop per
+trajectory, CPU only, several times faster at paper scale because it pays no per-operation dispatch).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import msgspec
 import numpy as np
@@ -22,21 +23,14 @@ from agents.planning.policy import DISTANCE_FLOOR_M
 from training.config import CostConfig
 from training.cost import node_costs, ordered_sum
 from training.cost_information import InformationModel, trace_costs
+from training.engine import Engine
 from training.mdp import TorchEncoder, TorchProblem
 from training.policy import TabularPolicy, TorchPolicy
 
+if TYPE_CHECKING:
+    from training.kernel import KernelProblem
+
 CACHE_ELEMENTS = 1 << 15  # geometry elements costed per pass (256 KiB of float64: stays in cache)
-ENGINES = ("auto", "kernel", "torch")
-
-
-def use_kernel(engine: str, device: torch.device) -> bool:
-    """Whether ``engine`` runs the compiled CPU loops on ``device`` (``auto``: on the CPU); checks the pair."""
-    if engine not in ENGINES:
-        raise ValueError(f"engine {engine!r}, expected one of {ENGINES}")
-    cpu = device.type == "cpu"
-    if engine == "kernel" and not cpu:
-        raise ValueError("engine 'kernel' runs on the CPU only")
-    return engine == "kernel" or (engine == "auto" and cpu)
 
 
 @dataclass(frozen=True)
@@ -87,7 +81,7 @@ class RolloutBuffers:
         self.offsets = [self.workspace.phase_offset(k) for k in range(n)]
         self.track = torch.empty((n + 1, t, 3, m), dtype=torch.float64, device=dev)
         self.node_costs = torch.empty((2, n, t), dtype=torch.float64, device=dev)
-        self.kernel_args: tuple[object, ...] | None = None
+        self.kernel_problem: KernelProblem | None = None
         self.kernel_source: tuple[int, int] | None = None  # the (problem, encoder) the arguments came from
         self.hash_keys, self.hash_rows = np.zeros((runs, 0)), np.zeros((runs, 0), dtype=np.int64)
 
@@ -112,9 +106,10 @@ def rollout(
     runs: int,
     samples: int,
     uniforms: torch.Tensor | None,
+    *,
+    engine: Engine,
     keep_positions: bool = True,
     buffers: RolloutBuffers | None = None,
-    engine: str = "auto",
     cost: CostConfig | None = None,
     keep_geometry: bool = True,
     information: InformationModel | None = None,
@@ -133,13 +128,12 @@ def rollout(
     informed = cost is not None and cost.kind == "information"
     if informed and information is None:
         raise ValueError("cost.kind 'information' needs the slaves' InformationModel")
-    compiled = use_kernel(engine, problem.start_x_m.device)
     if policy.runs != runs:
         raise ValueError(f"the policy holds {policy.runs} runs, the rollout asks for {runs}")
     if isinstance(policy, TabularPolicy):
         if buffers is None or buffers.shape != (runs, samples):
             buffers = RolloutBuffers(problem, encoder, runs, samples)
-        if compiled:
+        if engine.compiled:
             return _rollout_kernel(
                 problem, encoder, policy, runs, samples, uniforms, keep_positions, buffers, cost, keep_geometry,
                 information,
@@ -265,23 +259,34 @@ def kernel_threads() -> None:
     kernel.set_threads(threads)
 
 
-def _kernel_constants(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBuffers) -> tuple[object, ...]:
-    """The kernel's read-only arguments before the policy's (numpy views, built once per buffers)."""
+def _kernel_problem(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBuffers) -> KernelProblem:
+    """The kernel's read-only problem and encoding (numpy views, built once per buffers)."""
     from training import kernel
 
-    if buf.kernel_args is None or buf.kernel_source != (id(problem), id(encoder)):
+    if buf.kernel_problem is None or buf.kernel_source != (id(problem), id(encoder)):
         buf.kernel_source = (id(problem), id(encoder))
         v = kernel.as_numpy
         start = torch.stack([problem.start_x_m, problem.start_y_m, problem.heading_rad])
-        buf.kernel_args = (
-            v(start), v(problem.speed_mps), v(problem.actions_rps), problem.dt_s,
-            v(problem.slave_x_m.contiguous()), v(problem.slave_y_m.contiguous()),
-            v(encoder.pair_i), v(encoder.pair_j), v(buf.workspace.range_edges), v(buf.workspace.cos_thresholds.contiguous()),
-            encoder.heading_scale, float(encoder.spec.heading_bins),
-            v(encoder.w_heading.contiguous()), v(encoder.w_range.contiguous()), v(encoder.w_angle.contiguous()),
-            v(torch.stack(buf.offsets)) if buf.offsets else np.zeros(0),
-        )  # fmt: skip
-    return buf.kernel_args
+        buf.kernel_problem = kernel.KernelProblem(
+            start=v(start),
+            speed=v(problem.speed_mps),
+            rates=v(problem.actions_rps),
+            dt=problem.dt_s,
+            slave_x=v(problem.slave_x_m.contiguous()),
+            slave_y=v(problem.slave_y_m.contiguous()),
+            pair_i=v(encoder.pair_i),
+            pair_j=v(encoder.pair_j),
+            range_edges=v(buf.workspace.range_edges),
+            cos_thresholds=v(buf.workspace.cos_thresholds.contiguous()),
+            heading_scale=encoder.heading_scale,
+            heading_bins=float(encoder.spec.heading_bins),
+            w_heading=v(encoder.w_heading.contiguous()),
+            w_range=v(encoder.w_range.contiguous()),
+            w_angle=v(encoder.w_angle.contiguous()),
+            offsets=v(torch.stack(buf.offsets)) if buf.offsets else np.zeros(0),
+            floor_m=DISTANCE_FLOOR_M,
+        )
+    return buf.kernel_problem
 
 
 def _rollout_kernel(
@@ -311,13 +316,36 @@ def _rollout_kernel(
     ranges, cosines = (buf.ranges, buf.cosines) if keep_geometry or cost is None else (buf.ranges[:0], buf.cosines[:0])
     costs = buf.node_costs if cost is not None else buf.node_costs[:, :0]
     params = kernel.cost_params(cost) if cost is not None else np.zeros(9)
+    hash_keys, hash_rows = buf.hashed_index(policy)
+    info_initial, info_process, info_weights = _kernel_information(cost, information, problem.slaves)
     kernel.run_rollout(
-        *_kernel_constants(problem, encoder, buf),
-        *buf.hashed_index(policy), rows // b,
-        v(policy.cdf_flat).reshape(rows, m, problem.n_actions), v(greedy), u, samples, DISTANCE_FLOOR_M,
-        params, cost is not None and cost.angle_quality == "sine", *_kernel_information(cost, information, problem.slaves),
-        v(ranges), v(cosines), v(buf.states), v(buf.actions).reshape(n, t, m), v(track), v(costs[0]), v(costs[1]),
-    )  # fmt: skip
+        _kernel_problem(problem, encoder, buf),
+        kernel.KernelPolicy(
+            hash_keys=hash_keys,
+            hash_rows=hash_rows,
+            rows_per_run=rows // b,
+            cdf=v(policy.cdf_flat).reshape(rows, m, problem.n_actions),
+            greedy=v(greedy),
+            uniforms=u,
+            samples=samples,
+        ),
+        kernel.KernelCost(
+            params=params,
+            sine=cost is not None and cost.angle_quality == "sine",
+            info_initial=info_initial,
+            info_process=info_process,
+            info_weights=info_weights,
+        ),
+        kernel.KernelOutputs(
+            ranges=v(ranges),
+            cosines=v(cosines),
+            states=v(buf.states),
+            actions=v(buf.actions).reshape(n, t, m),
+            track=v(track),
+            r1=v(costs[0]),
+            r2=v(costs[1]),
+        ),
+    )
     shape = (n + 1, b, samples, m) if keep_positions else (0, b, samples, m)
     node_costs = None if cost is None else (costs[0].view(n, b, samples), costs[1].view(n, b, samples))
     return Rollouts(
@@ -376,7 +404,7 @@ def node_costs_of(
     encoder: TorchEncoder,
     batch: Rollouts,
     cost: CostConfig,
-    engine: str = "auto",
+    engine: Engine,
     information: InformationModel | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Angle and distance cost R¹_k, R²_k at nodes k = 1..N of every trajectory, each (N, B, L).
@@ -391,8 +419,8 @@ def node_costs_of(
     if cost.kind == "information":
         paper = msgspec.structs.replace(cost, kind="paper", penalty="linear" if cost.linear_penalty else "exponential")
         _, r2 = node_costs_of(problem, encoder, batch, paper, engine)
-        return _information_traces(problem, batch, information, use_kernel(engine, batch.ranges_m.device)).view(shape), r2
-    if use_kernel(engine, batch.ranges_m.device):
+        return _information_traces(problem, batch, information, engine.compiled).view(shape), r2
+    if engine.compiled:
         return _node_costs_kernel(encoder, batch, cost, shape)
     per_node = batch.ranges_m[0].numel()
     chunk = max(1, CACHE_ELEMENTS // max(per_node, 1))  # nodes per pass, so each pass stays in cache
@@ -429,7 +457,7 @@ def trajectory_costs(
     encoder: TorchEncoder,
     batch: Rollouts,
     cost: CostConfig,
-    engine: str = "auto",
+    engine: Engine,
     information: InformationModel | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Angle and distance cost of every trajectory, each (B, L), summed over nodes 1..N (``node_costs_of``)."""

@@ -13,42 +13,17 @@ import csv
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import torch
 from tqdm import tqdm
 
-from agents.planning.planners import PlanningProblem
-from agents.planning.policy import PolicyTable, StateSpec, write_policy_npz
+from agents.planning.policy import PolicyTable, write_policy_npz
 from channel.common.errors import BadInput
 from training.ce import HISTORY_COLUMNS, CETrainer
 from training.checkpoint import load_checkpoint, save_checkpoint
-from training.config import CostConfig, TrainingConfig
-
-
-@dataclass(frozen=True)
-class TrainingJob:
-    """What to train.
-
-    Attributes:
-        problem: The planning problem.
-        spec: The state encoding.
-        cost: Cost parameters.
-        training: Trainer parameters.
-        seeds: One training seed per run.
-        provenance: Plain data identifying the job (scenario name and content); a resumed job must match.
-        device: Torch device.
-    """
-
-    problem: PlanningProblem
-    spec: StateSpec
-    cost: CostConfig
-    training: TrainingConfig
-    seeds: tuple[int, ...]
-    provenance: dict[str, Any] = field(default_factory=dict)
-    device: str = "cpu"
+from training.engine import Engine
+from training.job import TrainingJob
 
 
 def run_dir(out_dir: Path, job: TrainingJob, run: int) -> Path:
@@ -69,13 +44,11 @@ def _config(job: TrainingJob) -> dict[str, Any]:
 
 
 class Session:
-    """Drives a ``CETrainer`` and keeps its files up to date."""
+    """Drives a ``CETrainer`` with the job's engine and keeps its files up to date."""
 
     def __init__(self, job: TrainingJob, out_dir: Path, resume: bool = False) -> None:
-        if job.device == "cuda" and not torch.cuda.is_available():
-            raise BadInput("--device cuda: torch sees no CUDA device here")
         self.job, self.out_dir = job, out_dir
-        self.trainer = CETrainer(job.problem, job.spec, job.cost, job.training, job.seeds, job.device)
+        self.trainer = CETrainer(job.problem, job.spec, job.cost, job.training, job.seeds, job.engine)
         self.checkpoint = out_dir / "policy.pt"
         self.seconds = 0.0
         self.summary: dict[str, Any] = {}
@@ -83,6 +56,11 @@ class Session:
             self._resume()
         else:
             self._start_csvs()
+
+    @property
+    def engine(self) -> Engine:
+        """The engine the job chose (``training.engine``)."""
+        return self.job.engine
 
     # ---- files --------------------------------------------------------------------------------------
     def _csv(self, run: int) -> Path:

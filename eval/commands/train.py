@@ -1,4 +1,4 @@
-"""``cenav train SCENARIO --out DIR [--seed S] [--resume] [--variant V] [--device cpu|cuda] [--threads N]``."""
+"""``cenav train SCENARIO --out DIR [--seed S] [--resume] [--variant V] [--device cpu|cuda] [--engine E] [--threads N]``."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from eval.commands.args import out_dir, positive_int, seed_int
+from training.config import ENGINE_NAMES
 
 
 def register(sub: Any) -> None:
@@ -17,6 +18,13 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=seed_int, help="training seed (default: the scenario's seed)")
     p.add_argument("--resume", action="store_true", help="continue from DIR/policy.pt")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="torch device (default cpu)")
+    p.add_argument(
+        "--engine",
+        default="auto",
+        choices=ENGINE_NAMES,
+        help="training engine: kernel (compiled CPU loops), torch (tensor operations, any device) or auto "
+        "(default: the kernel on the CPU, torch on a GPU)",
+    )
     p.add_argument("--threads", type=positive_int, help="torch CPU threads (default: torch's choice)")
     p.add_argument(
         "--variant",
@@ -27,26 +35,13 @@ def register(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def training_job(scenario: Any, seeds: list[int], device: str = "cpu") -> Any:
-    """The ``TrainingJob`` of a scenario for ``seeds``."""
-    from agents.planning.planners import planning_problem
-    from agents.planning.policy import state_spec
-    from eval.scenario import to_dict
-    from training.session import TrainingJob
-
-    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
-    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
-    spec.check()
-    provenance = {"scenario": scenario.name, "scenario_content": to_dict(scenario)}
-    return TrainingJob(problem, spec, scenario.cost, scenario.training, tuple(seeds), provenance, device)
-
-
 def run(args: argparse.Namespace) -> int:
     """Train, writing the checkpoint, the export and the history; print the outcome."""
     import msgspec
     import torch
 
     from eval.scenario import load_scenario
+    from training.job import training_job
     from training.session import Session
 
     scenario = load_scenario(args.scenario)
@@ -63,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     seed = scenario.seed if args.seed is None else args.seed
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    session = Session(training_job(scenario, [seed], args.device), out, resume=args.resume)
+    session = Session(training_job(scenario, [seed], args.device, args.engine), out, resume=args.resume)
     trainer = session.run(progress=not args.no_progress)
     st = trainer.status[0]
     summary = session.summary["runs"][0]

@@ -1,0 +1,79 @@
+"""What to train: a ``TrainingJob`` (problem, state encoding, configs, seeds, engine) built from a scenario.
+
+The engine is chosen here, once (``training.engine.Engine.choose``); ``training.session.Session`` and
+``training.ce.CETrainer`` carry it.  ``training_job`` is the one way the CLI (``cenav train``) and the
+reproduction (``cenav reproduce``) turn a scenario into a job.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import msgspec
+
+from agents.config import MasterConfig, MdpConfig, MissionConfig, SlaveConfig
+from agents.planning.planners import PlanningProblem, planning_problem
+from agents.planning.policy import StateSpec, state_spec
+from training.config import CostConfig, TrainingConfig
+from training.engine import KERNEL, Engine
+
+
+class TrainingScenario(Protocol):
+    """The parts of a scenario (``eval.scenario.Scenario``, a msgspec struct) a training reads."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def mission(self) -> MissionConfig: ...
+    @property
+    def masters(self) -> list[MasterConfig]: ...
+    @property
+    def slaves(self) -> list[SlaveConfig]: ...
+    @property
+    def mdp(self) -> MdpConfig: ...
+    @property
+    def cost(self) -> CostConfig: ...
+    @property
+    def training(self) -> TrainingConfig: ...
+
+
+@dataclass(frozen=True)
+class TrainingJob:
+    """What to train.
+
+    Attributes:
+        problem: The planning problem.
+        spec: The state encoding.
+        cost: Cost parameters.
+        training: Trainer parameters.
+        seeds: One training seed per run.
+        provenance: Plain data identifying the job (scenario name and content); a resumed job must match.
+        engine: Which code trains, on which device (chosen once, by ``Engine.choose``).
+    """
+
+    problem: PlanningProblem
+    spec: StateSpec
+    cost: CostConfig
+    training: TrainingConfig
+    seeds: tuple[int, ...]
+    provenance: dict[str, Any] = field(default_factory=dict)
+    engine: Engine = KERNEL
+
+
+def training_job(
+    scenario: TrainingScenario, seeds: Sequence[int], device: str = "cpu", engine: str = "auto"
+) -> TrainingJob:
+    """The ``TrainingJob`` of a scenario for ``seeds``, with the engine ``engine`` on ``device``.
+
+    Raises:
+        BadInput: a state space too large for exact keys, an unknown engine, the kernel off the CPU or a
+            CUDA device torch does not see.
+    """
+    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
+    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
+    spec.check()
+    chosen = Engine.choose(engine, device)
+    provenance = {"scenario": scenario.name, "scenario_content": msgspec.to_builtins(scenario)}
+    return TrainingJob(problem, spec, scenario.cost, scenario.training, tuple(int(s) for s in seeds), provenance, chosen)
