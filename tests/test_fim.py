@@ -138,9 +138,19 @@ def _start(problem: PlanningProblem) -> tuple[np.ndarray, list[np.ndarray]]:
         (3, 1, 2, "trace", 10.0),
     ],
 )
+@pytest.mark.parametrize("bounded", [False, True])
 def test_a_decision_equals_the_exhaustive_search(
-    masters: int, slaves: int, horizon: int, criterion: str, penalty: float
+    masters: int,
+    slaves: int,
+    horizon: int,
+    criterion: str,
+    penalty: float,
+    bounded: bool,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    if bounded:  # small chunks: the leaves go through the branch and bound
+        monkeypatch.setattr("agents.planning.fim.BOUND_ABOVE_LEAVES", 0)
+        monkeypatch.setattr("agents.planning.fim.LEAF_CHUNK", 4 * len(range(3)) ** masters)
     problem = _problem(masters, slaves, steps=6)
     planner = FimPlanner(horizon=horizon, criterion=criterion, penalty=penalty)  # type: ignore[arg-type]
     poses, js = _start(problem)
@@ -261,3 +271,47 @@ def test_paper_horizon_two_keeps_every_range_in_the_window() -> None:
     pos, _ = master_tracks_m(problem, FimPlanner(horizon=2).plan(problem, np.random.default_rng(0)))
     ranges = np.linalg.norm(pos[:, None, 1:] - problem.slave_nodes_m[None, :, 1:], axis=-1)
     assert ranges.min() >= 100.0 and ranges.max() <= 701.0  # a soft penalty: within a metre of r_fit
+
+
+def test_the_rank_one_ceiling_bounds_every_extension() -> None:
+    """U − g_a u_a u_aᵀ is positive semidefinite for every member of every group (the bound is sound)."""
+    from agents.estimation import information as info
+    from agents.planning.fim import _rank_one_ceiling
+
+    rng = np.random.default_rng(3)
+    base = rng.uniform(0.0, 2 * np.pi, (40, 1))
+    angle = base + rng.uniform(-0.6, 0.6, (40, 7)) + np.pi * (rng.random((40, 7)) < 0.3)  # some flipped
+    r = rng.uniform(0.0, 900.0, (40, 7))
+    r[0, 0] = 0.0  # a master on the slave
+    dx, dy = r * np.cos(angle), r * np.sin(angle)
+    g = rng.uniform(0.0, 1.0 / 64.0, (40, 7))
+    ceiling = info.matrix(_rank_one_ceiling(dx.reshape(-1), dy.reshape(-1), r.reshape(-1), g.reshape(-1), 7))
+    u = np.stack([np.cos(angle), np.sin(angle)], -1) * (r > 0)[..., None]
+    gap = ceiling[:, None] - g[..., None, None] * u[..., :, None] * u[..., None, :]
+    assert np.linalg.eigvalsh(gap).min() >= -1e-15
+    assert np.trace(ceiling, axis1=1, axis2=2).max() <= 2.0 * 1.6 / 64.0  # and not loose: trace ≤ 2·(1+s)·g
+
+
+def test_the_branch_and_bound_scores_few_of_the_paper_leaves(monkeypatch: pytest.MonkeyPatch) -> None:
+    import agents.planning.fim as fim_module
+    from agents.estimation import information as info
+    from agents.planning.planners import planning_problem
+    from eval.scenario import load_scenario
+
+    sc = load_scenario("paper")
+    sensing = sensing_model(sc.noise, sc.filter, sc.channel, (sc.cost.r_min_m, sc.cost.r_fit_m))
+    problem = planning_problem(sc.mission, sc.masters, sc.slaves, sc.mdp, sensing=sensing)
+    mission = _Mission.of(problem)
+    scored: list[int] = []
+    children = fim_module._children
+
+    def counting(pred: info.Sym2, terms: info.Sym2, seqs: np.ndarray, actions: int) -> info.Sym2:
+        out = children(pred, terms, seqs, actions)
+        scored.append(out.a.shape[1])
+        return out
+
+    monkeypatch.setattr(fim_module, "_children", counting)
+    x, y = problem.master_starts_m.T.copy()
+    FimPlanner(horizon=3).decide(mission, 0, x, y, problem.master_headings_rad.copy(), mission.initial)
+    leaves = sum(scored[2:])  # after the 49 + 2401 interior nodes
+    assert scored[:2] == [49, 49**2] and 0 < leaves < 0.25 * 49**3

@@ -43,7 +43,8 @@ from channel.common.errors import BadInput
 Criterion = Literal["trace", "logdet"]
 DeliveryFn = Callable[[np.ndarray], np.ndarray]
 
-LEAF_CHUNK = 8192  # leaves scored per chunk (the chunk's arrays stay in cache)
+BOUND_ABOVE_LEAVES = 16384  # fewer leaves than this are all scored (no branch and bound)
+LEAF_CHUNK = 2048  # leaves scored per chunk (the chunk's arrays stay in cache)
 DELIVERY_GRID_STEP_M = 5.0  # the loss model's delivery probability is tabulated at this spacing ...
 DELIVERY_GRID_MAX_M = 50_000.0  # ... up to this range (held constant beyond)
 
@@ -81,10 +82,15 @@ class _Levels:
     ``terms[l]``: the range information of every (master, slave, own sequence of depth l+1), components of
     shape (M, S, A^(l+1)), m⁻²; ``penalty[l]``: the metres outside the range window summed over the slaves,
     shape (M, A^(l+1)).  Sequence indices are prefix-major (index = prefix·A + last action).
+    ``ceiling`` (components (M, S, A^(H−1)), only for H > 1) bounds, in the Loewner order, the range
+    information of the A sequences that extend each own prefix of depth H−1; ``least_penalty`` (M, A^(H−1))
+    is their least penalty.
     """
 
     terms: list[info.Sym2]
     penalty: list[np.ndarray]
+    ceiling: list[info.Sym2]
+    least_penalty: list[np.ndarray]
 
 
 class FimPlanner:
@@ -170,11 +176,11 @@ class FimPlanner:
                 seqs, cost, roots = seqs[keep], cost[keep], roots[keep]
                 j = info.Sym2(*(c[:, keep] for c in j))
             pred = mission.predicted(step + level, j)
-            if level == 0 or level + 1 < depth:
-                j = _children(pred, levels.terms[level], seqs, a)
-                cost = (self._score(j, levels.penalty[level], seqs, a) + cost[None, :]).reshape(-1)
-            else:  # the leaves: scored in cache-sized chunks of parents, their J never stored
-                cost = self._leaf_costs(pred, levels, level, seqs, cost).reshape(-1)
+            if level and level + 1 == depth:  # the leaves: bounded, scored by chunks, J never stored
+                best = self._best_leaf_root(pred, levels, level, seqs, cost, roots)
+                return digits[best], info.Sym2(*(c[:, best] for c in first))
+            j = _children(pred, levels.terms[level], seqs, a)
+            cost = (self._score(j, levels.penalty[level], seqs, a) + cost[None, :]).reshape(-1)
             seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
             roots = np.arange(width) if level == 0 else np.tile(roots, width)
             if level == 0:
@@ -189,28 +195,59 @@ class FimPlanner:
             return np.arange(len(cost))
         return np.sort(np.argsort(cost, kind="stable")[:budget])
 
-    def _leaf_costs(
-        self, pred: info.Sym2, levels: _Levels, level: int, seqs: np.ndarray, cost: np.ndarray
-    ) -> np.ndarray:
-        """Cumulative cost of every leaf (Aᴹ, n) below parents (``pred`` (S, n), ``cost`` (n,))."""
+    def _best_leaf_root(
+        self,
+        pred: info.Sym2,
+        levels: _Levels,
+        level: int,
+        seqs: np.ndarray,
+        cost: np.ndarray,
+        roots: np.ndarray,
+    ) -> int:
+        """The first joint action of the cheapest leaf below parents ``pred`` (S, n) of cost ``cost`` (n,).
+
+        Exact branch and bound: a parent's children all cost at least ``cost`` + criterion(pred + Σ_i U_i)
+        + Σ_i least penalty (J ≤ pred + Σ_i U_i and both criteria fall as J grows), so parents are scored
+        cheapest bound first, in chunks, until the next bound exceeds the best leaf found.
+        """
         n, m = seqs.shape
-        width = levels.penalty[0].shape[1] ** m
-        out = np.empty((width, n))
+        a = _actions(levels)
+        width = a**m
         chunk = max(1, LEAF_CHUNK // width)
+        if n * width <= BOUND_ABOVE_LEAVES:  # a small tree: score every leaf at once
+            j = _children(pred, levels.terms[level], seqs, a)
+            leaf = self._score(j, levels.penalty[level], seqs, a) + cost[None, :]
+            return int(roots[(leaf == leaf.min()).any(axis=0)].min())
+        ceiling = pred
+        floor = cost.copy()
+        for i in range(m):
+            ceiling = ceiling + info.Sym2(*(c[i][:, seqs[:, i]] for c in levels.ceiling[0]))
+            floor += self.penalty * levels.least_penalty[0][i][seqs[:, i]]
+        floor += self._criterion(ceiling).sum(axis=0)
+        order = np.argsort(floor, kind="stable")
+        best_cost, best_root = np.inf, -1
         for lo in range(0, n, chunk):
-            hi = min(n, lo + chunk)
-            part = info.Sym2(*(c[:, lo:hi] for c in pred))
-            j = _children(part, levels.terms[level], seqs[lo:hi], _actions(levels))
-            out[:, lo:hi] = (
-                self._score(j, levels.penalty[level], seqs[lo:hi], _actions(levels)) + cost[None, lo:hi]
-            )
-        return out
+            idx = order[lo : lo + chunk]
+            if floor[idx[0]] > best_cost + 1e-9 * abs(best_cost):
+                break  # every parent left is bounded above the best leaf
+            part = info.Sym2(*(c[:, idx] for c in pred))
+            j = _children(part, levels.terms[level], seqs[idx], a)
+            leaf = self._score(j, levels.penalty[level], seqs[idx], a) + cost[None, idx]
+            low = float(leaf.min())
+            if low <= best_cost:
+                root = int(roots[idx][(leaf == low).any(axis=0)].min())
+                best_root = root if low < best_cost else min(best_root, root)
+                best_cost = low
+        return best_root
+
+    def _criterion(self, j: info.Sym2) -> np.ndarray:
+        """trace J⁻¹ or −log det J of every matrix of the batch."""
+        return info.trace_of_inverse_m2(j) if self.criterion == "trace" else info.negative_log_determinant(j)
 
     def _score(self, j: info.Sym2, penalty_m: np.ndarray, seqs: np.ndarray, actions: int) -> np.ndarray:
         """Cost of every child (Aᴹ, n): the criterion summed over slaves plus the weighted window excess."""
         n, m = seqs.shape
-        crit = info.trace_of_inverse_m2(j) if self.criterion == "trace" else info.negative_log_determinant(j)
-        total = crit.sum(axis=0).reshape((actions,) * m + (n,))
+        total = self._criterion(j).sum(axis=0).reshape((actions,) * m + (n,))
         if self.penalty > 0.0:
             for i in range(m):
                 total = total + self.penalty * _own(penalty_m[i][None, :], seqs[:, i], m, i, actions)[0]
@@ -307,6 +344,8 @@ class _Mission:
         """Each master's own sequences of depth 1..``depth`` from its pose at node ``step``."""
         terms: list[info.Sym2] = []
         penalty: list[np.ndarray] = []
+        ceiling: list[info.Sym2] = []
+        least_penalty: list[np.ndarray] = []
         m = self.masters
         x, y, h = x_m[:, None], y_m[:, None], heading_rad[:, None]  # (M, 1): one own sequence of depth 0
         speed = self.speeds_mps[:, None, None]
@@ -330,7 +369,12 @@ class _Mission:
             terms.append(info.range_information(slaves, master_m, self.range_std_m, p))
             excess = np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)
             penalty.append(excess.sum(axis=1))
-        return _Levels(terms, penalty)
+            if level and level + 1 == depth:  # the bounds of the leaves' branch and bound
+                var_m2 = _variance_m2(self.range_std_m)
+                weight = np.broadcast_to(np.asarray(p, dtype=float), ranges.shape) / var_m2
+                ceiling.append(_rank_one_ceiling(dx, dy, ranges, weight, len(self.turn_rates_rps)))
+                least_penalty.append(penalty[-1].reshape(m, -1, len(self.turn_rates_rps)).min(axis=-1))
+        return _Levels(terms, penalty, ceiling, least_penalty)
 
 
 def _process_covariances(slave_nodes_m: np.ndarray, sensing: SensingModel) -> info.Sym2:
@@ -348,3 +392,39 @@ def _process_covariances(slave_nodes_m: np.ndarray, sensing: SensingModel) -> in
                 sensing.heading_std_rad,
             )
     return info.sym2(q)
+
+
+def _variance_m2(range_std_m: float) -> float:
+    """σ_r² as ``info.range_information`` reads it (0 is a near-perfect range)."""
+    return range_std_m**2 if range_std_m > 0.0 else 1e-12
+
+
+def _rank_one_ceiling(
+    dx: np.ndarray, dy: np.ndarray, range_m: np.ndarray, weight: np.ndarray, actions: int
+) -> info.Sym2:
+    """A matrix U ≥ g_a u_a u_aᵀ (Loewner) for every group of A rank-one terms, components (..., A^l).
+
+    The groups are the last axis taken A at a time (the A extensions of one prefix).  With ū the mean
+    (sign-aligned) direction, v̄ ⊥ ū and s = max_a |u_a·v̄|: every unit u_a = cos φ ū + sin φ v̄ has
+    |sin φ| ≤ s, so uᵀ D⁻¹ u ≤ 1/(1+s) + s²/(s(1+s)) = 1 for D = (1+s) ū ūᵀ + s(1+s) v̄ v̄ᵀ, i.e.
+    u uᵀ ≤ D; then U = max_a g_a · D.
+    """
+    shape = (*dx.shape[:-1], -1, actions)
+    safe = np.where(range_m > 0.0, range_m, 1.0)
+    ux = np.where(range_m > 0.0, dx / safe, 0.0).reshape(shape)
+    uy = np.where(range_m > 0.0, dy / safe, 0.0).reshape(shape)
+    sign = np.where(ux * ux[..., :1] + uy * uy[..., :1] < 0.0, -1.0, 1.0)
+    mx, my = (sign * ux).sum(axis=-1), (sign * uy).sum(axis=-1)
+    norm = np.hypot(mx, my)
+    mx, my = (
+        np.where(norm > 0.0, mx / np.where(norm > 0.0, norm, 1.0), 1.0),
+        np.where(norm > 0.0, my / np.where(norm > 0.0, norm, 1.0), 0.0),
+    )
+    spread = np.abs(ux * -my[..., None] + uy * mx[..., None]).max(axis=-1)  # s = max |u·v̄|, v̄ = (−ū_y, ū_x)
+    g = weight.reshape(shape).max(axis=-1)
+    along, across = g * (1.0 + spread), g * spread * (1.0 + spread)
+    return info.Sym2(
+        along * mx * mx + across * my * my,
+        (along - across) * mx * my,
+        along * my * my + across * mx * mx,
+    )
