@@ -9,11 +9,13 @@ documented with its unit and default in ``docs/channel.md``.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Sequence
 from typing import Annotated, Literal
 
 import msgspec
 
+from channel.acoustic.presets import PRESETS
 from channel.common.errors import BadInput
 
 Positive = Annotated[float, msgspec.Meta(gt=0.0)]
@@ -21,6 +23,9 @@ NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 Decibel = Annotated[float, msgspec.Meta(ge=-400.0, le=400.0)]
 ClockOffset = Annotated[float, msgspec.Meta(ge=-3600.0, le=3600.0)]
+ClockDrift = Annotated[float, msgspec.Meta(ge=-1000.0, le=1000.0)]
+PresetName = Literal["none", "whoi-micromodem-psk", "nm3", "evologics-s2c-18-34"]
+UNSET = math.nan  # a modem key left out: the preset fills it
 
 _STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
 
@@ -49,7 +54,12 @@ class LossConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
 class ModemConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     """Acoustic modem and link budget (``[channel.modem]``).
 
+    ``preset`` names a modem (``channel.acoustic.presets``); it fills the carrier, band, bit rate, packet
+    length, source level (and ``channel.tdma.slot_s``) that the table leaves out, and a key written in the
+    table overrides it.  Without a preset the left-out keys take cenav's generic values (preset ``none``).
+
     Attributes:
+        preset: ``"none"``, ``"whoi-micromodem-psk"``, ``"nm3"`` or ``"evologics-s2c-18-34"``.
         frequency_khz: Carrier frequency (for Thorp absorption), kHz.
         source_level_db: Source level, dB re 1 µPa at 1 m.
         noise_level_db: Ambient noise spectral level, dB re 1 µPa²/Hz.
@@ -59,13 +69,23 @@ class ModemConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         spreading_factor: Geometric spreading k in TL = k·10·log₁₀ r (1 cylindrical, 2 spherical).
     """
 
-    frequency_khz: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 12.0
-    source_level_db: Decibel = 170.0
+    preset: PresetName = "none"
+    frequency_khz: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = UNSET
+    source_level_db: Decibel = UNSET
     noise_level_db: Decibel = 50.0
-    bandwidth_hz: Positive = 5000.0
-    bit_rate_bps: Positive = 1000.0
-    packet_bits: Annotated[int, msgspec.Meta(ge=1, le=10**9)] = 256
+    bandwidth_hz: Positive = UNSET
+    bit_rate_bps: Positive = UNSET
+    packet_bits: Annotated[int, msgspec.Meta(ge=1, le=10**9)] = 0  # 0: left out (the preset fills it)
     spreading_factor: Annotated[float, msgspec.Meta(ge=0.0, le=4.0)] = 1.5
+
+    def __post_init__(self) -> None:
+        """Fill the keys left out from the preset."""
+        preset = PRESETS[self.preset]
+        for key in ("frequency_khz", "source_level_db", "bandwidth_hz", "bit_rate_bps"):
+            if math.isnan(getattr(self, key)):
+                msgspec.structs.force_setattr(self, key, getattr(preset, key))
+        if self.packet_bits == 0:
+            msgspec.structs.force_setattr(self, "packet_bits", preset.packet_bits)
 
 
 class TdmaConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
@@ -77,7 +97,8 @@ class TdmaConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
 
     Attributes:
         enabled: Give each master its own slot; off, every master pings at the start of the cycle.
-        slot_s: Length of each slot, seconds (at least one packet).
+        slot_s: Length of each slot, seconds (at least one packet); left out, the modem preset's (1.5 s
+            without a preset).
         align: Where the default slots sit: ``"end"`` (back to back, the last one ending
             ``processing_delay_s`` before a node, modulo the cycle, so every packet of the slots is handed
             over by a node and ranges are fresh when the slaves' estimates are recorded) or ``"start"``
@@ -87,7 +108,7 @@ class TdmaConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     """
 
     enabled: bool = True
-    slot_s: Positive = 1.5
+    slot_s: Positive = UNSET
     align: Literal["end", "start"] = "end"
     offsets_s: list[NonNegative] = msgspec.field(default_factory=list)
 
@@ -106,6 +127,9 @@ class ChannelConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         collisions: Packets whose receptions overlap at one receiver are all lost (``acoustic`` only).
         clock_offsets_s: Modem clock offset per agent name, seconds (missing agents: 0); a receiver's
             measured time of flight is off by its offset minus the sender's.
+        clock_drift_ppm: Modem clock drift per agent name, parts per million (missing agents: 0): an
+            agent's clock reads t + offset + drift·10⁻⁶·t at true time t (``clock_reading_s``), so one-way
+            travel times carry the clocks' drift since the start.
         loss: Packet loss model.
         modem: Modem and link budget.
         tdma: The masters' transmit slots.
@@ -117,9 +141,37 @@ class ChannelConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     half_duplex: bool = True
     collisions: bool = True
     clock_offsets_s: dict[str, ClockOffset] = msgspec.field(default_factory=dict)
+    clock_drift_ppm: dict[str, ClockDrift] = msgspec.field(default_factory=dict)
     loss: LossConfig = msgspec.field(default_factory=LossConfig)
     modem: ModemConfig = msgspec.field(default_factory=ModemConfig)
     tdma: TdmaConfig = msgspec.field(default_factory=TdmaConfig)
+
+    def __post_init__(self) -> None:
+        """A TDMA slot left out takes the modem preset's."""
+        if math.isnan(self.tdma.slot_s):
+            slot_s = PRESETS[self.modem.preset].slot_s
+            msgspec.structs.force_setattr(self, "tdma", msgspec.structs.replace(self.tdma, slot_s=slot_s))
+
+
+def clock_reading_s(config: ChannelConfig, agent: str, true_time_s: float) -> float:
+    """What ``agent``'s modem clock reads at true time t: t + offset + drift·10⁻⁶·t, seconds."""
+    drift = config.clock_drift_ppm.get(agent, 0.0) * 1e-6
+    return true_time_s + config.clock_offsets_s.get(agent, 0.0) + drift * true_time_s
+
+
+def measured_time_of_flight_s(
+    config: ChannelConfig, sender: str, receiver: str, transmit_s: float, arrival_s: float
+) -> float:
+    """The one-way travel time a receiver measures: its clock at the first arrival minus the sender's
+    transmit stamp, seconds.
+
+    τ̂ = (t_a − t_s) + (o_r − o_s) + 10⁻⁶·(d_r·t_a − d_s·t_s) with offsets o and drifts d of receiver and
+    sender (``clock_reading_s`` of both, in this order, so that without drift it is the offset model bit for
+    bit).
+    """
+    offsets, drifts = config.clock_offsets_s, config.clock_drift_ppm
+    drift_s = 1e-6 * (drifts.get(receiver, 0.0) * arrival_s - drifts.get(sender, 0.0) * transmit_s)
+    return arrival_s - transmit_s + offsets.get(receiver, 0.0) - offsets.get(sender, 0.0) + drift_s
 
 
 def packet_duration_s(config: ChannelConfig) -> float:
@@ -157,9 +209,10 @@ def check_channel(
         BadInput: naming the field: overlapping or misplaced TDMA slots, a slot shorter than a packet,
             a clock offset for an unknown agent.
     """
-    for name in config.clock_offsets_s:
-        if name not in agent_names:
-            raise BadInput(f"channel.clock_offsets_s.{name}: no agent of that name")
+    for key in ("clock_offsets_s", "clock_drift_ppm"):
+        for name in getattr(config, key):
+            if name not in agent_names:
+                raise BadInput(f"channel.{key}.{name}: no agent of that name")
     if config.kind != "acoustic" or not config.tdma.enabled:
         return
     tdma, count = config.tdma, len(master_names)
