@@ -89,7 +89,10 @@ def build_agent_core(mission: AgentMission, spec: MissionSpec, name: str, policy
         BadInput: the mission or policy differ from the coordinator's, or ``name`` is not an agent.
     """
     if spec.scenario_digest != mission_digest(mission):
-        raise BadInput(f"--scenario: not the scenario the coordinator runs (digest {spec.scenario_digest})")
+        theirs, ours = spec.scenario_digest, mission_digest(mission)
+        raise BadInput(
+            f"scenario {mission.name!r}: not the scenario the coordinator runs (digest {theirs}, ours {ours})"
+        )
     if name not in mission.agent_names:
         raise BadInput(f"--name {name!r}: no agent of that name in scenario {mission.name!r}")
     plan = None
