@@ -175,4 +175,3 @@ class RangeEkf:
 def range_m_of(state: np.ndarray, beacon_m: np.ndarray) -> float:
     """Range from a filter state column to the beacon, metres."""
     return range_m(state.reshape(2), beacon_m)
-

@@ -139,7 +139,9 @@ class StraightPlanner:
 
     def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
         """Hold course."""
-        return np.full((problem.steps, len(problem.master_names)), zero_turn_action(problem.actions_rps), dtype=np.int64)
+        return np.full(
+            (problem.steps, len(problem.master_names)), zero_turn_action(problem.actions_rps), dtype=np.int64
+        )
 
 
 class RandomPlanner:
