@@ -1,26 +1,32 @@
 """Monte Carlo evaluation: every method over the same noise seeds (common random numbers), in parallel.
 
-One task per seed runs every method on that seed, so all methods see exactly the same noise draws.
-Tasks run on a spawn-context process pool (one worker per core by default) behind a progress bar.
+Every method runs on each seed, so all methods see exactly the same noise draws.  A task is a chunk of
+seeds; tasks run on the executor of ``eval.executor`` (this machine's cores or a Dask cluster) behind a
+progress bar, and the results do not depend on where they ran.
 """
 
 from __future__ import annotations
 
-import json
-import os
+import hashlib
+import math
+import tempfile
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
+from concurrent.futures import as_completed
 from pathlib import Path
 from typing import Any
 
 import msgspec
 from tqdm import tqdm
 
+from agents.planning.policy import export_path
+from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool, seed_chunks
 from eval.methods import Method, make_method
 from eval.metrics import RUN_KEYS, aggregate, run_metrics
 from eval.mission import run_inproc
+from eval.results import metrics_file
 from eval.scenario import Scenario, from_dict, to_dict
+from eval.stats import CONFIDENCE, mean_ci, paired_difference_ci, verdict
+from training.results import SCHEMA_VERSION, write_json
 
 RunMetrics = dict[str, dict[str, float]]
 _METHOD_CACHE: dict[tuple[str, bytes, str | None], Method] = {}
@@ -50,17 +56,38 @@ def evaluate_seed(
     return out
 
 
+PolicyFile = tuple[str, bytes | None]
+"""A ``--policy`` as a task carries it: its path, and for a remote worker its export's bytes."""
+
+
+def _policy_file(policy: Path | None, remote: bool) -> PolicyFile | None:
+    if policy is None:
+        return None
+    return (str(policy), export_path(policy).read_bytes() if remote else None)
+
+
+def _worker_policy(policy: PolicyFile | None) -> Path | None:
+    """The policy path a worker reads: the given path, or a copy of the shipped bytes (keyed by content)."""
+    if policy is None:
+        return None
+    path, blob = policy
+    if blob is None:
+        return Path(path)
+    copy = Path(tempfile.gettempdir()) / "cenav-policies" / f"{hashlib.sha256(blob).hexdigest()}.npz"
+    if not copy.is_file():
+        copy.parent.mkdir(parents=True, exist_ok=True)
+        part = copy.with_suffix(f".{id(blob)}.part")
+        part.write_bytes(blob)
+        part.replace(copy)
+    return copy
+
+
 def _worker(
-    scenario_data: dict[str, Any], methods: list[str], seed: int, policy: str | None
-) -> dict[str, RunMetrics]:
-    scenario = from_dict(scenario_data)
-    return evaluate_seed(scenario, methods, seed, Path(policy) if policy else None)
-
-
-def default_jobs(tasks: int) -> int:
-    """Worker processes: one per available core, never more than the tasks."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return max(1, min(cores, tasks))
+    scenario_data: dict[str, Any], methods: list[str], seeds: list[int], policy: PolicyFile | None
+) -> dict[int, dict[str, RunMetrics]]:
+    """One task: every method on every seed of a chunk."""
+    scenario, path = from_dict(scenario_data), _worker_policy(policy)
+    return {seed: evaluate_seed(scenario, methods, seed, path) for seed in seeds}
 
 
 def run_seeds(
@@ -71,41 +98,86 @@ def run_seeds(
     jobs: int | None = None,
     progress: bool = True,
     desc: str = "evaluate",
+    executor: ExecutorSpec | TaskPool = LOCAL_EXECUTOR,
 ) -> dict[int, dict[str, RunMetrics]]:
-    """Per-seed metrics of every method: seed → method → slave → run metrics."""
+    """Per-seed metrics of every method: seed → method → slave → run metrics.
+
+    Args:
+        scenario: The scenario.
+        methods: Method names.
+        seeds: Noise seeds.
+        policy: Trained policy for ``ce``.
+        jobs: Local worker processes (default: one per core).
+        progress: Show a progress bar.
+        desc: The bar's label.
+        executor: Where the tasks run (``eval.executor``): a spec to open, or an already open pool (a sweep
+            runs every point on one pool).
+    """
     for m in methods:  # fail fast, in this process, on a bad method or policy
         _cached_method(m, scenario, policy)
-    jobs = jobs or default_jobs(len(seeds))
+    if isinstance(executor, ExecutorSpec):
+        with open_pool(executor, jobs, len(seeds)) as pool:
+            return run_seeds(scenario, methods, seeds, policy, jobs, progress, desc, pool)
     results: dict[int, dict[str, RunMetrics]] = {}
+    data, pol = to_dict(scenario), _policy_file(policy, executor.remote)
     with tqdm(total=len(seeds), desc=desc, unit="seed", disable=not progress) as bar:
-        if jobs == 1:
-            for seed in seeds:
-                results[seed] = evaluate_seed(scenario, methods, seed, policy)
-                bar.update()
-            return results
-        data, pol = to_dict(scenario), str(policy) if policy else None
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_worker, data, list(methods), s, pol): s for s in seeds}
-            for future in as_completed(futures):
-                results[futures[future]] = future.result()
-                bar.update()
-    return results
+        chunks = seed_chunks(seeds, executor.workers)
+        futures = [executor.executor.submit(_worker, data, list(methods), chunk, pol) for chunk in chunks]
+        for future in as_completed(futures):
+            done = future.result()
+            results.update(done)
+            bar.update(len(done))
+    return {seed: results[seed] for seed in seeds}
+
+
+ERROR_KEYS = ("avg_error_m", "max_error_m", "rms_error_m")
 
 
 def summarize(
     scenario: Scenario, methods: Sequence[str], per_seed: Mapping[int, Mapping[str, RunMetrics]]
 ) -> dict[str, Any]:
-    """The metrics.json content (SPEC §3 schema) from per-seed results."""
+    """The metrics.json content (``eval.results.MetricsFile``) from per-seed results.
+
+    Every mean gets its 95 % bootstrap interval (``_ci95``); every pair of methods its paired difference
+    per slave and error metric (``comparisons``).
+    """
     seeds = sorted(per_seed)
-    out: dict[str, Any] = {"scenario": scenario.name, "seeds": seeds, "methods": {}}
+    out: dict[str, Any] = {
+        "schema_version": SCHEMA_VERSION,
+        "scenario": scenario.name,
+        "seeds": seeds,
+        "confidence": CONFIDENCE,
+        "methods": {},
+    }
     for m in methods:
         runs = [per_seed[s][m] for s in seeds]
         slaves = aggregate(runs)
+        lists = {sl: {k: [r[sl][k] for r in runs] for k in RUN_KEYS} for sl in slaves}
+        for sl, entry in slaves.items():
+            entry.update({f"{k}_ci95": list(mean_ci(lists[sl][k])) for k in RUN_KEYS})
         out["methods"][m] = {
             "slaves": slaves,
             "lost_tracks": int(sum(v["lost_tracks"] for v in slaves.values())),
-            "per_seed": {sl: {k: [r[sl][k] for r in runs] for k in RUN_KEYS} for sl in slaves},
+            "per_seed": lists,
         }
+    out["comparisons"] = comparisons(out["methods"])
+    return out
+
+
+def comparisons(methods: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Paired differences a − b of every pair of methods (in order), per slave and error metric."""
+    out = []
+    names = list(methods)
+    for i, a in enumerate(names):
+        for b in names[i + 1 :]:
+            for slave in methods[a]["per_seed"]:
+                for key in ERROR_KEYS:
+                    xa, xb = methods[a]["per_seed"][slave][key], methods[b]["per_seed"][slave][key]
+                    mean, low, high = paired_difference_ci(xa, xb)
+                    out.append(
+                        {"a": a, "b": b, "slave": slave, "metric": key, "mean_difference_m": mean,
+                         "ci95_m": [low, high], "verdict": verdict(low, high)}
+                    )  # fmt: skip
     return out
 
 
@@ -116,9 +188,11 @@ def evaluate(
     policy: Path | None = None,
     jobs: int | None = None,
     progress: bool = True,
+    executor: ExecutorSpec | TaskPool = LOCAL_EXECUTOR,
 ) -> dict[str, Any]:
     """Evaluate ``methods`` over ``seeds`` and return the metrics.json content."""
-    return summarize(scenario, methods, run_seeds(scenario, methods, seeds, policy, jobs, progress))
+    per_seed = run_seeds(scenario, methods, seeds, policy, jobs, progress, executor=executor)
+    return summarize(scenario, methods, per_seed)
 
 
 def seed_list(scenario: Scenario, count: int) -> list[int]:
@@ -131,7 +205,7 @@ def _cell(entry: Mapping[str, Any], key: str) -> str:
 
 
 def markdown_table(metrics: Mapping[str, Any], fmt: Callable[[Mapping[str, Any], str], str] = _cell) -> str:
-    """A Markdown table of mean ± std per method and slave."""
+    """A Markdown table of mean ± std per method and slave, then the paired comparisons."""
     lines = [
         f"Scenario `{metrics['scenario']}`, {len(metrics['seeds'])} noise seeds (mean ± std over seeds).",
         "",
@@ -144,13 +218,55 @@ def markdown_table(metrics: Mapping[str, Any], fmt: Callable[[Mapping[str, Any],
                 f"| {method} | {slave} | {fmt(e, 'avg_error_m')} | {fmt(e, 'max_error_m')} | "
                 f"{fmt(e, 'rms_error_m')} | {e['pcrlb_m']:.1f} | {e['lost_tracks']}/{e['runs']} |"
             )
+    return "\n".join(lines) + "\n" + comparison_table(metrics)
+
+
+def _interval(ci: Sequence[float | None]) -> str:
+    low, high = ci
+    if low is None or high is None or not (math.isfinite(low) and math.isfinite(high)):
+        return "—"
+    return f"[{low:+.2f}, {high:+.2f}]"
+
+
+def comparison_sentence(c: Mapping[str, Any]) -> str:
+    """``"ce better than zigzag"``, ``"ce worse than dr"`` or ``"ce and random: no significant difference"``."""
+    if c["verdict"] == "tie":
+        return f"{c['a']} and {c['b']}: no significant difference"
+    return f"{c['a']} {c['verdict']} than {c['b']}"
+
+
+def comparison_table(metrics: Mapping[str, Any], metric: str = "avg_error_m") -> str:
+    """The paired differences of ``metric`` as Markdown (empty with fewer than two methods)."""
+    rows = [c for c in metrics.get("comparisons", []) if c["metric"] == metric]
+    if not rows:
+        return ""
+    pct = f"{100 * metrics['confidence']:g} %"
+    lines = [
+        "",
+        f"Paired differences of the {metric.removesuffix('_m').replace('_', ' ')} (a − b over the same seeds, "
+        f"metres; {pct} bootstrap interval).  “Better” only where the interval excludes 0.",
+        "",
+        "| a | b | slave | mean a − b (m) | interval (m) | verdict |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for c in rows:
+        mean = c["mean_difference_m"]
+        text = "—" if mean is None or not math.isfinite(mean) else f"{mean:+.2f}"
+        lines.append(
+            f"| {c['a']} | {c['b']} | {c['slave']} | {text} | {_interval(c['ci95_m'])} | {comparison_sentence(c)} |"
+        )
     return "\n".join(lines) + "\n"
+
+
+def write_metrics_json(metrics: Mapping[str, Any], out_dir: Path) -> Path:
+    """Write ``metrics.json`` (``eval.results.MetricsFile``, strict JSON) into ``out_dir``; return its path."""
+    path = out_dir / "metrics.json"
+    write_json(path, metrics_file(dict(metrics)))
+    return path
 
 
 def write_eval_outputs(metrics: Mapping[str, Any], out_dir: Path) -> None:
     """Write ``metrics.json`` and ``metrics.md`` into ``out_dir`` (created if missing)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / "metrics.json.tmp"
-    tmp.write_text(json.dumps(metrics, indent=2, allow_nan=True) + "\n", encoding="utf-8")
-    tmp.replace(out_dir / "metrics.json")
+    write_metrics_json(metrics, out_dir)
     (out_dir / "metrics.md").write_text(markdown_table(metrics), encoding="utf-8")

@@ -5,7 +5,8 @@ to every run; the first key with several values is the swept key (the x axis); a
 several values is a *series*: each of its combinations gets its own lines (e.g. the delay-aware and the
 naive filter side by side).  When no key has several values, the last one is the swept key.
 
-Each point runs ``eval.montecarlo.run_seeds`` (seeds in parallel, one progress bar per point) on
+Each point runs ``eval.montecarlo.run_seeds`` (seeds in parallel on one executor for the whole sweep,
+one progress bar per point) on
 ``with_override``-derived scenarios, every one validated before the first run starts, so all methods
 and values share the seeds' noise draws (common random numbers).
 """
@@ -14,18 +15,21 @@ from __future__ import annotations
 
 import csv
 import itertools
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from channel.common.errors import BadInput
+from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, open_pool
 from eval.metrics import RUN_KEYS, aggregate
+from eval.results import SweepFile
 from eval.scenario import Scenario, parse_override_values, with_override
+from training.results import write_json
 
 ALL_SLAVES = "all"
 ERROR_KEYS = ("avg_error_m", "max_error_m", "rms_error_m")
@@ -169,23 +173,24 @@ def run_sweep(
     policy: Path | None = None,
     jobs: int | None = None,
     progress: bool = True,
+    executor: ExecutorSpec = LOCAL_EXECUTOR,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Run every point; return the CSV rows and, per point, its metrics.json content."""
+    """Run every point on one executor; return the CSV rows and, per point, its metrics.json content."""
     from eval.montecarlo import run_seeds, seed_list, summarize
 
     points = build_points(base, plan)
     rows: list[dict[str, Any]] = []
     results: list[dict[str, Any]] = []
-    for i, point in enumerate(points, start=1):
-        desc = f"[{i}/{len(points)}] {plan.key}={_text(point.value)}" + (
-            f" {point.series}" if point.series else ""
-        )
-        per_seed = run_seeds(
-            point.scenario, methods, seed_list(point.scenario, seeds), policy, jobs, progress, desc=desc
-        )
-        metrics = summarize(point.scenario, methods, per_seed)
-        rows.extend(point_rows(plan, point, metrics))
-        results.append({"value": point.value, "series": point.series, "metrics": metrics})
+    with open_pool(executor, jobs, seeds) as pool:
+        for i, point in enumerate(points, start=1):
+            desc = f"[{i}/{len(points)}] {plan.key}={_text(point.value)}" + (
+                f" {point.series}" if point.series else ""
+            )
+            scenario_seeds = seed_list(point.scenario, seeds)
+            per_seed = run_seeds(point.scenario, methods, scenario_seeds, policy, jobs, progress, desc, pool)
+            metrics = summarize(point.scenario, methods, per_seed)
+            rows.extend(point_rows(plan, point, metrics))
+            results.append({"value": point.value, "series": point.series, "metrics": metrics})
     return rows, results
 
 
@@ -216,7 +221,7 @@ def write_sweep_outputs(
         "series": {k: list(v) for k, v in plan.series},
         "points": list(results),
     }
-    paths[1].write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n", encoding="utf-8")
+    write_json(paths[1], msgspec.convert(doc, SweepFile))
     plot_sweep(rows, plan.key, title, paths[2])
     return paths
 

@@ -1,4 +1,4 @@
-"""``cenav eval SCENARIO [--policy FILE] [--methods ...] [--seeds N] [--jobs J] --out DIR``."""
+"""``cenav eval SCENARIO [--policy FILE] [--methods ...] [--seeds N] [--jobs J] [--executor E] --out DIR``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from eval.commands.args import existing_file, out_dir, positive_int
+from eval.executor import LOCAL, executor_arg
 
 
 def register(sub: Any) -> None:
@@ -22,7 +23,14 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--seeds", type=positive_int, default=30, help="number of Monte Carlo noise seeds (default 30)"
     )
-    p.add_argument("--jobs", type=positive_int, help="worker processes (default: one per core)")
+    p.add_argument("--jobs", type=positive_int, help="local worker processes (default: one per core)")
+    p.add_argument(
+        "--executor",
+        type=executor_arg,
+        default=executor_arg(LOCAL),
+        metavar="local|dask://HOST:PORT",
+        help="where the seeds run: this machine's cores (default) or a Dask scheduler",
+    )
     p.add_argument("--out", type=out_dir, required=True, help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -44,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         args.policy,
         args.jobs,
         progress=not args.no_progress,
+        executor=args.executor,
     )
     write_eval_outputs(metrics, args.out)
     print(markdown_table(metrics), end="")

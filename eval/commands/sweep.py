@@ -1,4 +1,4 @@
-"""``cenav sweep SCENARIO [--methods ...] [--policy FILE] --set KEY=V1,V2,... [--seeds N] --out DIR``."""
+"""``cenav sweep SCENARIO [--methods ...] [--policy FILE] --set KEY=V1,V2,... [--seeds N] [--executor E] --out DIR``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import argparse
 from typing import Any
 
 from eval.commands.args import existing_file, out_dir, positive_int
+from eval.executor import LOCAL, executor_arg
 
 
 def register(sub: Any) -> None:
@@ -35,7 +36,14 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--seeds", type=positive_int, default=30, help="Monte Carlo noise seeds per point (default 30)"
     )
-    p.add_argument("--jobs", type=positive_int, help="worker processes (default: one per core)")
+    p.add_argument("--jobs", type=positive_int, help="local worker processes (default: one per core)")
+    p.add_argument(
+        "--executor",
+        type=executor_arg,
+        default=executor_arg(LOCAL),
+        metavar="local|dask://HOST:PORT",
+        help="where the seeds run: this machine's cores (default) or a Dask scheduler",
+    )
     p.add_argument("--out", type=out_dir, required=True, help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -57,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         f"{len(methods)} methods, {args.seeds} seeds"
     )
     rows, results = run_sweep(
-        scenario, plan, methods, args.seeds, args.policy, args.jobs, not args.no_progress
+        scenario, plan, methods, args.seeds, args.policy, args.jobs, not args.no_progress, args.executor
     )
     paths = write_sweep_outputs(plan, rows, results, args.out, f"{scenario.name}: error against {plan.key}")
     for row in rows:

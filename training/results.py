@@ -1,0 +1,92 @@
+"""Typed JSON results: one writer for every ``*.json`` cenav writes, and ``training.json``'s schema.
+
+Every result file is a msgspec struct with a ``schema_version``.  ``write_json`` encodes it with msgspec,
+which writes a non-finite float (NaN, ±inf) as ``null``: the files are strict JSON (RFC 8259) that any
+parser reads, and ``read_json`` decodes them back into the struct (``null`` where a value was not finite).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, TypeVar
+
+import msgspec
+
+SCHEMA_VERSION = 1
+Number = float | None
+"""A float that may be missing: ``null`` in the file where the value was NaN or infinite."""
+
+T = TypeVar("T")
+
+
+
+def encode_json(value: Any) -> bytes:
+    """Indented strict JSON of a struct (or plain data), non-finite floats as ``null``, newline-terminated."""
+    return msgspec.json.format(msgspec.json.encode(value), indent=2) + b"\n"
+
+
+def write_json(path: Path, value: Any) -> None:
+    """Write ``encode_json(value)`` to ``path`` atomically (a temporary file renamed over it)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(encode_json(value))
+    tmp.replace(path)
+
+
+def read_json(path: Path, kind: type[T]) -> T:
+    """Decode a result file into its struct (``msgspec.ValidationError`` if it does not match)."""
+    return msgspec.json.decode(path.read_bytes(), type=kind)
+
+
+class TrainingRun(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """One training run of ``training.json``.
+
+    Attributes:
+        seed: Training seed.
+        iterations: CE iterations it ran.
+        converged: Whether the stop rule ended it (else the iteration cap).
+        final_eta: The last η (the elite's largest trajectory cost); null if infinite.
+        greedy_angle_cost: Σ R¹ of the greedy policy's trajectory.
+        greedy_distance_cost: Σ R² of the greedy policy's trajectory.
+        visited_states: Rows of the tabular policy (0 for factored).
+        directory: Where its ``training.csv`` and ``policy.npz`` are.
+    """
+
+    seed: int
+    iterations: int
+    converged: bool
+    final_eta: Number
+    greedy_angle_cost: Number
+    greedy_distance_cost: Number
+    visited_states: int
+    directory: str
+
+
+class TrainingFile(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """``training.json``: every run's outcome and the configuration it was trained with.
+
+    Attributes:
+        schema_version: Version of this layout.
+        runs: One entry per training seed.
+        seconds: Training wall time, seconds.
+        iterations: Iterations of the batch (the longest run).
+        spec: The state encoding.
+        cost: The cost parameters.
+        training: The trainer parameters.
+        seeds: The training seeds.
+        provenance: Scenario name and content.
+    """
+
+    schema_version: int = SCHEMA_VERSION
+    runs: list[TrainingRun]
+    seconds: float
+    iterations: int
+    spec: dict[str, Any]
+    cost: dict[str, Any]
+    training: dict[str, Any]
+    seeds: list[int]
+    provenance: dict[str, Any] = msgspec.field(default_factory=dict)
+
+
+def training_file(summary: dict[str, Any]) -> TrainingFile:
+    """The typed ``training.json`` of a session summary (the dict ``Session.write_summary`` builds)."""
+    return msgspec.convert({"schema_version": SCHEMA_VERSION, **summary}, TrainingFile)
