@@ -2,7 +2,7 @@
 
 A preset fills the modem keys a scenario leaves out — carrier, band, bit rate, packet length (so the
 packet duration), source level — and the TDMA slot length; a key the scenario writes overrides it.
-``docs/channel.md`` ("Modem presets") gives the source of every value.  ``none`` holds cenav's generic
+``docs/estimation.md`` ("Modem presets") gives the source of every value.  ``none`` holds cenav's generic
 defaults.
 """
 
