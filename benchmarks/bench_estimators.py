@@ -23,8 +23,8 @@ KINDS = ("dr", "ekf", "ukf", "pf", "gsf")
 
 def mission_ms(kind: str, missions: int) -> float:
     """Milliseconds per in-process paper mission with the slaves running filter ``kind``."""
-    from eval.montecarlo import make_filtered_method
     from eval.mission import run_inproc
+    from eval.montecarlo import make_filtered_method
     from eval.scenario import load_scenario
 
     scenario = load_scenario("paper")
