@@ -44,7 +44,7 @@ class Trajectory:
         return np.column_stack([x, y])
 
     def heading_at(self, time_s: float) -> float:
-        """Heading held at ``time_s``, radians."""
+        """Heading held at ``time_s``, radians (the step's, as ``sample_nodes`` picks it)."""
         i = int(np.clip(np.floor(time_s / INTEGRATION_STEP_S), 0, len(self.headings_rad) - 1))
         return float(self.headings_rad[i])
 
@@ -60,8 +60,11 @@ class Trajectory:
     def sample_nodes(self, steps: int, dt_s: float) -> NodeSamples:
         """The path sampled once at the nodes k·Δt, k = 0..steps (what a mission asks of it)."""
         times = node_times_s(steps, dt_s)
-        velocities = tuple(tuple(float(v) for v in self.velocity_at(t)) for t in times)
-        return NodeSamples(self, times, self.positions_at(np.array(times)), velocities)  # type: ignore[arg-type]
+        at = np.array(times)
+        held = np.clip(np.floor(at / INTEGRATION_STEP_S), 0, len(self.headings_rad) - 1).astype(np.int64)
+        v = self.speed_mps
+        velocities = tuple((v * math.cos(h), v * math.sin(h)) for h in self.headings_rad[held].tolist())
+        return NodeSamples(self, times, self.positions_at(at), velocities)
 
 
 def node_times_s(steps: int, dt_s: float) -> tuple[float, ...]:
