@@ -7,8 +7,10 @@ progress bar, and the results do not depend on where they ran.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
+import re
 import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import as_completed
@@ -19,6 +21,8 @@ import msgspec
 from tqdm import tqdm
 
 from agents.planning.policy import export_path
+from agents.registry import check_filter_name
+from channel.common.errors import BadInput
 from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool, seed_chunks
 from eval.methods import Method, make_method
 from eval.metrics import RUN_KEYS, aggregate, run_metrics
@@ -40,8 +44,46 @@ def _cached_method(name: str, scenario: Scenario, policy: Path | None) -> Method
     """
     key = (name, msgspec.msgpack.encode(scenario), str(policy) if policy else None)
     if key not in _METHOD_CACHE:
-        _METHOD_CACHE[key] = make_method(name, scenario, policy)
+        _METHOD_CACHE[key] = make_filtered_method(name, scenario, policy)
     return _METHOD_CACHE[key]
+
+
+_FILTERED = re.compile(r"^(?P<method>[^\[\]]+)\[(?P<kind>[^\[\]]+)\]$")
+
+
+def filtered_method_names(methods: Sequence[str], filters: Sequence[str]) -> list[str]:
+    """``--filters``: every method once per filter, ``"straight[pf]"`` (``dr`` once: it uses no filter)."""
+    names: list[str] = []
+    for m in methods:
+        names.extend([m] if m == "dr" else [f"{m}[{kind}]" for kind in filters])
+    return names
+
+
+def parse_filters(text: str) -> list[str]:
+    """``"ekf,pf"`` → ``["ekf", "pf"]``: known filter names, no empties or repeats (``BadInput``)."""
+    kinds = [k.strip() for k in text.split(",")]
+    if any(not k for k in kinds) or len(set(kinds)) != len(kinds):
+        raise BadInput(f"--filters {text!r}: expected distinct comma-separated filter names")
+    for kind in kinds:
+        try:
+            check_filter_name(kind)
+        except BadInput as exc:
+            raise BadInput(f"--filters: {exc}") from None
+    return kinds
+
+
+def make_filtered_method(name: str, scenario: Scenario, policy: Path | None = None) -> Method:
+    """The method ``name``; ``"METHOD[KIND]"`` is METHOD with the slaves running filter KIND.
+
+    Raises:
+        BadInput: an unknown method or filter name.
+    """
+    match = _FILTERED.match(name)
+    if match is None:
+        return make_method(name, scenario, policy)
+    check_filter_name(match["kind"])
+    base = make_method(match["method"], scenario, policy)
+    return dataclasses.replace(base, name=name, filter_kind=match["kind"])
 
 
 def evaluate_seed(

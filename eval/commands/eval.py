@@ -31,6 +31,11 @@ def register(sub: Any) -> None:
         metavar="local|dask://HOST:PORT",
         help="where the seeds run: this machine's cores (default) or a Dask scheduler",
     )
+    p.add_argument(
+        "--filters",
+        help="comma-separated slave filters (ekf,ukf,pf,gsf): every method runs once per filter on the same "
+        "noise draws, rows METHOD[FILTER] (default: the scenario's filter.kind)",
+    )
     p.add_argument("--out", type=out_dir, required=True, help="output directory")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -39,12 +44,21 @@ def register(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Evaluate and write metrics.json and metrics.md."""
     from eval.methods import DEFAULT_EVAL, parse_methods
-    from eval.montecarlo import evaluate, markdown_table, seed_list, write_eval_outputs
+    from eval.montecarlo import (
+        evaluate,
+        filtered_method_names,
+        markdown_table,
+        parse_filters,
+        seed_list,
+        write_eval_outputs,
+    )
     from eval.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     default = [*DEFAULT_EVAL, "ce"] if args.policy else list(DEFAULT_EVAL)
     methods = parse_methods(args.methods) if args.methods else default
+    if args.filters:
+        methods = filtered_method_names(methods, parse_filters(args.filters))
     metrics = evaluate(
         scenario,
         methods,
