@@ -16,6 +16,8 @@ from scipy.stats import chi2
 
 from agents.config import FilterConfig, RangeOutlierConfig
 from agents.cores.factory import build_slave, make_filter, range_outliers_m
+from agents.cores.inproc import InProcessLink
+from agents.cores.slave import SlaveCore
 from agents.estimation.filters import RangeEkf
 from agents.estimation.gating import GatedRangeEkf, gate_threshold
 from agents.estimation.gsf import GaussianSumRangeFilter, reflect_across_line_m
@@ -23,10 +25,14 @@ from agents.estimation.particle import RangeParticleFilter, systematic_resample
 from agents.estimation.ukf import RangeUkf
 from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_m2, range_m
 from agents.registry import resolve_filter
+from channel.acoustic.factory import make_channel
 from channel.common.errors import BadInput
 from channel.common.seeding import child_rng
+from channel.coordinator import Coordinator
 from eval.bound import pcrlb_position_std_m
 from eval.metrics import LOST_TRACK_FACTOR
+from eval.mission import build_mission_cores, mission_plan
+from eval.montecarlo import make_filtered_method
 from eval.scenario import parse_scenario
 from tests.conftest import SMALL_SCENARIO, run_cli
 
@@ -364,3 +370,30 @@ def test_eval_filters_runs_every_filter_on_the_same_noise(tmp_path: Path) -> Non
     assert "| straight[pf] |" in (tmp_path / "out" / "metrics.md").read_text(encoding="utf-8")
     bad = run_cli("eval", str(path), "--filters", "ekf,kalman9000", "--out", str(tmp_path / "bad"))
     assert bad.returncode == 2 and "kalman9000" in bad.stderr
+
+
+@pytest.mark.parametrize("kind", ["ukf", "pf", "gsf"])
+def test_every_estimator_refilters_late_ranges_and_repeats_its_mission(kind: str) -> None:
+    """Acoustic channel with a 12 s hand-over delay (> one cycle): every range arrives late and is
+    re-filtered from its cycle's snapshot; the same seed gives the same records twice."""
+    scenario = parse_scenario(
+        SMALL_SCENARIO
+        + "[channel]\nkind = 'acoustic'\nprocessing_delay_s = 12.0\n"
+        + f"[filter]\nkind = '{kind}'\nparticles = 300\n"
+    )
+    method = make_filtered_method("straight", scenario)
+
+    def run() -> tuple[list[object], list[SlaveCore]]:
+        plan = mission_plan(scenario, method, 5)
+        cores = build_mission_cores(scenario, method, 5, plan)
+        link = InProcessLink(cores)
+        coordinator = Coordinator(
+            link, make_channel(scenario.channel, 5), scenario.mission.steps, scenario.mission.dt
+        )
+        records = coordinator.run()
+        return records, [c for c in cores.values() if isinstance(c, SlaveCore)]
+
+    (first, slaves), (again, _) = run(), run()
+    assert first == again
+    assert all(s.late_refiltered > 0 for s in slaves)
+    assert all(np.all(np.isfinite(s.filter.position_m)) for s in slaves)
