@@ -27,11 +27,12 @@ from agents.models.kinematics import dead_reckoning_increment_m, odometry_covari
 from agents.registry import resolve_filter
 from channel.acoustic.factory import make_channel
 from channel.common.errors import BadInput
+from channel.common.messages import NodeRecord
 from channel.common.seeding import child_rng
 from channel.coordinator import Coordinator
 from eval.bound import pcrlb_position_std_m
 from eval.metrics import LOST_TRACK_FACTOR
-from eval.mission import build_mission_cores, mission_plan
+from eval.mission import agent_mission, build_mission_cores, mission_plan
 from eval.montecarlo import make_filtered_method
 from eval.scenario import parse_scenario
 from tests.conftest import SMALL_SCENARIO, run_cli
@@ -383,9 +384,10 @@ def test_every_estimator_refilters_late_ranges_and_repeats_its_mission(kind: str
     )
     method = make_filtered_method("straight", scenario)
 
-    def run() -> tuple[list[object], list[SlaveCore]]:
-        plan = mission_plan(scenario, method, 5)
-        cores = build_mission_cores(scenario, method, 5, plan)
+    def run() -> tuple[list[NodeRecord], list[SlaveCore]]:
+        mission = agent_mission(scenario)
+        plan = mission_plan(mission, method, 5)
+        cores = build_mission_cores(mission, method, 5, plan)
         link = InProcessLink(cores)
         coordinator = Coordinator(
             link, make_channel(scenario.channel, 5), scenario.mission.steps, scenario.mission.dt
