@@ -12,7 +12,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.estimation import information as info
-from agents.models.kinematics import odometry_covariance_m2
+from agents.models.odometry import OdometryModel
 
 
 def pcrlb_position_std_m(
@@ -35,13 +35,11 @@ def pcrlb_position_std_m(
         range_std_m: Range noise.
     """
     true_m = np.asarray(true_m, dtype=float)
+    odometry = OdometryModel(distance_std_m, heading_std_rad)
     j = info.sym2(np.eye(2) / initial_std_m**2)
     out = np.empty(len(true_m) - 1)
     for k in range(1, len(true_m)):
-        step = true_m[k] - true_m[k - 1]
-        q = odometry_covariance_m2(
-            float(np.hypot(*step)), float(np.arctan2(step[1], step[0])), distance_std_m, heading_std_rad
-        )
+        q = odometry.chord_covariance_m2(true_m[k] - true_m[k - 1])
         received = beacons_m[k - 1]
         ranges = (
             info.range_information(true_m[k], np.asarray(received, dtype=float).reshape(-1, 2), range_std_m)

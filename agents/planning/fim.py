@@ -34,7 +34,8 @@ from typing import Literal
 import numpy as np
 
 from agents.estimation import information as info
-from agents.models.kinematics import advance_pose, odometry_covariance_m2
+from agents.models.kinematics import advance_pose
+from agents.models.odometry import OdometryModel
 from agents.planning.planners import PlanningProblem, SensingModel
 from channel.acoustic.config import ChannelConfig, packet_duration_s
 from channel.acoustic.model import success_probability
@@ -378,20 +379,13 @@ class _Mission:
 
 
 def _process_covariances(slave_nodes_m: np.ndarray, sensing: SensingModel) -> info.Sym2:
-    """Q_k of every slave and cycle, linearised at the planned displacement, components (N, S), m²."""
-    nodes = np.asarray(slave_nodes_m, dtype=float)
-    steps = np.diff(nodes, axis=1)  # (S, N, 2)
-    q = np.empty((steps.shape[1], steps.shape[0], 2, 2))
-    for s in range(steps.shape[0]):
-        for k in range(steps.shape[1]):
-            dx, dy = steps[s, k]
-            q[k, s] = odometry_covariance_m2(
-                float(np.hypot(dx, dy)),
-                float(np.arctan2(dy, dx)),
-                sensing.distance_std_m,
-                sensing.heading_std_rad,
-            )
-    return info.sym2(q)
+    """Q_k of every slave and cycle, linearised at the planned chord between nodes k and k+1, (N, S), m²."""
+    odometry = OdometryModel(sensing.distance_std_m, sensing.heading_std_rad)
+    chords = np.diff(np.asarray(slave_nodes_m, dtype=float), axis=1)  # (S, N, 2)
+    q = np.array(
+        [[odometry.chord_covariance_m2(chord) for chord in slave] for slave in chords]
+    )  # (S, N, 2, 2)
+    return info.sym2(q.transpose(1, 0, 2, 3))
 
 
 def _variance_m2(range_std_m: float) -> float:
