@@ -18,7 +18,7 @@ def _scenario(scenario: str | Path | Scenario) -> Scenario:
 
 
 def parallel_env(
-    scenario: str | Path | Scenario = "paper", observation: str = "table2", cost: str = "paper"
+    scenario: str | Path | Scenario = "paper", observation: str = "table2", cost: str | None = None
 ) -> _env.MastersParallelEnv:
     """The PettingZoo parallel environment (see ``training.env``) of an embedded name, a TOML path or a scenario."""
     return _env.parallel_env(_scenario(scenario), observation, cost)
@@ -27,7 +27,7 @@ def parallel_env(
 def gym_env(
     scenario: str | Path | Scenario = "paper",
     observation: str = "table2",
-    cost: str = "paper",
+    cost: str | None = None,
     joint_action: str = "discrete",
 ) -> _env.MastersGymEnv:
     """The single-agent Gymnasium environment (see ``training.env``) of a name, a TOML path or a scenario."""

@@ -19,12 +19,12 @@ from pettingzoo.test import parallel_api_test
 
 from agents.planning.policy import choose_actions, encode_features, load_policy
 from channel.common.errors import BadInput
-from eval.commands.train import training_job
 from eval.env import gym_env, parallel_env
 from eval.reproduce import apply_variant, variant_by_name
 from eval.scenario import Scenario, load_scenario, parse_scenario
 from tests.conftest import SMALL_SCENARIO
 from training import env as tenv
+from training.job import training_job
 from training.session import Session
 
 
@@ -129,6 +129,31 @@ def test_trained_ce_policy_return_equals_its_training_cost(tmp_path: Path) -> No
     assert 100.0 < cost < 1e4  # a trained, finite cost (no clipped range violation)
     assert abs(-ret - cost) <= 1e-9
     assert abs(angle - run["greedy_angle_cost"]) <= 1e-9 and abs(distance - run["greedy_distance_cost"]) <= 1e-9
+
+
+def test_information_cost_equals_the_trainers_on_the_same_track(paper: Scenario) -> None:
+    from agents.planning.planners import master_tracks_m
+    from training.cost_information import information_model, information_node_costs
+
+    sc = msgspec.structs.replace(paper, cost=msgspec.structs.replace(paper.cost, kind="information"))
+    env = parallel_env(sc)  # the scenario's cost.kind by default
+    assert env.cost_name == "information"
+    env.reset(seed=2)
+    rng = np.random.default_rng(7)
+    plan = rng.integers(0, 7, size=(sc.mission.steps, 2))
+    r1, r2 = [], []
+    for k in range(sc.mission.steps):
+        _, _, _, _, infos = env.step({"master1": int(plan[k, 0]), "master2": int(plan[k, 1])})
+        r1.append(infos["master1"]["costs"]["information_cost"])
+        r2.append(infos["master1"]["costs"]["distance_cost"])
+    problem = env.mdp.problem
+    tracks, _ = master_tracks_m(problem, plan)  # (M, N+1, 2)
+    mx, my = tracks[:, :, 0].T[:, None, :], tracks[:, :, 1].T[:, None, :]  # (N+1, 1, M)
+    sx, sy = problem.slave_nodes_m[:, :, 0].T, problem.slave_nodes_m[:, :, 1].T
+    ranges = np.hypot(mx[..., None] - sx[:, None, None, :], my[..., None] - sy[:, None, None, :])
+    e1, e2 = information_node_costs(mx, my, sx, sy, ranges, information_model(problem), env.mdp.cost)
+    assert np.allclose(r1, e1[:, 0], rtol=1e-12, atol=0) and np.allclose(r2, e2[:, 0], rtol=1e-12, atol=0)
+    assert parallel_env(sc, cost="paper").cost_name == "paper"
 
 
 def test_env_of_a_scenario_file(tmp_path: Path) -> None:

@@ -10,9 +10,11 @@ The environment is the problem the CE trainer solves, stepped one node at a time
   (the trained CE policy acts on exactly these); ``observation="geometric"``: a continuous ``Box`` of the
   master–slave ranges (m), the bearings from each master to each slave (rad, [−π, π]), the master
   headings (rad, wrapped to [−π, π)) and the mission progress k/N.
-* **Reward:** the negative node cost at the node reached, the same for every master (a team reward).
-  ``cost="paper"`` is R_k = R¹_k + R²_k of eqs. (16)–(18) (``training.cost.node_costs``); the parts are in
-  ``infos[agent]["costs"]``.  ``COSTS`` maps further cost names to their node-cost function.
+* **Reward:** the negative node cost at the node reached, the same for every master (a team reward):
+  by default the scenario's ``cost.kind``, the cost the trainer minimises.  ``cost="paper"`` is
+  R_k = R¹_k + R²_k of eqs. (16)–(18) (``training.cost.node_costs``); ``cost="information"`` replaces R¹
+  with the slaves' predicted position variance Σ trace(J_k⁻¹) (``training.cost_information``).  The parts
+  are in ``infos[agent]["costs"]``; ``COSTS`` maps each name to its node cost.
 * **Termination:** every master terminates at node N; nothing truncates.
 * **Seeding:** ``reset(seed=...)`` reseeds ``np_random`` (Gymnasium's ``Generator(PCG64(SeedSequence))``)
   and the action spaces; the dynamics are deterministic (the planned, noise-free positions).
@@ -30,15 +32,17 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol
 
+import msgspec
 import numpy as np
 
-from agents.config import MasterConfig, MdpConfig, MissionConfig, SlaveConfig
+from agents.config import FilterConfig, MasterConfig, MdpConfig, MissionConfig, NoiseConfig, SlaveConfig
 from agents.models.kinematics import advance_pose, wrap_angle_rad
-from agents.planning.planners import PlanningProblem, planning_problem
+from agents.planning.planners import PlanningProblem, planning_problem, sensing_model
 from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_spec
+from channel.acoustic.config import ChannelConfig
 from channel.common.errors import BadInput
 from training.config import CostConfig
-from training.cost import node_costs
+from training.cost import distance_cost, node_costs, ordered_sum
 
 try:
     import gymnasium
@@ -74,17 +78,74 @@ class NodeState:
     cos_abs: np.ndarray
 
 
-NodeCost = Callable[[NodeState, StateSpec, CostConfig], dict[str, float]]
-"""A node cost: named non-negative parts whose sum is the cost R_k of reaching the node."""
+class NodeCost(Protocol):
+    """A node cost: named parts whose sum is the cost R_k of reaching node k (it may carry state along)."""
+
+    def reset(self) -> None:
+        """Back to node 0."""
+
+    def __call__(self, node: NodeState) -> dict[str, float]:
+        """The parts of R_k at ``node`` (nodes 1..N, in order after a reset)."""
+        ...
 
 
-def paper_node_cost(node: NodeState, spec: StateSpec, cost: CostConfig) -> dict[str, float]:
-    """R¹_k (angle, eq. 16) and R²_k (distance, eq. 17) of one node; +inf for a broken geometry."""
-    r1, r2 = node_costs(node.ranges_m, node.cos_abs, spec.pairs, cost)
-    return {"angle_cost": float(r1), "distance_cost": float(r2)}
+class PaperCost:
+    """R¹_k (angle, eq. 16) and R²_k (distance, eq. 17) of ``training.cost.node_costs``; +inf for a broken geometry."""
+
+    def __init__(self, problem: PlanningProblem, spec: StateSpec, cost: CostConfig) -> None:
+        self.pairs, self.cost = spec.pairs, cost
+
+    def reset(self) -> None:
+        """Stateless."""
+
+    def __call__(self, node: NodeState) -> dict[str, float]:
+        """``{"angle_cost": R¹_k, "distance_cost": R²_k}``."""
+        r1, r2 = node_costs(node.ranges_m, node.cos_abs, self.pairs, self.cost)
+        return {"angle_cost": float(r1), "distance_cost": float(r2)}
 
 
-COSTS: dict[str, NodeCost] = {"paper": paper_node_cost}
+class InformationCost:
+    """R¹_k = Σ_slaves trace(J_k⁻¹) of ``training.cost_information`` (m²) and the distance penalty R²_k.
+
+    Each slave's information J is carried from node to node by the recursion the trainer uses
+    (``agents.estimation.information.information_step`` on ``training.cost_information``'s model), so an
+    episode's costs equal ``information_node_costs`` of its master track.
+    """
+
+    def __init__(self, problem: PlanningProblem, spec: StateSpec, cost: CostConfig) -> None:
+        from training import cost_information
+
+        self.model, self.cost, self.steps = cost_information.information_model(problem), cost, problem.steps
+        self._range_terms, self._components = cost_information._range_terms, cost_information._components
+        self.reset()
+
+    def reset(self) -> None:
+        """J_0 = P_0⁻¹ of every slave."""
+        self.information = self._components(self.model.initial_m2[None], np)
+
+    def __call__(self, node: NodeState) -> dict[str, float]:
+        """``{"information_cost": Σ trace J_k⁻¹ (m²), "distance_cost": R²_k}``."""
+        from agents.estimation import information as info
+
+        ranges = self._range_terms(
+            node.x_m[None], node.y_m[None], node.slave_x_m, node.slave_y_m, self.model.weights_per_m2, self.model, np
+        )
+        process = self._components(self.model.process_m2[node.step - 1], np)
+        self.information = info.information_step(self.information, process, ranges)
+        r1 = ordered_sum(info.trace_of_inverse_m2(self.information), np)[0]
+        r2 = distance_cost(node.ranges_m, self.cost)
+        inf = math.inf
+        return {
+            "information_cost": float(np.nan_to_num(r1, nan=inf, posinf=inf)),
+            "distance_cost": float(np.nan_to_num(r2, nan=inf, posinf=inf)),
+        }
+
+
+COSTS: dict[str, Callable[[PlanningProblem, StateSpec, CostConfig], NodeCost]] = {
+    "paper": PaperCost,
+    "information": InformationCost,
+}
+"""Node costs by ``cost.kind``: ``paper`` (eqs. 16–18) and ``information`` (predicted position variance)."""
 
 
 class ScenarioLike(Protocol):
@@ -100,6 +161,12 @@ class ScenarioLike(Protocol):
     def mdp(self) -> MdpConfig: ...
     @property
     def cost(self) -> CostConfig: ...
+    @property
+    def noise(self) -> NoiseConfig: ...
+    @property
+    def filter(self) -> FilterConfig: ...
+    @property
+    def channel(self) -> ChannelConfig: ...
 
 
 class MastersMDP:
@@ -134,6 +201,7 @@ class MastersMDP:
         self.y_m = p.master_starts_m[:, 1].astype(float).copy()
         self.heading_rad = p.master_headings_rad.astype(float).copy()
         self.step_index = 0
+        self.node_cost.reset()
 
     @property
     def done(self) -> bool:
@@ -157,7 +225,7 @@ class MastersMDP:
             self.x_m, self.y_m, self.heading_rad, p.master_speeds_mps, turn_rps, p.dt_s
         )
         self.step_index += 1
-        return self.node_cost(self.node(), self.spec, self.cost)
+        return self.node_cost(self.node())
 
     def features(self) -> np.ndarray:
         """The Table 2 feature vector (F,), int64, of the current node (phase of node k)."""
@@ -200,10 +268,17 @@ def geometric_space(problem: PlanningProblem) -> spaces.Box:
     return spaces.Box(low=low, high=high, dtype=np.float64)
 
 
-def _node_cost(name: str) -> NodeCost:
-    if name not in COSTS:
-        raise BadInput(f"cost: {name!r} is not a node cost (known: {', '.join(sorted(COSTS))})")
-    return COSTS[name]
+def make_node_cost(name: str | None, problem: PlanningProblem, spec: StateSpec, cost: CostConfig) -> tuple[NodeCost, CostConfig]:
+    """The node cost ``name`` (``None``: the scenario's ``cost.kind``) and the cost config it runs with.
+
+    Raises:
+        BadInput: an unknown name.
+    """
+    kind = cost.kind if name is None else name
+    if kind not in COSTS:
+        raise BadInput(f"cost: {kind!r} is not a node cost (known: {', '.join(sorted(COSTS))})")
+    config = cost if kind == cost.kind else msgspec.structs.replace(cost, kind=kind)
+    return COSTS[kind](problem, spec, config), config
 
 
 def _check_choice(option: str, value: str, choices: tuple[str, ...]) -> None:
@@ -219,7 +294,8 @@ class MastersParallelEnv(ParallelEnv[str, np.ndarray, int]):
         spec: The Table 2 encoding.
         cost_config: Cost parameters.
         observation: ``"table2"`` (``MultiDiscrete`` features) or ``"geometric"`` (``Box``).
-        cost: Name of the node cost in ``COSTS`` (``"paper"``: eqs. 16–18).
+        cost: Name of the node cost in ``COSTS``; ``None`` (default) is ``cost_config.kind``, the cost the
+            trainer minimises.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"name": "cenav_masters_v0", "render_modes": [], "is_parallelizable": True}
@@ -230,11 +306,12 @@ class MastersParallelEnv(ParallelEnv[str, np.ndarray, int]):
         spec: StateSpec,
         cost_config: CostConfig,
         observation: str = "table2",
-        cost: str = "paper",
+        cost: str | None = None,
     ) -> None:
         _check_choice("observation", observation, OBSERVATIONS)
-        self.mdp = MastersMDP(problem, spec, cost_config, _node_cost(cost))
-        self.observation_kind, self.cost_name = observation, cost
+        node_cost, config = make_node_cost(cost, problem, spec, cost_config)
+        self.mdp = MastersMDP(problem, spec, config, node_cost)
+        self.observation_kind, self.cost_name = observation, config.kind
         self.possible_agents = list(problem.master_names)
         self.agents: list[str] = []
         self.render_mode = None
@@ -354,26 +431,28 @@ class MastersGymEnv(gymnasium.Env[np.ndarray, Any]):
 
 
 def problem_of(scenario: ScenarioLike) -> tuple[PlanningProblem, StateSpec]:
-    """The planning problem and Table 2 encoding of a scenario."""
-    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
+    """The planning problem (with the slaves' sensing model) and Table 2 encoding of a scenario."""
+    window_m = (scenario.cost.r_min_m, scenario.cost.r_fit_m)
+    sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m)
+    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp, sensing)
     spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
     return problem, spec
 
 
-def parallel_env(scenario: ScenarioLike, observation: str = "table2", cost: str = "paper") -> MastersParallelEnv:
+def parallel_env(scenario: ScenarioLike, observation: str = "table2", cost: str | None = None) -> MastersParallelEnv:
     """The PettingZoo parallel environment of a loaded scenario's masters' MDP.
 
     Args:
         scenario: A loaded scenario (``eval.env.parallel_env`` takes a name or TOML path).
         observation: ``"table2"`` or ``"geometric"``.
-        cost: The node cost (``"paper"``).
+        cost: The node cost: ``"paper"``, ``"information"`` or ``None`` for the scenario's ``cost.kind``.
     """
     problem, spec = problem_of(scenario)
     return MastersParallelEnv(problem, spec, scenario.cost, observation, cost)
 
 
 def gym_env(
-    scenario: ScenarioLike, observation: str = "table2", cost: str = "paper", joint_action: str = "discrete"
+    scenario: ScenarioLike, observation: str = "table2", cost: str | None = None, joint_action: str = "discrete"
 ) -> MastersGymEnv:
     """The single-agent Gymnasium environment (joint action) of a loaded scenario's masters' MDP."""
     return MastersGymEnv(parallel_env(scenario, observation, cost), joint_action)
