@@ -6,7 +6,7 @@ Along a rollout each slave carries the information J (m⁻²) of its position, b
     J_0 = P_0⁻¹,    J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_i p_i · h_i h_iᵀ / σ_r²,
 
 Q_k the model-A odometry covariance of the slave's planned displacement over cycle k
-(``agents.models.kinematics.odometry_covariance_m2``), h_i the unit vector from master i to the slave at
+(``agents.models.odometry.OdometryModel.chord_covariance_m2``, as the bound and the ``fim`` planner), h_i the unit vector from master i to the slave at
 node k+1, σ_r the range noise and p_i the probability that master i's range reaches the slave.  The node
 cost replaces the angle cost R¹ of eq. (16):
 
@@ -23,14 +23,13 @@ equal (``tests/test_information_cost.py``).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from agents.estimation import information as info
-from agents.models.kinematics import odometry_covariance_m2
+from agents.models.odometry import OdometryModel
 from agents.planning.planners import PlanningProblem
 from channel.common.errors import BadInput
 from training.config import CostConfig
@@ -69,19 +68,15 @@ def information_model(problem: PlanningProblem) -> InformationModel:
     if sensing is None:
         raise BadInput("cost.kind: 'information' needs the scenario's noise and filter (a problem with sensing)")
     nodes = np.asarray(problem.slave_nodes_m, dtype=float)  # (S, N+1, 2)
-    steps = nodes[:, 1:] - nodes[:, :-1]
-    q = np.empty((problem.steps, nodes.shape[0], 3))
-    for k in range(problem.steps):
-        for j in range(nodes.shape[0]):
-            dx, dy = steps[j, k]
-            m = odometry_covariance_m2(
-                float(math.hypot(dx, dy)), float(math.atan2(dy, dx)), sensing.distance_std_m, sensing.heading_std_rad
-            )
-            q[k, j] = (m[0, 0], 0.5 * (m[0, 1] + m[1, 0]), m[1, 1])
+    odometry = OdometryModel(sensing.distance_std_m, sensing.heading_std_rad)
+    q = info.sym2(
+        np.array([[odometry.chord_covariance_m2(chord) for chord in slave] for slave in np.diff(nodes, axis=1)])
+    )  # (S, N) components
+    process = np.stack([q.a, q.b, q.c], axis=-1).transpose(1, 0, 2)  # (N, S, 3)
     initial = np.zeros((nodes.shape[0], 3))
     initial[:, 0] = initial[:, 2] = 1.0 / sensing.initial_std_m**2
     masters = len(problem.master_names)
-    return InformationModel(initial, q, np.full(masters, 1.0 / range_variance_m2(sensing.range_std_m)))
+    return InformationModel(initial, np.ascontiguousarray(process), np.full(masters, 1.0 / range_variance_m2(sensing.range_std_m)))
 
 
 def _components(array: Any, xp: Any) -> info.Sym2:
