@@ -35,7 +35,7 @@ import numpy as np
 from agents.process.startup import check_agent_names, write_agent_mission
 from channel.common.atomic import atomic_write
 from channel.common.errors import BadInput, Interrupted, RunFailed
-from channel.transport.wire import COORDINATOR, SECRET_ENV, check_run_id, foreign_traffic
+from channel.transport.wire import COORDINATOR, SECRET_ENV, check_run_id, foreign_traffic, parse_secret
 from channel.transport.zenoh_config import check_endpoint, loopback_endpoint
 from eval.methods import make_method
 from eval.mission import agent_mission
@@ -62,6 +62,8 @@ class DistributedOptions:
         router: Endpoint of an external Zenoh router: the coordinator and the agents join it as clients
             (``listen`` and ``mode`` are then unused).
         run_id: The run id in every key (default: random).
+        token: The run's secret token, hex (default: 32 fresh random bytes); give it only to join
+            processes started by hand, or to reproduce a run's traffic.
         max_starting: At most this many agents start (interpreter, imports, joining) at once, so a
             large run does not starve the processes already up.
         python: Interpreter of the child processes.
@@ -76,6 +78,7 @@ class DistributedOptions:
     mode: str = "peer"
     router: str | None = None
     run_id: str | None = None
+    token: str | None = None
     max_starting: int = 12
     python: str = sys.executable
 
@@ -94,6 +97,8 @@ class DistributedOptions:
             raise BadInput(f"run_distributed: mode {opts.mode!r}: expected 'peer' or 'router'")
         if opts.run_id is not None:
             check_run_id(opts.run_id)
+        if opts.token is not None:
+            parse_secret(opts.token, "token")
         return opts
 
 
@@ -169,7 +174,7 @@ class _Launch:
         self._logs: list[IO[bytes]] = []
         self._orphaned_since: float | None = None
         self._joined: set[str] = set()
-        self.env = dict(os.environ, PYTHONUNBUFFERED="1", **{SECRET_ENV: secrets.token_hex(32)})
+        self.env = dict(os.environ, PYTHONUNBUFFERED="1", **{SECRET_ENV: opts.token or secrets.token_hex(32)})
 
     def run(self) -> MissionResult:
         self.result_file.unlink(missing_ok=True)

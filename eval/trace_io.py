@@ -1,7 +1,8 @@
 """Mission traces on disk: ``trace.csv`` (one row per agent per node) and ``deliveries.csv``.
 
 Both are plain CSV with a header, for ``numpy.genfromtxt(..., names=True, dtype=None)`` or
-``pandas.read_csv``.  ``read_trace`` gives the node records back.
+``pandas.read_csv``.  ``read_trace`` gives the node records back.  Both are written atomically
+(``channel.common.atomic``): a full disk leaves no truncated file under the final name.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import csv
 from collections.abc import Iterable
 from pathlib import Path
 
+from channel.common.atomic import atomic_open
 from channel.common.messages import DeliveryLogEntry, NodeRecord
 
 TRACE_COLUMNS = (
@@ -30,8 +32,7 @@ def _trace_row(r: NodeRecord, roles: dict[str, str]) -> list[object]:
 
 def write_trace(records: Iterable[NodeRecord], roles: dict[str, str], path: Path) -> None:
     """Write node records to ``path`` as CSV (floats written exactly, with ``repr``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(TRACE_COLUMNS)
         for r in records:
@@ -64,8 +65,7 @@ def read_trace(path: Path) -> list[NodeRecord]:
 
 def write_deliveries(entries: Iterable[DeliveryLogEntry], path: Path) -> None:
     """Write the channel's delivery trace to ``path`` as CSV."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="", encoding="utf-8") as fh:
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(DELIVERY_COLUMNS)
         for e in entries:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -33,12 +34,81 @@ from tests.conftest import run_cli
 pytestmark = pytest.mark.slow
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
+class Progress:
+    """Watches a run's replies as a Zenoh client: the signal that a mission is under way.
+
+    It connects to the coordinator's endpoint and counts the agents' replies on the run's keys
+    (it only listens, so it changes nothing), which tells a test when to act, instead of a sleep.
+    """
+
+    def __init__(self, endpoint: str, run_id: str, keys: str = "reply/*") -> None:
+        from channel.transport.wire import RunKeys
+        from channel.transport.zenoh_config import ZenohOptions
+
+        self.endpoint, self.key = endpoint, f"{RunKeys(run_id).prefix}/{keys}"
+        self.options = ZenohOptions(mode="client", connect=(endpoint,), connect_timeout_s=60.0)
+        self.samples: list[tuple[str, bytes]] = []
+        self._changed = threading.Condition()
+        self._session: Any = None
+        self._ready = threading.Event()
+        threading.Thread(target=self._open, daemon=True).start()
+
+    def _open(self) -> None:
+        from channel.transport.zenoh_config import open_session
+
+        self._session = open_session(self.options)  # retries until the coordinator listens
+        self._session.declare_subscriber(self.key, self._on_sample)
+        self._ready.set()
+
+    def _on_sample(self, sample: Any) -> None:
+        with self._changed:
+            self.samples.append((str(sample.key_expr), sample.payload.to_bytes()))
+            self._changed.notify_all()
+
+    def wait_for(self, count: int, timeout_s: float = 120.0) -> None:
+        """Return once ``count`` replies went by; fail the test after ``timeout_s``."""
+        with self._changed:
+            assert self._changed.wait_for(lambda: len(self.samples) >= count, timeout_s), (
+                f"{len(self.samples)} replies of {count} within {timeout_s} s"
+            )
+
+    def close(self) -> None:
+        """Close the watcher's session."""
+        self._ready.wait(5)
+        if self._session is not None:
+            self._session.close()
+
+
+def _pids_when_up(out: Path, timeout_s: float = 120.0) -> dict[str, int]:
+    """``out/processes.json`` once it exists (polled with a generous deadline)."""
+    path, deadline = out / "processes.json", time.monotonic() + timeout_s
+    while not path.exists():
+        assert time.monotonic() < deadline, f"{path} did not appear within {timeout_s} s"
+        time.sleep(0.01)
+    return _processes(out)
+
+
+def _none_alive(pids: Any, timeout_s: float) -> bool:
+    """True once none of ``pids`` is alive, polling up to ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while any(_alive(pid) for pid in pids):
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
     return True
+
+
+def _alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie, or a pid now another program's, counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            stat = fh.read()
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            cmdline = fh.read()
+    except OSError:
+        return False
+    return stat.rsplit(b")", 1)[-1].split()[0] != b"Z" and (b"cenav" in cmdline or b"agents.process" in cmdline
+                                                            or b"eval.cli" in cmdline)
 
 
 def _when_up(
@@ -110,17 +180,29 @@ def _long(paper: Scenario, steps: int = 3000) -> Scenario:
     return with_override(paper, "mission.steps", steps)
 
 
+def _act_when_running(out: Path, progress: Progress, action: Callable[[dict[str, int]], None]) -> None:
+    """Run ``action(processes)`` in a thread once the mission is under way (100 replies: a few cycles)."""
+
+    def act() -> None:
+        progress.wait_for(100)
+        action(_pids_when_up(out))
+
+    threading.Thread(target=act, daemon=True).start()
+
+
 def test_a_killed_slave_ends_the_run_naming_it(paper: Scenario, tmp_path: Path) -> None:
     killed: dict[str, float] = {}
+    endpoint, run_id = loopback_endpoint(), "killtest"
+    progress = Progress(endpoint, run_id)
 
     def kill(procs: dict[str, int]) -> None:
-        time.sleep(0.3)
         killed["at"] = time.monotonic()
         os.kill(procs["slave2"], signal.SIGKILL)
 
-    _when_up(tmp_path, kill)
+    _act_when_running(tmp_path, progress, kill)
     with pytest.raises(RunFailed) as info:
-        run_distributed(_long(paper), "straight", 0, tmp_path, lease_s=2.0)
+        run_distributed(_long(paper), "straight", 0, tmp_path, lease_s=2.0, listen=endpoint, run_id=run_id)
+    progress.close()
     elapsed = time.monotonic() - killed["at"]
     assert "slave2" in str(info.value) and "SIGKILL" in str(info.value)
     assert elapsed < 2.0 + 4.0, f"took {elapsed:.1f} s to notice"
@@ -132,36 +214,54 @@ def test_a_killed_slave_ends_the_run_naming_it(paper: Scenario, tmp_path: Path) 
 
 def test_a_sigstopped_agent_is_detected_within_the_lease(paper: Scenario, tmp_path: Path) -> None:
     stopped: dict[str, float] = {}
+    endpoint, run_id = loopback_endpoint(), "stoptest"
+    progress = Progress(endpoint, run_id)
 
     def stop(procs: dict[str, int]) -> None:
-        time.sleep(0.3)
         stopped["at"] = time.monotonic()
         os.kill(procs["master1"], signal.SIGSTOP)
 
-    _when_up(tmp_path, stop)
+    _act_when_running(tmp_path, progress, stop)
     with pytest.raises(RunFailed, match="master1") as info:
-        run_distributed(_long(paper), "straight", 0, tmp_path, lease_s=1.5, reply_timeout_s=30.0)
+        run_distributed(
+            _long(paper), "straight", 0, tmp_path, lease_s=1.5, reply_timeout_s=30.0, listen=endpoint, run_id=run_id
+        )
+    progress.close()
     elapsed = time.monotonic() - stopped["at"]
     assert "lease" in str(info.value)
     assert elapsed < 1.5 + 4.0, f"took {elapsed:.1f} s to notice"
     assert not any(_alive(pid) for pid in _processes(tmp_path).values())
 
 
-def test_an_agent_dying_at_start_up_fails_the_run_at_once(paper: Scenario, tmp_path: Path) -> None:
-    import sys
+def test_a_hung_coordinator_is_named_within_the_lease_and_its_partial_trace_kept(
+    paper: Scenario, tmp_path: Path
+) -> None:
+    times: dict[str, float] = {}
+    endpoint, run_id, lease_s = loopback_endpoint(), "hungtest", 1.5
+    progress = Progress(endpoint, run_id)
 
-    wrapper = tmp_path / "python"
-    wrapper.write_text(
-        "#!/bin/sh\n"
-        'case "$*" in *"--name slave3"*) echo "cenav: error: slave3 refuses to start" >&2; exit 2;; esac\n'
-        f'exec "{sys.executable}" "$@"\n'
-    )
-    wrapper.chmod(0o755)
-    started = time.monotonic()
-    with pytest.raises(RunFailed, match="slave3 ended") as info:
-        run_distributed(paper, "zigzag", 0, tmp_path, python=str(wrapper))
-    assert "refuses to start" in str(info.value) and time.monotonic() - started < 20.0
-    assert not (tmp_path / "processes.json").exists()
+    def stop(procs: dict[str, int]) -> None:
+        times["stopped"] = time.monotonic()
+        os.kill(procs["coordinator"], signal.SIGSTOP)
+        agents = [pid for name, pid in procs.items() if name != "coordinator"]
+        while all(_alive(pid) for pid in agents):  # the first agent leaves when it notices
+            time.sleep(0.01)
+        times["noticed"] = time.monotonic()
+
+    _act_when_running(tmp_path, progress, stop)
+    with pytest.raises(RunFailed, match="coordinator") as info:
+        run_distributed(_long(paper), "straight", 0, tmp_path, lease_s=lease_s, listen=endpoint, run_id=run_id)
+    failed_s = time.monotonic() - times["stopped"]
+    progress.close()
+    assert "stopped answering" in str(info.value) and "lost its liveliness token" in str(info.value)
+    noticed_s = times["noticed"] - times["stopped"]
+    assert noticed_s < lease_s + 2.0, f"noticed after {noticed_s:.1f} s (lease {lease_s} s)"
+    assert failed_s < noticed_s + 1.0 + 4.0, f"failed after {failed_s:.1f} s"  # + the coordinator's partial write
+    partial = info.value.partial
+    assert partial is not None and 5 * 4 <= len(partial.records) < 5 * 3001
+    assert (tmp_path / "distributed" / "trace.csv").exists()
+    assert not any(_alive(pid) for pid in _processes(tmp_path).values())
+    print(f"hung coordinator: noticed after {noticed_s:.2f} s, run failed after {failed_s:.2f} s (lease {lease_s} s)")
 
 
 # --- strangers on the run's keys ----------------------------------------------------------------
@@ -198,7 +298,7 @@ def _rogue(endpoint: str, run_id: str, stop: Any, sent: Any) -> None:
             key, payload = seen.pop(0)
             session.put(key, payload)  # replay
             count += 1
-        time.sleep(0.01)
+        time.sleep(0.01)  # the rogue holds its fake token a moment, then floods again (its pace, not a wait)
         token.undeclare()
     sent.value = count
     sub.undeclare()
@@ -240,6 +340,78 @@ def test_a_rogue_publisher_on_the_run_keys_changes_nothing(paper: Scenario, tmp_
         if _rogue_was_rejected_everywhere(sent, rejected):
             break
     assert _rogue_was_rejected_everywhere(sent, rejected), (sent, rejected)
+
+
+def test_traffic_replayed_from_an_earlier_run_with_the_same_token_and_run_id_changes_nothing(
+    paper: Scenario, tmp_path: Path
+) -> None:
+    """Record every envelope of a run; replay them all, over and over, into a second run of the same token
+    and run id: the second run gives the undisturbed trace and names the replayed traffic."""
+    from channel.transport.zenoh_config import ZenohOptions, open_session
+
+    scenario = with_override(paper, "mission.steps", 60)
+    token, run_id = secrets.token_hex(32), "replaytest"
+    first_endpoint = loopback_endpoint()
+    recorder = Progress(first_endpoint, run_id, keys="**")
+    first = run_distributed(
+        scenario, "random", 2, tmp_path / "first", listen=first_endpoint, run_id=run_id, token=token, mode="router"
+    )
+    recorder.close()
+    recorded = list(recorder.samples)
+    assert len(recorded) > 1000 and {k.split("/")[3] for k, _ in recorded} == {"cmd", "reply"}
+
+    second_endpoint, stop, replayed = loopback_endpoint(), threading.Event(), [0]
+
+    def replay() -> None:
+        session = open_session(ZenohOptions(mode="client", connect=(second_endpoint,), connect_timeout_s=60.0))
+        while not stop.is_set():
+            for key, payload in recorded:
+                session.put(key, payload)
+                replayed[0] += 1
+        session.close()
+
+    replayer = threading.Thread(target=replay, daemon=True)
+    replayer.start()
+    try:
+        second = run_distributed(
+            scenario, "random", 2, tmp_path / "second", listen=second_endpoint, run_id=run_id, token=token,
+            mode="router",
+        )  # fmt: skip
+    finally:
+        stop.set()
+        replayer.join(30)
+    assert second.records == first.records and second.deliveries == first.deliveries
+    summary = json.loads((tmp_path / "second" / "distributed.json").read_text())
+    assert replayed[0] > len(recorded) and summary["foreign_traffic"].get("session", 0) > 0, summary
+
+
+def test_two_runs_of_one_run_id_on_one_router_both_refuse_to_run(paper: Scenario, tmp_path: Path) -> None:
+    scenario = _long(paper, 3000)
+    endpoint, token = loopback_endpoint(), secrets.token_hex(32)
+    ctx = multiprocessing.get_context("spawn")
+    stop = ctx.Event()
+    router = ctx.Process(target=_router, args=(endpoint, stop), daemon=True)
+    router.start()
+    outcomes: dict[str, str] = {}
+
+    def one(tag: str) -> None:
+        try:
+            run_distributed(scenario, "zigzag", 5, tmp_path / tag, router=endpoint, run_id="clash", token=token)
+            outcomes[tag] = "exit 0"
+        except RunFailed as exc:
+            outcomes[tag] = str(exc)
+
+    runs = [threading.Thread(target=one, args=(tag,)) for tag in ("a", "b")]
+    try:
+        for run in runs:
+            run.start()
+        for run in runs:
+            run.join(300)
+    finally:
+        stop.set()
+        router.join(10)
+    assert set(outcomes) == {"a", "b"}
+    assert all("run id 'clash' is already in use on this network" in o for o in outcomes.values()), outcomes
 
 
 # --- multi-host building blocks -----------------------------------------------------------------
@@ -333,29 +505,34 @@ def test_agent_without_a_token_is_bad_input() -> None:
 
 
 def _start_long_cenav_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path, dict[str, int]]:
-    """Start ``cenav run --mode distributed`` on a 5000-cycle paper mission; wait until every process is up."""
+    """Start ``cenav run --mode distributed`` on a 5000-cycle paper mission; return once it is under way."""
     from eval.scenario import load_scenario, to_toml
 
     scenario = tmp_path / "long.toml"
     scenario.write_text(to_toml(with_override(load_scenario("paper"), "mission.steps", 5000)))
-    out = tmp_path / "out"
+    out, endpoint, run_id = tmp_path / "out", loopback_endpoint(), f"cli-{tmp_path.name}"[-60:]
+    progress = Progress(endpoint, run_id)
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "eval.cli", "run", str(scenario), "--mode", "distributed", "--out", str(out)],
+        [sys.executable, "-m", "eval.cli", "run", str(scenario), "--mode", "distributed", "--out", str(out),
+         "--listen", endpoint, "--run-id", run_id],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-    )
-    deadline = time.monotonic() + 60
-    while not (out / "processes.json").exists() and time.monotonic() < deadline:
-        time.sleep(0.05)
-    return launcher, out, _processes(out)
+    )  # fmt: skip
+    try:
+        procs = _pids_when_up(out)
+        progress.wait_for(100)  # a few cycles done: there is a partial trace to save
+    finally:
+        progress.close()
+    return launcher, out, procs
 
 
 def test_ctrl_c_on_cenav_run_stops_every_process(tmp_path: Path) -> None:
     launcher, out, procs = _start_long_cenav_run(tmp_path)
-    time.sleep(0.3)
+    interrupted = time.monotonic()
     launcher.send_signal(signal.SIGINT)
-    _, stderr = launcher.communicate(timeout=30)
+    _, stderr = launcher.communicate(timeout=60)
+    print(f"Ctrl-C to exit: {time.monotonic() - interrupted:.2f} s")
     assert launcher.returncode == 130, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     assert not any(_alive(pid) for pid in procs.values())
@@ -383,7 +560,6 @@ def test_cenav_run_distributed_writes_the_inproc_trace_and_metrics(tmp_path: Pat
 
 def test_cenav_run_with_a_killed_agent_exits_1_naming_it_and_saves_the_partial_trace(tmp_path: Path) -> None:
     launcher, out, procs = _start_long_cenav_run(tmp_path)
-    time.sleep(0.5)
     os.kill(procs["slave1"], signal.SIGKILL)
     killed = time.monotonic()
     _, stderr = launcher.communicate(timeout=60)

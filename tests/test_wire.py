@@ -223,7 +223,7 @@ def _matched_publisher(session: Any, key: str, timeout_s: float = 30.0) -> Any:
     """A publisher on ``key``, returned once a subscriber on the other side matches it."""
     publisher = session.declare_publisher(key)
     deadline = time.monotonic() + timeout_s
-    while not publisher.matching_status:
+    while not publisher.matching_status.matching:
         assert time.monotonic() < deadline, f"no subscriber on {key} within {timeout_s} s"
         time.sleep(0.005)  # poll the condition
     return publisher

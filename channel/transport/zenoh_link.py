@@ -53,8 +53,9 @@ from channel.transport.wire import (
 from channel.transport.zenoh_config import ZenohOptions, open_session
 
 HELLO_RETRY_S = 0.5
-#: Longest wait for a Zenoh session to close, seconds.
-CLOSE_TIMEOUT_S = 2.0
+#: Longest wait for a Zenoh session to close, seconds (it blocks while a peer is hung; a healthy close takes
+#: milliseconds, and the process exits right after, which closes its connections anyway).
+CLOSE_TIMEOUT_S = 0.5
 
 
 @dataclass(frozen=True)

@@ -42,3 +42,25 @@ def out_dir(text: str) -> Path:
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: exists and is not a directory")
     return path
+
+
+def endpoint_arg(text: str) -> str:
+    """A Zenoh endpoint, ``PROTO/HOST:PORT``."""
+    from channel.common.errors import BadInput
+    from channel.transport.zenoh_config import check_endpoint
+
+    try:
+        return check_endpoint(text, "endpoint")
+    except BadInput as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("endpoint ")) from None
+
+
+def run_id_arg(text: str) -> str:
+    """A run id: 1-64 letters, digits, ``_ . -``."""
+    from channel.common.errors import BadInput
+    from channel.transport.wire import check_run_id
+
+    try:
+        return check_run_id(text)
+    except BadInput as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--run-id ")) from None

@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     from agents.process.startup import check_agent_names, mission_spec
     from channel.acoustic.factory import make_channel
     from channel.common.errors import RunFailed
-    from channel.transport.wire import check_run_id
+    from channel.transport.wire import check_run_id, describe_foreign_traffic, foreign_traffic
     from channel.transport.zenoh_link import CoordinatorSettings, run_coordinator
     from eval.mission import agent_mission
     from eval.scenario import load_scenario
@@ -83,31 +83,32 @@ def run(args: argparse.Namespace) -> int:
         _write(result, scenario, args.out, msgspec.msgpack.encode(result))
         if result.status == "ok" and args.json_events is False:
             _write_metrics(result, scenario, spec, seed, args.out)
-    emit("done", {"status": result.status, "message": result.message})
+    foreign = describe_foreign_traffic(foreign_traffic(result.rejected))
+    emit("done", {"status": result.status, "message": result.message, "foreign_traffic": foreign})
     if result.status != "ok":
         raise RunFailed(result.message)
     return 0
 
 
 def _write(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
+    from channel.common.atomic import atomic_write
     from eval.trace_io import write_deliveries, write_trace
 
     out.mkdir(parents=True, exist_ok=True)
     roles = {m.name: "master" for m in scenario.masters} | {s.name: "slave" for s in scenario.slaves}
     write_trace(result.records, roles, out / "trace.csv")
     write_deliveries(result.deliveries, out / "deliveries.csv")
-    tmp = out / "result.msgpack.tmp"
-    tmp.write_bytes(encoded)
-    tmp.replace(out / "result.msgpack")
+    atomic_write(out / "result.msgpack", encoded)
 
 
 def _write_metrics(result: Any, scenario: Any, spec: Any, seed: int, out: Path) -> None:
     """``metrics.json`` in the schema ``cenav run`` writes (manual runs; a launcher writes its own)."""
+    from channel.common.atomic import atomic_write
     from eval.metrics import run_metrics
 
     slaves = run_metrics(result.records, scenario, uses_ranges=spec.filter_kind != "dr")
     metrics = {"scenario": scenario.name, "seeds": [seed], "methods": {spec.method: {"slaves": slaves}}}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    atomic_write(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
 
 
 def _json_events(event: str, data: dict[str, Any]) -> None:
@@ -125,3 +126,5 @@ def _human_events(event: str, data: dict[str, Any]) -> None:
         print(f"cenav channel: every agent joined ({names}); running", file=sys.stderr)
     elif event == "done":
         print(f"cenav channel: {data['status']} {data['message']}".rstrip(), file=sys.stderr)
+        if data.get("foreign_traffic"):
+            print(f"cenav channel: note: {data['foreign_traffic']}", file=sys.stderr)

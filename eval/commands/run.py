@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from eval.commands.args import existing_file, out_dir, seed_int
+from eval.commands.args import endpoint_arg, existing_file, out_dir, run_id_arg, seed_int
 
 
 def register(sub: Any) -> None:
@@ -27,13 +27,24 @@ def register(sub: Any) -> None:
         default="inproc",
         help="inproc: one process; distributed: one process per agent over Zenoh",
     )
+    p.add_argument(
+        "--listen",
+        type=endpoint_arg,
+        help="distributed: the coordinator's endpoint (default tcp/127.0.0.1 on a free port)",
+    )
+    p.add_argument("--run-id", type=run_id_arg, help="distributed: the run id in every key (default: random)")
     p.add_argument("--out", type=out_dir, required=True, help="output directory")
     p.set_defaults(func=run)
 
 
-def _write(result: Any, out: Path, uses_ranges: bool) -> dict[str, Any]:
+def _write(result: Any, out: Path, uses_ranges: bool, figure: bool = True) -> dict[str, Any]:
+    """Write trace.csv, deliveries.csv, metrics.json and (``figure``) trajectories.png, each atomically.
+
+    A failed or interrupted run saves its data without the figure: drawing it means importing matplotlib,
+    seconds on a busy machine, between the user's Ctrl-C and the exit.
+    """
+    from channel.common.atomic import atomic_write
     from eval.metrics import run_metrics
-    from eval.plots import plot_trajectories
     from eval.trace_io import write_deliveries, write_trace
 
     sc = result.scenario
@@ -42,7 +53,11 @@ def _write(result: Any, out: Path, uses_ranges: bool) -> dict[str, Any]:
     write_deliveries(result.deliveries, out / "deliveries.csv")
     slaves = run_metrics(result.records, sc, uses_ranges=uses_ranges)
     metrics = {"scenario": sc.name, "seeds": [result.seed], "methods": {result.method: {"slaves": slaves}}}
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n", encoding="utf-8")
+    atomic_write(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    if not figure:
+        return metrics
+    from eval.plots import plot_trajectories
+
     plot_trajectories(
         result.records,
         [m.name for m in sc.masters],
@@ -51,6 +66,19 @@ def _write(result: Any, out: Path, uses_ranges: bool) -> dict[str, Any]:
         out / "trajectories.png",
     )
     return metrics
+
+
+def _note_foreign_traffic(out: Path) -> None:
+    """Say so when the run's processes rejected messages (the result is unaffected: they were dropped)."""
+    from channel.transport.wire import describe_foreign_traffic
+
+    try:
+        summary = json.loads((out / "distributed.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    note = describe_foreign_traffic(summary.get("foreign_traffic") or {})
+    if note:
+        print(f"note: {note}; the results are unaffected (see {out}/distributed.json)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,17 +101,19 @@ def run(args: argparse.Namespace) -> int:
         from eval.distributed import run_distributed
 
         try:
-            result = run_distributed(scenario, name, seed, args.out, policy=args.policy)
+            extra = {k: v for k, v in (("listen", args.listen), ("run_id", args.run_id)) if v is not None}
+            result = run_distributed(scenario, name, seed, args.out, policy=args.policy, **extra)
         except RunFailed as exc:
             if exc.partial is not None:
-                _write(exc.partial, args.out, method.uses_ranges)
+                _write(exc.partial, args.out, method.uses_ranges, figure=False)
                 raise RunFailed(f"{exc} (partial trace saved in {args.out})") from None
             raise
         except Interrupted as exc:  # Ctrl-C: keep what ran, in the same place as a finished run's files
             if exc.partial is not None:
-                _write(exc.partial, args.out, method.uses_ranges)
+                _write(exc.partial, args.out, method.uses_ranges, figure=False)
                 print(f"cenav: partial trace saved in {args.out}", file=sys.stderr)
             raise
+        _note_foreign_traffic(args.out)
     else:
         result = run_inproc(scenario, method, seed)
     metrics = _write(result, args.out, method.uses_ranges)
