@@ -50,7 +50,7 @@ def test_workspace_geometry_and_keys_are_bit_identical_to_the_encoder(spec: Stat
     assert torch.equal(ranges, r_ref) and torch.equal(cos_abs, c_ref)
     # exact bin edges in the geometry itself: every range edge and every |cos| threshold
     edges = torch.tensor(spec.range_edges_m, dtype=torch.float64)
-    thresholds = -enc.neg_cos_edges
+    thresholds = enc.cos_thresholds
     ranges[: edges.numel(), 0, 0] = edges
     ranges[edges.numel() : 2 * edges.numel(), 0, 0] = torch.nextafter(edges, torch.zeros_like(edges))
     if cos_abs.shape[1]:

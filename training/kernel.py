@@ -4,9 +4,8 @@ On the CPU an eager torch rollout pays a few microseconds of dispatch for each o
 of a step, whatever the batch; at paper scale (L = 300) that overhead is most of a CE iteration.  Here each
 trajectory is one thread-parallel iteration that computes, per node and in scalars:
 
-* the geometry of ``agents.planning.policy.pair_geometry`` (ranges sqrt(dx² + dy²) and |cos| of every master pair);
-* the state key of ``training.mdp.StepWorkspace.keys`` (bins as comparisons, the mixed-radix sum of exact
-  integers in float64);
+* the geometry and the state key with the functions of ``agents.planning.state`` themselves, compiled
+  (ranges sqrt(dx² + dy²), |cos| of every master pair, the bins, the mixed-radix sum of exact integers);
 * the row of the key among the run's visited states (``training.table.VisitedIndex.lookup``, row 0 when
   absent), from an open-addressing hash table built from the index before each rollout (one probe or
   two, where a binary search over 10⁴–10⁵ sorted keys misses the cache at every level);
@@ -48,6 +47,7 @@ import numba
 import numpy as np
 
 from agents.models.kinematics import advance_pose
+from agents.planning import state
 from training.kernel_information import information_start, information_update
 
 # OpenMP where numba has it (a parallel launch costs ~2 µs there, ~100 µs with workqueue), workqueue otherwise;
@@ -57,6 +57,13 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     setattr(numba.config, "THREADING_LAYER", "default")  # noqa: B010
 
 _advance = numba.njit(cache=True)(advance_pose)
+# the state's equations, compiled from agents.planning.state itself (scalars here)
+_range = numba.njit(cache=True, inline="always", error_model="numpy")(state.range_m)
+_cos_abs = numba.njit(cache=True, inline="always", error_model="numpy")(state.subtended_cos_abs)
+_heading_bin = numba.njit(cache=True, inline="always", error_model="numpy")(state.heading_bin)
+_range_bin = numba.njit(cache=True, inline="always", error_model="numpy")(state.range_bin)
+_angle_bin = numba.njit(cache=True, inline="always", error_model="numpy")(state.angle_bin)
+_key = numba.njit(cache=True, inline="always", error_model="numpy")(state.mixed_radix_key)
 
 
 DOUBLE_MAX = float(np.finfo(np.float64).max)
@@ -190,10 +197,10 @@ class KernelProblem(NamedTuple):
         slave_x, slave_y: Planned slave positions at nodes 0..N, (N+1, S).
         pair_i, pair_j: The master pairs (P,).
         range_edges, cos_thresholds: Range edges (Er,); |cos| thresholds (Ea,) of the angle bins.
-        heading_scale, heading_bins: Heading bins per radian; H.
-        w_heading, w_range, w_angle: Radix weights (M,), (M·S,), (P·S,).
-        offsets: The phase term of the key at nodes 0..N-1, (N,).
-        floor_m: The norm floor of the |cos| (``agents.planning.policy.DISTANCE_FLOOR_M``).
+        heading_bins: H (a float).
+        weights: The radix weight of every feature (F,) (``StateSpec.weights``, float64).
+        phases: The phase digit of nodes 0..N-1 (N,), or shape (0,) without time bins.
+        floor_m: The norm floor of the |cos| (``agents.planning.state.DISTANCE_FLOOR_M``).
     """
 
     start: Any
@@ -206,12 +213,9 @@ class KernelProblem(NamedTuple):
     pair_j: Any
     range_edges: Any
     cos_thresholds: Any
-    heading_scale: float
     heading_bins: float
-    w_heading: Any
-    w_range: Any
-    w_angle: Any
-    offsets: Any
+    weights: Any
+    phases: Any
     floor_m: float
 
 
@@ -279,9 +283,8 @@ def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCo
     """Roll out T = B·L trajectories of N nodes (see the module docstring); named arguments, none positional."""
     start, speed, rates, dt = problem.start, problem.speed, problem.rates, problem.dt
     slave_x, slave_y, pair_i, pair_j = problem.slave_x, problem.slave_y, problem.pair_i, problem.pair_j
-    range_edges, cos_thresholds = problem.range_edges, problem.cos_thresholds
-    heading_scale, heading_bins, offsets, floor_m = problem.heading_scale, problem.heading_bins, problem.offsets, problem.floor_m
-    w_heading, w_range, w_angle = problem.w_heading, problem.w_range, problem.w_angle
+    range_edges, cos_thresholds, heading_bins = problem.range_edges, problem.cos_thresholds, problem.heading_bins
+    weights, phases, floor_m = problem.weights, problem.phases, problem.floor_m
     hash_keys, hash_rows, rows_per_run = policy.hash_keys, policy.hash_rows, policy.rows_per_run
     cdf, greedy, uniforms, samples = policy.cdf, policy.greedy, policy.uniforms, policy.samples
     cost_params, sine = cost.params, cost.sine
@@ -293,10 +296,12 @@ def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCo
     sampled = uniforms.shape[0] > 0
     keep, keep_geometry, costed = track_out.shape[0] > 0, ranges_out.shape[0] > 0, r1_out.shape[0] > 0
     informed = costed and info_initial.shape[0] > 0
+    timed = phases.shape[0] > 0
     for t in numba.prange(t_all):
         run = t // samples
         x, y, h = start[0].copy(), start[1].copy(), start[2].copy()
         dx, dy, rr, cc = np.empty((m, s)), np.empty((m, s)), np.empty((m, s)), np.empty((p, s))
+        digits = np.empty(weights.shape[0])  # the state's features, in key order (agents.planning.state)
         ja, jb, jc = np.empty(s), np.empty(s), np.empty(s)  # the slaves' information (cost.kind = "information")
         if informed:
             information_start(info_initial, ja, jb, jc)
@@ -305,12 +310,11 @@ def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCo
                 for j in range(s):
                     ddx, ddy = x[i] - slave_x[k, j], y[i] - slave_y[k, j]
                     dx[i, j], dy[i, j] = ddx, ddy
-                    rr[i, j] = math.sqrt(ddx * ddx + ddy * ddy)
+                    rr[i, j] = _range(ddx, ddy)
             for q in range(p):
                 i1, i2 = pair_i[q], pair_j[q]
                 for j in range(s):
-                    dot = dx[i1, j] * dx[i2, j] + dy[i1, j] * dy[i2, j]
-                    cc[q, j] = abs(dot) / max(rr[i1, j] * rr[i2, j], floor_m)
+                    cc[q, j] = _cos_abs(dx[i1, j], dy[i1, j], dx[i2, j], dy[i2, j], rr[i1, j], rr[i2, j], floor_m)
             if keep_geometry:
                 ranges_out[k, t] = rr
                 cos_out[k, t] = cc
@@ -325,21 +329,16 @@ def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCo
                     track_out[k, t, 0, i], track_out[k, t, 1, i], track_out[k, t, 2, i] = x[i], y[i], h[i]
             if k == n:
                 break
-            key = offsets[k]  # the state key: exact integers, any order of summation
-            for i in range(m):
-                turns = np.floor(h[i] * heading_scale)  # the unwrapped bin q; q mod H = q − H·⌊q / H⌋
-                key += (turns - heading_bins * np.floor(turns / heading_bins)) * w_heading[i]
+            for i in range(m):  # the digits: headings, ranges, angles, phase (StateSpec.radices' order)
+                digits[i] = _heading_bin(h[i], heading_bins)
                 for j in range(s):
-                    r, bins = rr[i, j], 0
-                    for e in range(range_edges.shape[0]):
-                        bins += r >= range_edges[e]
-                    key += bins * w_range[i * s + j]
+                    digits[m + i * s + j] = _range_bin(rr[i, j], range_edges)
             for q in range(p):
                 for j in range(s):
-                    c, bins = cc[q, j], 0
-                    for e in range(cos_thresholds.shape[0]):
-                        bins += c <= cos_thresholds[e]
-                    key += bins * w_angle[q * s + j]
+                    digits[m + m * s + q * s + j] = _angle_bin(cc[q, j], cos_thresholds)
+            if timed:
+                digits[m + m * s + p * s] = phases[k]
+            key = _key(digits, weights)
             states_out[k, t] = key
             row = run * rows_per_run + _row_of(hash_keys, hash_rows, run, key)
             for i in range(m):

@@ -1,19 +1,20 @@
 """The MDP of Table 2 in torch: the planning problem as tensors and a batched state encoder.
 
-The encoder computes exactly what ``agents.planning.policy.encode_features`` / ``state_keys`` compute (tested equal),
-with the op choices that keep a rollout step cheap: ``bucketize`` for the bins and a float64 dot product
-for the mixed-radix key (exact: keys stay below 2^53, which ``StateSpec.check`` enforces).
+The encoder computes what ``agents.planning.policy.encode_features`` / ``state_keys`` compute (tested equal),
+with the very equations of ``agents.planning.state`` on tensors (``xp=torch``); the mixed-radix key is a
+float64 product (exact: keys stay below 2^53, which ``StateSpec.check`` enforces).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import torch
 
+from agents.planning import state
 from agents.planning.planners import PlanningProblem
-from agents.planning.policy import DISTANCE_FLOOR_M, StateSpec, phase
+from agents.planning.policy import StateSpec, phase
+from agents.planning.state import DISTANCE_FLOOR_M
 
 DTYPE = torch.float64
 
@@ -81,7 +82,11 @@ def torch_problem(problem: PlanningProblem, device: torch.device | str = "cpu") 
 
 
 class TorchEncoder:
-    """Batched Table 2 encoder: master tensors (..., M) and slave positions (S,) or (..., S) of one node."""
+    """Batched Table 2 encoder: master tensors (..., M) and slave positions (S,) or (..., S) of one node.
+
+    Every equation is ``agents.planning.state``'s, called with ``xp=torch`` (tested bit-identical to the
+    numpy encoder of ``agents.planning.policy``).
+    """
 
     def __init__(self, spec: StateSpec, device: torch.device | str = "cpu") -> None:
         spec.check()
@@ -89,14 +94,13 @@ class TorchEncoder:
         m, s, p = spec.masters, spec.slaves, len(spec.pairs)
         self.pair_i = torch.tensor([a for a, _ in spec.pairs], dtype=torch.long, device=device)
         self.pair_j = torch.tensor([b for _, b in spec.pairs], dtype=torch.long, device=device)
-        self.single_pair = spec.pairs[0] if len(spec.pairs) == 1 else None
         self.range_edges = torch.tensor(spec.range_edges_m, dtype=DTYPE, device=device)
-        self.neg_cos_edges = torch.tensor([-c for c in spec.angle_cos_thresholds], dtype=DTYPE, device=device)
-        w = torch.tensor(spec.weights, dtype=DTYPE, device=device)
-        self.w_heading, self.w_range = w[:m], w[m : m + m * s]
-        self.w_angle = w[m + m * s : m + m * s + p * s]
+        self.cos_thresholds = torch.tensor(spec.angle_cos_thresholds, dtype=DTYPE, device=device)
+        self.floor_m = torch.tensor(DISTANCE_FLOOR_M, dtype=DTYPE, device=device)
+        self.weights = torch.tensor(spec.weights, dtype=DTYPE, device=device)
+        self.w_heading, self.w_range = self.weights[:m], self.weights[m : m + m * s]
+        self.w_angle = self.weights[m + m * s : m + m * s + p * s]
         self.w_time = float(spec.weights[-1]) if spec.time_bins > 1 else 0.0
-        self.heading_scale = spec.heading_bins / (2.0 * math.pi)
 
     def geometry(
         self,
@@ -106,24 +110,16 @@ class TorchEncoder:
         slave_y_m: torch.Tensor,
         out: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(ranges (..., M, S), cos_abs (..., P, S))`` as in ``agents.planning.policy.pair_geometry``.
+        """``(ranges (..., M, S), cos_abs (..., P, S))``: ``agents.planning.state.pair_geometry``.
 
         ``out`` receives the two results (preallocated rollout buffers) when given.
         """
-        dx = x_m.unsqueeze(-1) - slave_x_m.unsqueeze(-2)
-        dy = y_m.unsqueeze(-1) - slave_y_m.unsqueeze(-2)
-        square = dx * dx
-        square += dy * dy
-        ranges = torch.sqrt(square, out=None if out is None else out[0])
-        if self.single_pair is not None:  # the common case (two masters): views instead of gathers
-            i, j = self.single_pair
-            dot = dx[..., i : i + 1, :] * dx[..., j : j + 1, :] + dy[..., i : i + 1, :] * dy[..., j : j + 1, :]
-            norm = ranges[..., i : i + 1, :] * ranges[..., j : j + 1, :]
-        else:
-            pi, pj = self.pair_i, self.pair_j
-            dot = dx[..., pi, :] * dx[..., pj, :] + dy[..., pi, :] * dy[..., pj, :]
-            norm = ranges[..., pi, :] * ranges[..., pj, :]
-        return ranges, torch.div(dot.abs_(), norm.clamp_min_(DISTANCE_FLOOR_M), out=None if out is None else out[1])
+        ranges, cos_abs = state.pair_geometry(x_m, y_m, slave_x_m, slave_y_m, self.spec.pairs, self.floor_m, torch)
+        if out is None:
+            return ranges, cos_abs
+        out[0].copy_(ranges)
+        out[1].copy_(cos_abs)
+        return out
 
     def bins(
         self, x_m: torch.Tensor, y_m: torch.Tensor, heading_rad: torch.Tensor, sx: torch.Tensor, sy: torch.Tensor
@@ -136,9 +132,10 @@ class TorchEncoder:
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The bins of ``bins`` from headings and an already computed geometry."""
         lead = ranges.shape[:-2]
-        hb = torch.remainder(torch.floor(heading_rad * self.heading_scale).long(), self.spec.heading_bins)
-        rb = torch.bucketize(ranges, self.range_edges, right=True).reshape(*lead, -1)
-        ab = torch.bucketize(-cos_abs, self.neg_cos_edges, right=True).reshape(*lead, -1)
+        spec = self.spec
+        hb = state.heading_bin(heading_rad, spec.heading_bins, torch).long()
+        rb = state.range_bin(ranges, spec.range_edges_m).reshape(*lead, -1)
+        ab = state.angle_bin(cos_abs, spec.angle_cos_thresholds).reshape(*lead, -1)
         return hb, rb, ab
 
     def features(
@@ -176,14 +173,8 @@ class TorchEncoder:
         return self.keys_of(heading_rad, *self.geometry(x_m, y_m, sx, sy), step)
 
     def keys_of(self, heading_rad: torch.Tensor, ranges: torch.Tensor, cos_abs: torch.Tensor, step: int) -> torch.Tensor:
-        """``keys`` from headings and an already computed geometry."""
-        hb, rb, ab = self.bins_of(heading_rad, ranges, cos_abs)
-        key = hb.to(DTYPE) @ self.w_heading + rb.to(DTYPE) @ self.w_range
-        if ab.shape[-1]:
-            key = key + ab.to(DTYPE) @ self.w_angle
-        if self.w_time:
-            key = key + phase(step, self.spec) * self.w_time
-        return key
+        """``keys`` from headings and an already computed geometry (``agents.planning.state.mixed_radix_key``)."""
+        return state.mixed_radix_key(self.features_of(heading_rad, ranges, cos_abs, step).to(DTYPE), self.weights)
 
     def workspace(self, trajectories: int) -> StepWorkspace:
         """Preallocated buffers for the rollout step of ``trajectories`` trajectories (see ``StepWorkspace``)."""
@@ -191,79 +182,34 @@ class TorchEncoder:
 
 
 class StepWorkspace:
-    """One rollout step's geometry and state keys with few tensor operations, into preallocated buffers.
+    """One rollout step's geometry and state keys into preallocated buffers, for the tabular torch rollout.
 
-    Master tensors are (T, M, 1) here, so that they broadcast against a node's slave positions (S,)
-    without views.  ``geometry`` computes what ``TorchEncoder.geometry`` computes, operation for
-    operation; ``keys`` what ``TorchEncoder.keys_of`` computes (both tested bit-identical), but with the
-    bins as comparisons instead of ``bucketize`` and the mixed-radix key as one matrix-vector product:
-    a range bin is the number of edges ≤ r and an angle bin the number of |cos| thresholds ≥ |cos|
-    (``bucketize(…, right=True)`` for finite values — the geometry is finite: the norm is floored), so
-    every bin bit is a 0/1 column of one float64 matrix ``z`` whose weight is its feature's radix weight.
-    Every product and partial sum is an integer below 2^53 (``StateSpec.check``), so the product is
-    exact in any summation order.
+    Master tensors are (T, M, 1) here (they broadcast against a node's slave positions (S,)).  The
+    equations are ``agents.planning.state``'s, as in ``TorchEncoder`` (tested bit-identical); the key's
+    digits go into one float64 matrix (T, F) whose product with the radix weights is the mixed-radix sum
+    (every product and partial sum is an integer below 2^53, ``StateSpec.check``, so it is exact in any
+    summation order).
     """
 
     def __init__(self, encoder: TorchEncoder, trajectories: int) -> None:
         spec, t = encoder.spec, trajectories
         dev = encoder.range_edges.device
         m, s, p = spec.masters, spec.slaves, len(spec.pairs)
-        er, ea = encoder.range_edges.numel(), encoder.neg_cos_edges.numel()
         self.encoder = encoder
-        self.dx = torch.empty((t, m, s), dtype=DTYPE, device=dev)
-        self.dy = torch.empty_like(self.dx)
-        self.square = torch.empty_like(self.dx)
-        self.square_y = torch.empty_like(self.dx)
-        self.dot = torch.empty((t, p, s), dtype=DTYPE, device=dev)
-        self.dot_y = torch.empty_like(self.dot)
-        self.norm = torch.empty_like(self.dot)
-        if encoder.single_pair is not None:
-            i, j = encoder.single_pair
-            self.pair_views: tuple[torch.Tensor, ...] | None = (
-                self.dx[:, i : i + 1], self.dx[:, j : j + 1], self.dy[:, i : i + 1], self.dy[:, j : j + 1]
-            )
-        else:
-            self.pair_views = None
-        self.z_heading = torch.zeros((t, m, 1), dtype=DTYPE, device=dev)
-        self.z_range = torch.zeros((t, m, s, er), dtype=DTYPE, device=dev)
-        self.z_angle = torch.zeros((t, p, s, ea), dtype=DTYPE, device=dev)
-        self.z_heading_2d, self.z_range_2d = self.z_heading.view(t, m), self.z_range.view(t, -1)
-        self.z_angle_2d = self.z_angle.view(t, -1)
-        self.scaled = torch.empty((t, m, 1), dtype=DTYPE, device=dev)
-        self.turns = torch.empty_like(self.scaled)
-        self.range_edges = encoder.range_edges  # a range counts the edges ≤ it
-        self.cos_thresholds = -encoder.neg_cos_edges  # an angle counts the thresholds ≥ its |cos| (exact negation)
-        self.w_heading = encoder.w_heading.contiguous()
-        self.w_range = encoder.w_range.view(m, s, 1).expand(m, s, er).reshape(-1).contiguous()
-        self.w_angle = encoder.w_angle.view(p, s, 1).expand(p, s, ea).reshape(-1).contiguous()
-        self.heading_bins = float(spec.heading_bins)
+        self.digits = torch.zeros((t, m + m * s + p * s), dtype=DTYPE, device=dev)
+        self.d_heading = self.digits[:, :m]
+        self.d_range = self.digits[:, m : m + m * s]
+        self.d_angle = self.digits[:, m + m * s :]
+        self.weights = encoder.weights[: m + m * s + p * s].contiguous()  # the phase enters as an offset
+        self.range_edges = encoder.range_edges  # views of the encoding for the kernel engine
+        self.cos_thresholds = encoder.cos_thresholds
 
     def geometry(
         self, x_m: torch.Tensor, y_m: torch.Tensor, slave_x_m: torch.Tensor, slave_y_m: torch.Tensor,
         ranges: torch.Tensor, cos_abs: torch.Tensor,
     ) -> None:
         """Write ``TorchEncoder.geometry`` of masters (T, M, 1) and slaves (S,) into ``ranges`` (T, M, S), ``cos_abs`` (T, P, S)."""
-        enc = self.encoder
-        dx, dy, square = self.dx, self.dy, self.square
-        torch.sub(x_m, slave_x_m, out=dx)
-        torch.sub(y_m, slave_y_m, out=dy)
-        torch.mul(dx, dx, out=square)
-        torch.mul(dy, dy, out=self.square_y)
-        square += self.square_y
-        torch.sqrt(square, out=ranges)
-        if self.pair_views is not None:
-            dxi, dxj, dyi, dyj = self.pair_views
-            i, j = enc.single_pair  # type: ignore[misc]
-            ri, rj = ranges[:, i : i + 1], ranges[:, j : j + 1]
-        else:
-            pi, pj = enc.pair_i, enc.pair_j
-            dxi, dxj, dyi, dyj = dx[:, pi], dx[:, pj], dy[:, pi], dy[:, pj]
-            ri, rj = ranges[:, pi], ranges[:, pj]
-        torch.mul(dxi, dxj, out=self.dot)
-        torch.mul(dyi, dyj, out=self.dot_y)
-        self.dot += self.dot_y
-        torch.mul(ri, rj, out=self.norm)
-        torch.div(self.dot.abs_(), self.norm.clamp_min_(DISTANCE_FLOOR_M), out=cos_abs)
+        self.encoder.geometry(x_m[..., 0], y_m[..., 0], slave_x_m, slave_y_m, out=(ranges, cos_abs))
 
     def keys(
         self, heading_rad: torch.Tensor, ranges_4d: torch.Tensor, cos_4d: torch.Tensor, offset: torch.Tensor,
@@ -278,21 +224,14 @@ class StepWorkspace:
             offset: The phase term of the key, a 0-d float64 tensor (``phase_offset``).
             out: Keys (T,), float64.
         """
-        q, turns = self.scaled, self.turns
-        torch.mul(heading_rad, self.encoder.heading_scale, out=q)
-        q.floor_()  # the unwrapped heading bin q, an integer
-        torch.div(q, self.heading_bins, out=turns)  # q mod H = q − H·floor(q / H), exact for |q| < 2^40
-        turns.floor_()
-        torch.add(q, turns, alpha=-self.heading_bins, out=self.z_heading)
-        torch.ge(ranges_4d, self.range_edges, out=self.z_range)
-        torch.le(cos_4d, self.cos_thresholds, out=self.z_angle)
-        torch.addmv(offset, self.z_heading_2d, self.w_heading, out=out)
-        torch.addmv(out, self.z_range_2d, self.w_range, out=out)
-        if self.w_angle.numel():
-            torch.addmv(out, self.z_angle_2d, self.w_angle, out=out)
+        spec, t = self.encoder.spec, heading_rad.shape[0]
+        self.d_heading.copy_(state.heading_bin(heading_rad, spec.heading_bins, torch).view(t, -1))
+        self.d_range.copy_(state.range_bin(ranges_4d, spec.range_edges_m).view(t, -1))
+        self.d_angle.copy_(state.angle_bin(cos_4d, spec.angle_cos_thresholds).view(t, -1))
+        torch.addmv(offset, self.digits, self.weights, out=out)
 
     def phase_offset(self, step: int) -> torch.Tensor:
         """The key's phase term at ``step`` (0 without time bins), a 0-d float64 tensor."""
         enc = self.encoder
         value = phase(step, enc.spec) * enc.w_time if enc.w_time else 0.0
-        return torch.tensor(value, dtype=DTYPE, device=self.scaled.device)
+        return torch.tensor(value, dtype=DTYPE, device=self.digits.device)

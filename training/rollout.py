@@ -19,7 +19,8 @@ import numpy as np
 import torch
 
 from agents.models.kinematics import advance_pose
-from agents.planning.policy import DISTANCE_FLOOR_M
+from agents.planning.policy import phase
+from agents.planning.state import DISTANCE_FLOOR_M
 from training.config import CostConfig
 from training.cost import node_costs, ordered_sum
 from training.cost_information import InformationModel, trace_costs
@@ -266,7 +267,7 @@ def _kernel_problem(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBu
     if buf.kernel_problem is None or buf.kernel_source != (id(problem), id(encoder)):
         buf.kernel_source = (id(problem), id(encoder))
         v = kernel.as_numpy
-        start = torch.stack([problem.start_x_m, problem.start_y_m, problem.heading_rad])
+        start, spec = torch.stack([problem.start_x_m, problem.start_y_m, problem.heading_rad]), encoder.spec
         buf.kernel_problem = kernel.KernelProblem(
             start=v(start),
             speed=v(problem.speed_mps),
@@ -276,14 +277,11 @@ def _kernel_problem(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBu
             slave_y=v(problem.slave_y_m.contiguous()),
             pair_i=v(encoder.pair_i),
             pair_j=v(encoder.pair_j),
-            range_edges=v(buf.workspace.range_edges),
-            cos_thresholds=v(buf.workspace.cos_thresholds.contiguous()),
-            heading_scale=encoder.heading_scale,
+            range_edges=v(encoder.range_edges),
+            cos_thresholds=v(encoder.cos_thresholds),
             heading_bins=float(encoder.spec.heading_bins),
-            w_heading=v(encoder.w_heading.contiguous()),
-            w_range=v(encoder.w_range.contiguous()),
-            w_angle=v(encoder.w_angle.contiguous()),
-            offsets=v(torch.stack(buf.offsets)) if buf.offsets else np.zeros(0),
+            weights=v(encoder.weights),
+            phases=np.array([phase(k, spec) for k in range(problem.steps)] if spec.time_bins > 1 else [], dtype=float),
             floor_m=DISTANCE_FLOOR_M,
         )
     return buf.kernel_problem

@@ -32,13 +32,14 @@ import numpy as np
 
 from agents.config import MdpConfig
 from agents.models.kinematics import advance_pose
+from agents.planning import state
 from agents.planning.planners import PlanningProblem
+from agents.planning.state import DISTANCE_FLOOR_M
 from channel.common.atomic import atomic_write, open_sealed_zip, seal_zip
 from channel.common.errors import BadInput
 
 FORMAT_VERSION = 1
 MAX_EXACT_KEY = 2**53  # keys are exact integers in float64 (the torch side) below this
-DISTANCE_FLOOR_M = 1e-9  # guards the angle of a master sitting on a slave (the angle is then 90°)
 
 
 @dataclass(frozen=True)
@@ -152,37 +153,26 @@ def pair_geometry(
         spec: The encoding (for the master pairs).
 
     Returns:
-        ``(ranges_m, cos_abs)`` of shapes (..., M, S) and (..., P, S); cos_abs = |u·v| / (|u||v|) with u, v
-        the vectors from the slave to the two masters (0, i.e. 90°, when a master sits on the slave).
-        Ranges are sqrt(dx² + dy²) (the torch encoder computes the very same IEEE operations).
+        ``(ranges_m, cos_abs)`` of shapes (..., M, S) and (..., P, S): ``agents.planning.state.pair_geometry``,
+        the equations every training engine uses too.
     """
-    ranges, cos = pair_geometry_signed(master_x_m, master_y_m, slave_x_m, slave_y_m, spec)
-    return ranges, np.abs(cos)  # |u·v| / n = |u·v / n| bit for bit (n > 0)
+    return state.pair_geometry(master_x_m, master_y_m, slave_x_m, slave_y_m, spec.pairs)
 
 
 def pair_geometry_signed(
     master_x_m: np.ndarray, master_y_m: np.ndarray, slave_x_m: np.ndarray, slave_y_m: np.ndarray, spec: StateSpec
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``pair_geometry`` with the signed cos u·v / (|u||v|) of the angle in [0°, 180°] (the state folds it)."""
+    """``pair_geometry`` with the signed cos u·v / (|u||v|) of the angle in [0°, 180°] (for figures; the state folds it)."""
     dx = master_x_m[..., :, None] - slave_x_m[..., None, :]
     dy = master_y_m[..., :, None] - slave_y_m[..., None, :]
-    ranges = np.sqrt(dx * dx + dy * dy)
-    i = [a for a, _ in spec.pairs]
-    j = [b for _, b in spec.pairs]
-    dot = dx[..., i, :] * dx[..., j, :] + dy[..., i, :] * dy[..., j, :]
-    return ranges, dot / np.maximum(ranges[..., i, :] * ranges[..., j, :], DISTANCE_FLOOR_M)
+    ranges = state.range_m(dx, dy)
+    (dxi, dxj), (dyi, dyj), (ri, rj) = (state.pair_rows(a, spec.pairs) for a in (dx, dy, ranges))
+    return ranges, (dxi * dxj + dyi * dyj) / np.maximum(ri * rj, DISTANCE_FLOOR_M)
 
 
 def heading_bin(heading_rad: np.ndarray, bins: int) -> np.ndarray:
-    """Heading bin ⌊ψ·bins/2π⌋ mod bins (any unwrapped heading), integer."""
-    return np.floor(heading_rad * (bins / (2.0 * math.pi))).astype(np.int64) % bins
-
-
-def _count_at_least(values: np.ndarray, edges: tuple[float, ...]) -> np.ndarray:
-    out = np.zeros(values.shape, dtype=np.int64)
-    for e in edges:
-        out += values >= e
-    return out
+    """Heading bin ⌊ψ·bins/2π⌋ mod bins (any unwrapped heading), int64 (``agents.planning.state.heading_bin``)."""
+    return np.asarray(state.heading_bin(heading_rad, bins)).astype(np.int64)
 
 
 def encode_features(
@@ -194,13 +184,13 @@ def encode_features(
     step: int,
     spec: StateSpec,
 ) -> np.ndarray:
-    """The feature vector of Table 2 (plus phase), shape (..., F), integer; see the module docstring."""
+    """The feature vector of Table 2 (plus phase), shape (..., F), integer; see ``agents.planning.state``."""
     ranges, cos_abs = pair_geometry(master_x_m, master_y_m, slave_x_m, slave_y_m, spec)
     lead = ranges.shape[:-2]
     parts = [
         heading_bin(heading_rad, spec.heading_bins),
-        _count_at_least(ranges, spec.range_edges_m).reshape(*lead, -1),
-        _count_at_least(-cos_abs, tuple(-c for c in spec.angle_cos_thresholds)).reshape(*lead, -1),
+        np.asarray(state.range_bin(ranges, spec.range_edges_m), dtype=np.int64).reshape(*lead, -1),
+        np.asarray(state.angle_bin(cos_abs, spec.angle_cos_thresholds), dtype=np.int64).reshape(*lead, -1),
     ]
     if spec.time_bins > 1:
         parts.append(np.full((*lead, 1), phase(step, spec), dtype=np.int64))
@@ -213,8 +203,8 @@ def phase(step: int, spec: StateSpec) -> int:
 
 
 def state_keys(features: np.ndarray, spec: StateSpec) -> np.ndarray:
-    """Joint state key (mixed radix) of feature vectors (..., F), int64."""
-    return features @ np.asarray(spec.weights, dtype=np.int64)
+    """Joint state key (mixed radix, ``agents.planning.state.mixed_radix_key``) of feature vectors (..., F), int64."""
+    return np.asarray(state.mixed_radix_key(np.asarray(features, dtype=np.int64), np.asarray(spec.weights, dtype=np.int64)))
 
 
 def decode_keys(keys: np.ndarray, spec: StateSpec) -> np.ndarray:

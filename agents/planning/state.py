@@ -1,0 +1,120 @@
+"""The Table 2 state as pure equations: pair geometry, the bins of every feature and the joint key.
+
+Each function is written once and serves every caller: numpy arrays (the agents, ``training.reference``),
+torch tensors (the torch training engine, ``xp=torch``) and scalars in compiled loops (the kernel engine
+njit-compiles these very functions, as it does ``agents.models.kinematics.advance_pose``).  ``xp`` is the
+array module (numpy by default); every operation is elementwise, so the results are bit-identical across
+the three (IEEE sqrt, products, quotients and comparisons; no transcendental function here).
+
+Geometry of one slave and one pair of masters (i, j), with u, v the vectors from the slave to them:
+
+* range r = sqrt(dx² + dy²), dx = x_master − x_slave;
+* |cos θ| = |u·v| / max(|u||v|, floor): the angle θ the slave subtends, folded to min(θ, 180° − θ) (the
+  floor keeps a master sitting on the slave finite: the angle is then 90°).
+
+Features (the digits of the key):
+
+* heading bin ⌊ψ·H/2π⌋ mod H of the unwrapped heading;
+* range bin: the number of range edges ≤ r;
+* angle bin: the number of |cos| thresholds ≥ |cos θ| (the folded angle is at least edge e exactly when
+  |cos θ| ≤ cos e);
+* phase ⌊k·time_bins/N⌋ (``agents.planning.policy.phase``), when time bins are used.
+
+The joint key is the mixed-radix number Σ_f digit_f · weight_f (``StateSpec.weights``); every partial sum is
+an integer below 2^53, so it is exact in int64 and float64 and in any summation order.
+
+This module imports numpy only (no torch, no numba).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+DISTANCE_FLOOR_M = 1e-9  # guards the angle of a master sitting on a slave (the angle is then 90°)
+
+
+def range_m(dx_m: Any, dy_m: Any, xp: Any = np) -> Any:
+    """Master–slave range sqrt(dx² + dy²), metres, from the offsets master − slave."""
+    return xp.sqrt(dx_m * dx_m + dy_m * dy_m)
+
+
+def subtended_cos_abs(
+    dx_i_m: Any, dy_i_m: Any, dx_j_m: Any, dy_j_m: Any, range_i_m: Any, range_j_m: Any,
+    floor_m: Any = DISTANCE_FLOOR_M, xp: Any = np,
+) -> Any:  # fmt: skip
+    """|cos θ| = |u·v| / max(|u||v|, floor) of the angle θ a slave subtends between masters i and j.
+
+    Args:
+        dx_i_m, dy_i_m, dx_j_m, dy_j_m: Offsets master − slave of the two masters, metres.
+        range_i_m, range_j_m: Their ranges (``range_m``), metres.
+        floor_m: The norm floor, a scalar of the array module (a 0-d tensor for torch), m².
+        xp: The array module.
+    """
+    return xp.abs(dx_i_m * dx_j_m + dy_i_m * dy_j_m) / xp.maximum(range_i_m * range_j_m, floor_m)
+
+
+def heading_bin(heading_rad: Any, bins: Any, xp: Any = np) -> Any:
+    """⌊ψ·H/2π⌋ mod H of any unwrapped heading, as an exact integer in float64: q − H·⌊q/H⌋, q = ⌊ψ·H/2π⌋.
+
+    Exact for |q| < 2^40 (headings below ~10^11 turns).  ``bins`` is H (an int or a float).
+    """
+    turns = xp.floor(heading_rad * (bins / (2.0 * math.pi)))
+    return turns - bins * xp.floor(turns / bins)
+
+
+def range_bin(range_m: Any, edges_m: Any) -> Any:
+    """Range bin: the number of ``edges_m`` (ascending) ≤ ``range_m``; an integer (array) of its shape.
+
+    A NaN range is in bin 0.  ``edges_m`` is a tuple or a 1-d numpy array.
+    """
+    count = 0 * (range_m < -math.inf)  # zeros of the argument's shape and kind (a scalar in compiled code)
+    for edge in edges_m:
+        count = count + (range_m >= edge)
+    return count
+
+
+def angle_bin(cos_abs: Any, cos_thresholds: Any) -> Any:
+    """Angle bin of a folded angle: the number of ``cos_thresholds`` (cos of the edges) ≥ ``cos_abs``."""
+    count = 0 * (cos_abs < -math.inf)
+    for threshold in cos_thresholds:
+        count = count + (cos_abs <= threshold)
+    return count
+
+
+def mixed_radix_key(digits: Any, weights: Any) -> Any:
+    """The joint state key Σ_f digits[..., f] · weights[f] of feature digits (..., F) (exact integers)."""
+    key = digits[..., 0] * weights[0]
+    for f in range(1, weights.shape[0]):
+        key = key + digits[..., f] * weights[f]
+    return key
+
+
+def pair_rows(values: Any, pairs: tuple[tuple[int, int], ...]) -> tuple[Any, Any]:
+    """The rows (..., P, S) of the first and of the second master of every pair of ``values`` (..., M, S).
+
+    Views for a single pair (the paper's two masters), gathers otherwise; numpy arrays or torch tensors.
+    """
+    if len(pairs) == 1:
+        i, j = pairs[0]
+        return values[..., i : i + 1, :], values[..., j : j + 1, :]
+    return values[..., [a for a, _ in pairs], :], values[..., [b for _, b in pairs], :]
+
+
+def pair_geometry(
+    master_x_m: Any, master_y_m: Any, slave_x_m: Any, slave_y_m: Any, pairs: tuple[tuple[int, int], ...],
+    floor_m: Any = DISTANCE_FLOOR_M, xp: Any = np,
+) -> tuple[Any, Any]:  # fmt: skip
+    """Ranges (..., M, S) and |cos| (..., P, S) of masters (..., M) and slaves (S,) or (..., S).
+
+    ``floor_m`` as in ``subtended_cos_abs`` (a 0-d float64 tensor for torch).
+    """
+    dx = master_x_m[..., :, None] - slave_x_m[..., None, :]
+    dy = master_y_m[..., :, None] - slave_y_m[..., None, :]
+    ranges = range_m(dx, dy, xp)
+    if not pairs:
+        return ranges, ranges[..., :0, :]
+    (dxi, dxj), (dyi, dyj), (ri, rj) = pair_rows(dx, pairs), pair_rows(dy, pairs), pair_rows(ranges, pairs)
+    return ranges, subtended_cos_abs(dxi, dyi, dxj, dyj, ri, rj, floor_m, xp)
