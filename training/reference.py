@@ -1,0 +1,225 @@
+"""One Cross-Entropy iteration in plain numpy, read top to bottom: the statement both engines are tested against.
+
+This is the paper's training loop (Sec. III, steps (c)–(e)) for one run, written for reading, not speed:
+numpy only (no torch, no numba), the agents' own equations (``agents.models.kinematics.advance_pose``, the
+Table 2 state of ``agents.planning.policy`` / ``agents.planning.state``) and the cost of ``training.cost``.
+Every line that carries an equation names it: (16)–(18) the cost, (19)–(22) the elite, (23)–(25) the
+counting update, (26) the weights, (27) the stop rule.
+
+It is the oracle: ``tests/test_reference.py`` trains the paper scenario with the same seed here, with the
+kernel engine and with the torch engine, and finds the same elite, η, and table probabilities.  To be
+comparable draw for draw it takes the uniforms as an argument — the (N, L, M) array the trainer's
+per-run generator draws each iteration (``training.ce.CETrainer.draw_uniforms``) — and it computes every
+sum in the trainer's order (``training.cost.ordered_sum``) and every update with the trainer's operations
+(μ₂·(N_sa/N_s), an inverse-CDF whose last entry is 2).
+
+A new state feature, cost or update goes here first, then into the engines (``training.mdp`` /
+``training.rollout`` for torch, ``training.kernel`` for the compiled loops), with the tests that hold them
+equal (``docs/training.md``, "Adding a feature").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.models.kinematics import advance_pose
+from agents.planning.planners import PlanningProblem
+from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_keys
+from training.config import CostConfig, TrainingConfig
+from training.cost import node_costs, ordered_sum
+
+
+@dataclass
+class ReferencePolicy:
+    """P_sa of eq. (15) over the visited states only: state key → action probabilities (M, A) per master.
+
+    A state that is not in ``table`` has the initial distribution, uniform over the A actions.
+    """
+
+    masters: int
+    n_actions: int
+    table: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def probabilities(self, key: int) -> np.ndarray:
+        """p(· | s) per master, (M, A)."""
+        if key in self.table:
+            return self.table[key]
+        return np.full((self.masters, self.n_actions), 1.0 / self.n_actions)
+
+    def sorted(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(keys (R,), probabilities (R, M, A))`` in ascending key order (as ``TabularPolicy.export``)."""
+        keys = np.array(sorted(self.table), dtype=np.int64)
+        probs = np.stack([self.table[int(k)] for k in keys]) if len(keys) else np.zeros((0, self.masters, self.n_actions))
+        return keys, probs
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """What one CE iteration m computed.
+
+    Attributes:
+        states: State keys of every trajectory at nodes 0..N-1, (N, L), int64.
+        actions: Actions at nodes 0..N-1, (N, L, M).
+        angle_cost, distance_cost: R¹ and R² at nodes 1..N, (N, L).
+        costs: C_l of eq. (19), (L,).
+        elite: The Co cheapest trajectories, in the order of eq. (20) (stable: ties keep sample order), (E,).
+        eta: η_m of eq. (21).
+        mu1: μ_{m,1} of eq. (25).
+        history: The trainer's history row (``training.ce.HISTORY_COLUMNS`` but ``seconds``).
+    """
+
+    states: np.ndarray
+    actions: np.ndarray
+    angle_cost: np.ndarray
+    distance_cost: np.ndarray
+    costs: np.ndarray
+    elite: np.ndarray
+    eta: float
+    mu1: float
+    history: dict[str, float]
+
+
+@dataclass
+class StopRule:
+    """Eq. (27) over the iterations: |η_m − η_{m−1}| ≤ φ_end for ``stop_patience`` iterations in a row."""
+
+    iterations: int = 0
+    calm: int = 0
+    last_eta: float = float("nan")
+    stopped: bool = False
+    converged: bool = False
+
+    def observe(self, eta: float, cfg: TrainingConfig) -> None:
+        """Count iteration m with its η_m; stop on (27) held ``stop_patience`` times, or at ``max_iterations``."""
+        calm = self.iterations > 0 and abs(eta - self.last_eta) <= cfg.stop_tolerance  # (27)
+        self.calm = self.calm + 1 if calm else 0
+        self.last_eta, self.iterations = eta, self.iterations + 1
+        if self.calm >= cfg.stop_patience:
+            self.stopped, self.converged = True, True
+        elif self.iterations >= cfg.max_iterations:
+            self.stopped = True
+
+
+def check_supported(cost: CostConfig, cfg: TrainingConfig) -> None:
+    """Raise ``ValueError`` for what the reference does not state (yet): only the paper's CE is written here."""
+    if cfg.update != "counting" or cfg.policy != "tabular":
+        raise ValueError("the reference CE states the counting update of a tabular policy (eq. 25) only")
+    if cost.kind != "paper":
+        raise ValueError("the reference CE states the paper's cost (eqs. 16-18) only")
+
+
+def ce_iteration(
+    problem: PlanningProblem,
+    spec: StateSpec,
+    cost: CostConfig,
+    cfg: TrainingConfig,
+    policy: ReferencePolicy,
+    uniforms: np.ndarray,
+    m: int,
+) -> Iteration:
+    """CE iteration ``m`` (0-based) of one run: roll out, cost, select the elite, update ``policy`` in place.
+
+    Args:
+        problem: The planning problem (planned slave nodes, master starts, actions).
+        spec: The Table 2 state encoding.
+        cost: Eqs. (16)–(18).
+        cfg: The trainer's parameters (L = ``samples``, Co = ``elite``, μ schedule, elite window).
+        policy: P_sa, updated in place by eq. (25).
+        uniforms: U[0, 1) draws (N, L, M): the action of master i at node k of trajectory l is drawn
+            with ``uniforms[k, l, i]``.
+        m: The iteration index (μ₁ decays with it).
+    """
+    check_supported(cost, cfg)
+    n, samples, masters = problem.steps, cfg.samples, len(problem.master_names)
+    slave_x, slave_y = problem.slave_nodes_m[:, :, 0], problem.slave_nodes_m[:, :, 1]  # (S, N+1)
+
+    # (c) L trajectories from the start S_1: at each node the state, an action drawn from P_sa, the move
+    x = np.tile(problem.master_starts_m[:, 0], (samples, 1))  # (L, M)
+    y = np.tile(problem.master_starts_m[:, 1], (samples, 1))
+    h = np.tile(problem.master_headings_rad.astype(float), (samples, 1))
+    states = np.zeros((n, samples), dtype=np.int64)
+    actions = np.zeros((n, samples, masters), dtype=np.int64)
+    angle, distance = np.zeros((n, samples)), np.zeros((n, samples))
+    for k in range(n):
+        features = encode_features(x, y, h, slave_x[:, k], slave_y[:, k], k, spec)  # Table 2 state at node k
+        states[k] = state_keys(features, spec)  # the joint state s (mixed radix)
+        probs = np.stack([policy.probabilities(int(s)) for s in states[k]])  # p(a | s) per master, (L, M, A)
+        cdf = np.cumsum(probs, axis=-1)
+        cdf[..., -1] = 2.0  # every u < 1 lands in the last action at the latest
+        actions[k] = (cdf <= uniforms[k][..., None]).sum(axis=-1)  # inverse CDF: a ~ p(· | s)
+        rates = problem.actions_rps[actions[k]]  # ω of eq. (28), held for Δt
+        x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, rates, problem.dt_s)  # the move to node k+1
+        ranges, cos_abs = pair_geometry(x, y, slave_x[:, k + 1], slave_y[:, k + 1], spec)
+        angle[k], distance[k] = node_costs(ranges, cos_abs, spec.pairs, cost)  # R¹_{k+1} (16), R²_{k+1} (17)
+
+    # (d) the trajectories' costs and the elite
+    node_cost = angle + distance  # R_k = R¹_k + R²_k (18)
+    costs = ordered_sum(angle, np, 0) + ordered_sum(distance, np, 0)  # C_l = Σ_{k=1..N} R_k (19), as Σ R¹ + Σ R²
+    clean = np.nan_to_num(costs, nan=np.inf)  # a NaN cost counts +∞ (and +∞ the largest double, as torch)
+    order = np.argsort(clean, kind="stable")  # C sorted from small to large (20), ties in sample order
+    elite = order[: cfg.elite]  # the Co cheapest trajectories C_B (22)
+    eta = float(clean[elite[-1]])  # η_m = C_Co (21)
+
+    # (23)-(24): the (state, action) samples the update counts — every node of the elite trajectories
+    # (elite_window = 0, the paper), or per node k the Co trajectories cheapest over nodes k+1..k+W
+    if cfg.elite_window == 0:
+        picked = [(k, l_) for l_ in elite for k in range(n)]
+    else:
+        picked = [(k, l_) for k in range(n) for l_ in _window_elite(node_cost, k, cfg.elite_window, cfg.elite)]
+    count_s: dict[int, float] = {}
+    count_sa: dict[int, np.ndarray] = {}
+    for k, l_ in picked:
+        s = int(states[k, l_])
+        count_s[s] = count_s.get(s, 0.0) + 1.0  # N_s (23)
+        n_sa = count_sa.setdefault(s, np.zeros((masters, problem.actions_rps.size)))
+        n_sa[np.arange(masters), actions[k, l_]] += 1.0  # N_sa per master (24)
+
+    # (e) the counting update of every state the elite visited; the other rows are untouched
+    mu1 = max(cfg.smoothing_floor, cfg.smoothing_start * cfg.smoothing_decay**m)  # μ_{m,1}, decreasing in m
+    mu2 = 1.0 - mu1  # μ_{m,1} + μ_{m,2} = 1 (26)
+    for s, n_s in count_s.items():
+        p = policy.probabilities(s)
+        policy.table[s] = p * mu1 + (count_sa[s] / n_s) * mu2  # p_sa ← μ₁ p_sa + μ₂ N_sa / N_s (25)
+
+    history = {
+        "iteration": float(m),
+        "eta": eta,
+        "elite_angle_cost": float(ordered_sum(ordered_sum(angle, np, 0)[elite], np, 0)) / cfg.elite,
+        "elite_distance_cost": float(ordered_sum(ordered_sum(distance, np, 0)[elite], np, 0)) / cfg.elite,
+        "best_cost": float(clean.min()),
+    }
+    return Iteration(states, actions, angle, distance, costs, elite, eta, mu1, history)
+
+
+def _window_elite(node_cost: np.ndarray, k: int, window: int, elite: int) -> np.ndarray:
+    """The ``elite`` trajectories cheapest over nodes k+1..k+W (``training.elite_window``, not in the paper)."""
+    n = node_cost.shape[0]
+    windowed = node_cost[k].copy()
+    for w in range(1, window):  # Σ_{i=k}^{k+W-1} R_{i+1}, term by term in node order (nodes past N add 0)
+        windowed = windowed + (node_cost[k + w] if k + w < n else 0.0)
+    return np.argsort(np.nan_to_num(windowed, nan=np.inf), kind="stable")[:elite]
+
+
+def train(
+    problem: PlanningProblem,
+    spec: StateSpec,
+    cost: CostConfig,
+    cfg: TrainingConfig,
+    uniforms: list[np.ndarray],
+) -> tuple[ReferencePolicy, list[Iteration], StopRule]:
+    """Steps (a)–(e) of the paper for one run: iterate ``ce_iteration`` until (27) or the uniforms run out.
+
+    Args:
+        problem, spec, cost, cfg: As in ``ce_iteration``.
+        uniforms: One (N, L, M) array per iteration, in the order they were drawn.
+    """
+    policy = ReferencePolicy(len(problem.master_names), int(problem.actions_rps.size))  # (a) P_sa uniform
+    rule, done = StopRule(), []
+    for m, u in enumerate(uniforms):
+        if rule.stopped:
+            break
+        done.append(ce_iteration(problem, spec, cost, cfg, policy, u, m))
+        rule.observe(done[-1].eta, cfg)
+    return policy, done, rule
