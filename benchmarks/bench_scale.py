@@ -127,7 +127,8 @@ def eval_slaves(slaves: list[int], missions: int) -> None:
 
 def eval_seeds(seeds: list[int]) -> None:
     """``run_seeds`` missions per second against the number of seeds (paper, ``straight``)."""
-    from eval.montecarlo import default_jobs, run_seeds
+    from eval.executor import cores
+    from eval.montecarlo import run_seeds
     from eval.scenario import load_scenario
 
     scenario = load_scenario("paper")
@@ -138,7 +139,7 @@ def eval_seeds(seeds: list[int]) -> None:
         t0 = time.perf_counter()
         run_seeds(scenario, ["straight"], list(range(n)), progress=False)
         wall = time.perf_counter() - t0
-        print(f"| {n} | {default_jobs(n)} | {wall:.1f} | {n / wall:.0f} | {load()} |", flush=True)
+        print(f"| {n} | {min(cores(), n)} | {wall:.1f} | {n / wall:.0f} | {load()} |", flush=True)
 
 
 def main() -> None:
