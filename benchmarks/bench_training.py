@@ -11,7 +11,7 @@ trajectory-steps per second, counting B·L·N·M per iteration (M = 2 masters), 
     python benchmarks/bench_training.py --convergence 10 --variant table2 --set mdp.time_bins=100
                                                                # ... of a variant with extra overrides (ablations)
 
-The target (SPEC §5) is ≥ 10 M trajectory-steps/s on the 2-core CPU, i.e. ≤ 6 ms per CE iteration.
+The speed target is ≥ 10 M trajectory-steps/s on the 2-core CPU, i.e. ≤ 6 ms per CE iteration.
 The machine load (``os.getloadavg``) is printed beside every figure: re-run when it is high.
 """
 

@@ -191,3 +191,21 @@ def test_the_cli_refuses_a_corrupted_policy_with_exit_2(tmp_path: Path, command:
         result = run_cli("run", str(scenario), "--policy", str(out / "policy.pt"), "--out", str(tmp_path / "m"))
     assert result.returncode == 2, result.stderr
     assert result.stderr.count("\n") == 1 and "corrupted" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_the_job_chooses_the_engine_once_and_the_session_carries_it(tmp_path: Path) -> None:
+    from training.engine import KERNEL, TORCH_CPU
+
+    assert training_job(_scenario(), [4]).engine == KERNEL  # auto on the CPU
+    job = training_job(_scenario(iterations=4), [4], engine="torch")
+    session = Session(job, tmp_path)
+    assert job.engine == TORCH_CPU and session.engine is job.engine and session.trainer.engine is job.engine
+    session.run(progress=False)
+    kernel = Session(training_job(_scenario(iterations=4), [4], engine="kernel"), tmp_path / "kernel")
+    kernel.run(progress=False)
+    np.testing.assert_array_equal(load_policy(tmp_path / "policy.npz").keys, load_policy(tmp_path / "kernel" / "policy.npz").keys)  # type: ignore[union-attr]
+    with pytest.raises(BadInput, match="engine: 'fast'"):
+        training_job(_scenario(), [4], engine="fast")
+    refused = run_cli("train", "paper", "--out", str(tmp_path / "gpu"), "--engine", "kernel", "--device", "cuda")
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert "CPU only" in refused.stderr or "no CUDA device" in refused.stderr
