@@ -277,9 +277,13 @@ def comparison_sentence(c: Mapping[str, Any]) -> str:
     return f"{c['a']} {c['verdict']} than {c['b']}"
 
 
-def comparison_table(metrics: Mapping[str, Any], metric: str = "avg_error_m") -> str:
-    """The paired differences of ``metric`` as Markdown (empty with fewer than two methods)."""
-    rows = [c for c in metrics.get("comparisons", []) if c["metric"] == metric]
+def comparison_table(metrics: Mapping[str, Any], metric: str = "avg_error_m", involving: str | None = None) -> str:
+    """The paired differences of ``metric`` as Markdown (only pairs with method ``involving`` when given;
+    empty with fewer than two methods)."""
+    rows = [
+        c for c in metrics.get("comparisons", [])
+        if c["metric"] == metric and (involving is None or involving in (c["a"], c["b"]))
+    ]  # fmt: skip
     if not rows:
         return ""
     pct = f"{100 * metrics['confidence']:g} %"

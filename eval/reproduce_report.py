@@ -6,6 +6,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from eval.montecarlo import comparison_table
+
 # Table 3 of the paper: slave → (average DR, max DR, average cooperative, max cooperative), metres.
 PAPER_TABLE3: dict[str, tuple[float, float, float, float]] = {
     "slave1": (160.8, 314.1, 33.48, 65.15),
@@ -49,19 +51,57 @@ def write_table3(metrics: Mapping[str, Any], path: Path) -> None:
     path.write_text(table3_markdown(metrics), encoding="utf-8")
 
 
+TARGETS_TEXT = (
+    f"cenav's own accuracy targets: every slave's average error at most {GOAL_AVG_M:g} m and its maximum error "
+    f"at most {GOAL_MAX_M:g} m (mean over the noise seeds).  The paper states no such targets; its own "
+    "figures are the Table 3 below."
+)
+
+
+def paired(metrics: Mapping[str, Any], a: str, b: str, slave: str, metric: str = "avg_error_m") -> Mapping[str, Any] | None:
+    """The comparison of ``a`` against ``b`` (a − b) on ``slave``, flipped if stored as b − a; None if absent."""
+    flip = {"better": "worse", "worse": "better", "tie": "tie"}
+    for c in metrics.get("comparisons", []):
+        if c["slave"] != slave or c["metric"] != metric:
+            continue
+        if (c["a"], c["b"]) == (a, b):
+            return c
+        if (c["a"], c["b"]) == (b, a):
+            mean = c["mean_difference_m"]
+            low, high = c["ci95_m"]
+            return {
+                **c, "a": a, "b": b, "mean_difference_m": None if mean is None else -mean,
+                "ci95_m": [None if high is None else -high, None if low is None else -low], "verdict": flip[c["verdict"]],
+            }  # fmt: skip
+    return None
+
+
+def _against(metrics: Mapping[str, Any], slave: str, other: str) -> str:
+    """``"better than zigzag (−1.2 m, 95 % interval [−2.0, −0.4])"``: the paired verdict of ce against ``other``."""
+    c = paired(metrics, "ce", other, slave)
+    value = metrics["methods"][other]["slaves"][slave]["avg_error_m"]
+    if c is None or c["mean_difference_m"] is None or None in c["ci95_m"]:
+        return f"{other} {value:.1f} m (no paired interval)"
+    word = {"better": "better than", "worse": "worse than", "tie": "no significant difference from"}[c["verdict"]]
+    low, high = c["ci95_m"]
+    return f"{word} {other} {value:.1f} m (paired difference {c['mean_difference_m']:+.1f} m, interval [{low:+.1f}, {high:+.1f}])"
+
+
 def goal_lines(metrics: Mapping[str, Any]) -> list[str]:
-    """One line per slave: the accuracy goal and how ``ce`` compares with the baselines."""
+    """One line per slave: ce against cenav's own targets, and its paired verdict against each baseline.
+
+    "Better" is said only where the paired 95 % interval of the difference (common random numbers) lies
+    below 0.
+    """
     methods = metrics["methods"]
     out = []
     for slave, ce in methods["ce"]["slaves"].items():
-        base = {m: methods[m]["slaves"][slave]["avg_error_m"] for m in ("straight", "zigzag", "random") if m in methods}
-        beats = all(ce["avg_error_m"] < v for v in base.values())
         ok = ce["avg_error_m"] <= GOAL_AVG_M and ce["max_error_m"] <= GOAL_MAX_M
+        baselines = [m for m in ("straight", "zigzag", "random") if m in methods]
         out.append(
-            f"- {slave}: average {ce['avg_error_m']:.1f} m (goal ≤ {GOAL_AVG_M:g}), maximum {ce['max_error_m']:.1f} m "
-            f"(goal ≤ {GOAL_MAX_M:g}) — {'met' if ok else 'NOT met'}; "
-            f"{'better than' if beats else 'not better than all of'} "
-            + ", ".join(f"{m} {v:.1f} m" for m, v in base.items())
+            f"- {slave}: average {ce['avg_error_m']:.1f} m (cenav's target ≤ {GOAL_AVG_M:g}), maximum {ce['max_error_m']:.1f} m "
+            f"(cenav's target ≤ {GOAL_MAX_M:g}) — {'met' if ok else 'NOT met'}; "
+            + "; ".join(_against(metrics, slave, m) for m in baselines)
         )
     return out
 
@@ -111,7 +151,9 @@ def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out
         "",
         f"Trained variant **{rep['variant']['name']}**: {rep['variant']['summary']}.",
         "",
-        "## Accuracy goal (mean over noise seeds)",
+        "## Accuracy against cenav's own targets (mean over noise seeds)",
+        "",
+        TARGETS_TEXT,
         "",
         *goal_lines(metrics),
         "",
@@ -136,7 +178,7 @@ def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out
         ce_ref = metrics["methods"].get("ce_table2", {}).get("slaves", {})
         accuracy = "; ".join(f"{s} avg {e['avg_error_m']:.1f} m, max {e['max_error_m']:.1f} m" for s, e in ce_ref.items())
         parts += [
-            "### The paper's reading as SPEC states it (`table2`)",
+            "### The paper's method read literally (`table2`)",
             "",
             f"{ref['converged_with_zero_distance_cost']} of {len(ref['runs'])} seeds met the stop rule with distance "
             f"cost 0 ({ref['iterations']} iterations, {ref['seconds']:.0f} s).  Evaluated as `ce_table2`: {accuracy}.",
@@ -169,7 +211,7 @@ def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out
         "## Every method",
         "",
         _methods_table(metrics),
-        "",
+        comparison_table(metrics, involving="ce"),
         f"![methods]({fig['methods']})",
         "",
     ]

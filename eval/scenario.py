@@ -10,6 +10,7 @@ import itertools
 import math
 import re
 import tomllib
+from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any
@@ -29,6 +30,7 @@ from agents.config import (
 )
 from channel.acoustic.config import ChannelConfig, check_channel
 from channel.common.errors import BadInput
+from eval.config_effect import check_effect
 from training.config import CostConfig, TrainingConfig
 
 EMBEDDED = (
@@ -119,6 +121,7 @@ def _check_cross_fields(scenario: Scenario) -> None:
         if any(b <= a for a, b in itertools.pairwise(edges)):
             raise BadInput(f"mdp.{key}: edges must increase")
     check_channel(scenario.channel, [m.name for m in scenario.masters], scenario.agent_names, scenario.mission.dt)
+    check_effect(scenario)  # no silent config: a key set where it does nothing is an error
 
 
 def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
@@ -199,19 +202,26 @@ def with_override(scenario: Scenario, key: str, value: Any) -> Scenario:
     Raises:
         BadInput: an unknown key or an invalid value.
     """
+    return with_overrides(scenario, [(key, value)])
+
+
+def with_overrides(scenario: Scenario, overrides: Sequence[tuple[str, Any]]) -> Scenario:
+    """``with_override`` of several keys at once, validated once at the end (so their order does not
+    matter: ``channel.loss.model`` may come before the ``channel.kind`` that gives it an effect)."""
     data = to_dict(scenario)
-    node: Any = data
-    parts = key.split(".")
-    for part in parts[:-1]:
-        node = _child(node, part, key)
-    last = parts[-1]
-    if isinstance(node, list):
-        node[_index(node, last, key)] = value
-    elif isinstance(node, dict) and last in node:
-        node[last] = value
-    else:
-        raise BadInput(f"--set {key}: no such config key")
-    return from_dict(data, f"--set {key}")
+    for key, value in overrides:
+        node: Any = data
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = _child(node, part, key)
+        last = parts[-1]
+        if isinstance(node, list):
+            node[_index(node, last, key)] = value
+        elif isinstance(node, dict) and last in node:
+            node[last] = value
+        else:
+            raise BadInput(f"--set {key}: no such config key")
+    return from_dict(data, "--set " + ", ".join(k for k, _ in overrides))
 
 
 def _index(node: list[Any], part: str, key: str) -> int:

@@ -28,7 +28,7 @@ from channel.common.errors import BadInput
 from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, open_pool
 from eval.metrics import RUN_KEYS, aggregate
 from eval.results import SweepFile
-from eval.scenario import Scenario, parse_override_values, with_override
+from eval.scenario import Scenario, parse_override_values, with_overrides
 from training.results import write_json
 
 ALL_SLAVES = "all"
@@ -109,20 +109,13 @@ def series_label(assignment: Sequence[tuple[str, Any]]) -> str:
 
 def build_points(base: Scenario, plan: SweepPlan) -> list[SweepPoint]:
     """Every point's scenario, validated now (``BadInput`` names the key before any run starts)."""
-    fixed = base
-    for key, value in plan.fixed:
-        fixed = with_override(fixed, key, value)
     combos = list(itertools.product(*(vals for _, vals in plan.series))) or [()]
     points = []
     for combo in combos:
         assignment = [(k, v) for (k, _), v in zip(plan.series, combo, strict=True)]
-        scenario = fixed
-        for key, value in assignment:
-            scenario = with_override(scenario, key, value)
         for value in plan.values:
-            points.append(
-                SweepPoint(value, series_label(assignment), with_override(scenario, plan.key, value))
-            )
+            overrides = [*plan.fixed, *assignment, (plan.key, value)]  # validated together: order-free
+            points.append(SweepPoint(value, series_label(assignment), with_overrides(base, overrides)))
     return points
 
 

@@ -44,9 +44,14 @@ def test_every_point_is_validated_before_anything_runs(small_file: Path) -> None
         build_points(base, make_plan([("channel.loss.probability", [0.1, 1.5])]))
     with pytest.raises(BadInput, match=r"channel\.los\.probability: no such config key"):
         build_points(base, make_plan([("channel.los.probability", [0.1])]))
+    with pytest.raises(BadInput, match=r"channel\.loss\.model: has no effect on the ideal channel"):
+        build_points(base, make_plan([("channel.loss.model", ["bernoulli"]), ("channel.loss.probability", [0.0, 0.5])]))
     points = build_points(
-        base, make_plan([("channel.loss.probability", [0.0, 0.5]), ("filter.delay_aware", [True, False])])
-    )
+        base,
+        make_plan(
+            [("channel.loss.probability", [0.0, 0.5]), *ACOUSTIC_BERNOULLI, ("filter.delay_aware", [True, False])]
+        ),
+    )  # the fixed keys come after the swept one: every point's overrides are validated together
     assert [(p.value, p.series) for p in points] == [
         (0.0, "filter.delay_aware=true"),
         (0.5, "filter.delay_aware=true"),
@@ -135,7 +140,8 @@ def test_sweep_cli_writes_csv_json_and_plot(small_file: Path, tmp_path: Path) ->
         (["--set", "channel.loss.probability=0,7"], "channel.loss.probability"),
         (["--set", "channel.tdma.slot_s=0.1", "--set", "channel.kind=acoustic"], "channel.tdma.slot_s"),
         (["--set", "nonsense"], "expected KEY=V1,V2"),
-        (["--methods", "teleport", "--set", "channel.processing_delay_s=1"], "teleport"),
+        (["--methods", "teleport", "--set", "mission.steps=10"], "teleport"),
+        (["--set", "channel.loss.probability=0,0.3"], "channel.loss.probability: has no effect on the ideal channel"),
     ],
 )
 def test_bad_sweeps_exit_2_with_one_line(args: list[str], expected: str, tmp_path: Path) -> None:

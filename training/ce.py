@@ -5,7 +5,7 @@ draws every uniform of the iteration), cost them (18), sort stably (ties keep sa
 +inf), take the ``elite`` cheapest, η_m = the elite's largest cost (21), then update the policy:
 
 * ``counting`` (eq. 25): for every state the elite visited, p ← μ₁·p + μ₂·N_sa/N_s per master, with
-  μ₁ = max(floor, start·decay^m) and μ₂ = 1 − μ₁ (SPEC: 0.05, 0.4, 0.99); other rows are untouched.
+  μ₁ = max(floor, start·decay^m) and μ₂ = 1 − μ₁ (defaults 0.05, 0.4, 0.99); other rows are untouched.
 * ``gradient``: ``gradient_steps`` Adam steps maximising the elite's mean log-likelihood, the same
   cross-entropy objective, for any parametrisation (tabular logits or factored).
 
