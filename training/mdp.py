@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import torch
 
+from agents.models.kinematics import zero_turn_action
 from agents.planning import state
 from agents.planning.planners import PlanningProblem
 from agents.planning.policy import StateSpec, phase
@@ -77,7 +78,7 @@ def torch_problem(problem: PlanningProblem, device: torch.device | str = "cpu") 
         slave_x_m=t(problem.slave_nodes_m[:, :, 0].T),
         slave_y_m=t(problem.slave_nodes_m[:, :, 1].T),
         actions_rps=t(problem.actions_rps),
-        zero_action=int(abs(torch.as_tensor(problem.actions_rps)).argmin()),
+        zero_action=zero_turn_action(problem.actions_rps),
     )
 
 
