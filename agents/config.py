@@ -234,9 +234,76 @@ class PlannerConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
             and cycle, in the criterion's units per metre.
         max_leaves: Largest tree searched exhaustively; a larger one keeps, level by level, only the
             cheapest nodes that fit (a beam).
+        state_from: What the masters plan from: ``"planned"`` (the slaves' planned paths, one plan before
+            the mission) or ``"reports"`` (each master replans every cycle from its belief of the slaves,
+            corrected by their acoustic reports; needs ``reports.enabled``; ``docs/closed_loop.md``).
     """
 
     horizon: Annotated[int, msgspec.Meta(ge=1, le=8)] = 2
     criterion: Literal["trace", "logdet"] = "trace"
     penalty: NonNegative = 10.0
     max_leaves: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] = 250_000
+    state_from: Literal["planned", "reports"] = "planned"
+
+
+Speed = Annotated[float, msgspec.Meta(ge=-10.0, le=10.0)]
+
+
+class ReportsConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[reports]``: the slaves' acoustic reports of their own estimate (``docs/closed_loop.md``).
+
+    Attributes:
+        enabled: Every slave sends a report (estimate, covariance, time) in its own TDMA slot.
+        period_cycles: A report every this many cycles (at the nodes k with k mod period = 0, k ≥ 1).
+    """
+
+    enabled: bool = False
+    period_cycles: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = 1
+
+
+class GuidanceConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[guidance]``: how a slave's true track follows its planned path.
+
+    Attributes:
+        mode: ``"plan"`` (the true path through the water is the planned one) or ``"estimate"``
+            (line-of-sight path following along the planned track, acting on the slave's own
+            estimate, so the true track departs from the plan by the navigation error).
+        lookahead_m: Line-of-sight lookahead distance along the planned track, metres.
+        max_turn_rate_rps: Largest turn rate the controller commands, rad/s.
+    """
+
+    mode: Literal["plan", "estimate"] = "plan"
+    lookahead_m: Annotated[float, msgspec.Meta(gt=0.0, le=1e6)] = 50.0
+    max_turn_rate_rps: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.1
+
+
+class CurrentConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[environment.current]``: the ocean current every vehicle drifts with (uniform in space).
+
+    Attributes:
+        kind: ``"none"``, ``"constant"`` (``east_mps``, ``north_mps``) or ``"tidal"`` (velocity
+            amplitude·sin(2πt / period) along ``direction_deg``).
+        east_mps: Constant current, east component, m/s.
+        north_mps: Constant current, north component, m/s.
+        amplitude_mps: Tidal current amplitude, m/s.
+        period_s: Tidal period, seconds (M2: 44714 s).
+        direction_deg: Direction the tidal current flows towards at its positive phase, degrees
+            counter-clockwise from east.
+    """
+
+    kind: Literal["none", "constant", "tidal"] = "none"
+    east_mps: Speed = 0.0
+    north_mps: Speed = 0.0
+    amplitude_mps: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.0
+    period_s: Annotated[float, msgspec.Meta(gt=0.0, le=1e7)] = 44714.0
+    direction_deg: Finite = 0.0
+
+
+class EnvironmentConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
+    """``[environment]``: the water the vehicles move through.
+
+    Attributes:
+        current: The ocean current.
+    """
+
+    current: CurrentConfig = msgspec.field(default_factory=CurrentConfig)

@@ -51,6 +51,11 @@ def agent_mission(scenario: Scenario) -> AgentMission:
         channel=scenario.channel,
         mdp=scenario.mdp,
         baselines=scenario.baselines,
+        planner=scenario.planner,
+        range_window_m=(scenario.cost.r_min_m, scenario.cost.r_fit_m),
+        reports=scenario.reports,
+        guidance=scenario.guidance,
+        environment=scenario.environment,
     )
 
 

@@ -20,14 +20,18 @@ import tomli_w
 
 from agents.config import (
     BaselineConfig,
+    EnvironmentConfig,
     FilterConfig,
+    GuidanceConfig,
     MasterConfig,
     MdpConfig,
     MissionConfig,
     NoiseConfig,
     PlannerConfig,
+    ReportsConfig,
     SlaveConfig,
 )
+from agents.cores.factory import check_report_slots
 from channel.acoustic.config import ChannelConfig, check_channel
 from channel.common.errors import BadInput
 from eval.config_effect import check_effect
@@ -62,6 +66,9 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         training: CE trainer.
         baselines: Hand-made planners' parameters.
         planner: Options of the information planner ``fim``.
+        reports: The slaves' acoustic reports.
+        guidance: How the slaves steer along their planned paths.
+        environment: The ocean current.
     """
 
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=128)]
@@ -77,6 +84,9 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     training: TrainingConfig = msgspec.field(default_factory=TrainingConfig)
     baselines: BaselineConfig = msgspec.field(default_factory=BaselineConfig)
     planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)
+    reports: ReportsConfig = msgspec.field(default_factory=ReportsConfig)
+    guidance: GuidanceConfig = msgspec.field(default_factory=GuidanceConfig)
+    environment: EnvironmentConfig = msgspec.field(default_factory=EnvironmentConfig)
 
     @property
     def agent_names(self) -> list[str]:
@@ -121,6 +131,9 @@ def _check_cross_fields(scenario: Scenario) -> None:
         if any(b <= a for a, b in itertools.pairwise(edges)):
             raise BadInput(f"mdp.{key}: edges must increase")
     check_channel(scenario.channel, [m.name for m in scenario.masters], scenario.agent_names, scenario.mission.dt)
+    if scenario.planner.state_from == "reports" and not scenario.reports.enabled:
+        raise BadInput("planner.state_from: 'reports' needs reports.enabled = true")
+    check_report_slots(scenario.channel, len(scenario.masters), len(scenario.slaves), scenario.mission.dt, scenario.reports)
     check_effect(scenario)  # no silent config: a key set where it does nothing is an error
 
 

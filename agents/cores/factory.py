@@ -13,22 +13,68 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents.config import (
+    CurrentConfig,
     FilterConfig,
+    GuidanceConfig,
     MasterConfig,
     MissionConfig,
     NoiseConfig,
     RangeOutlierConfig,
+    ReportsConfig,
     SlaveConfig,
 )
 from agents.cores.master import MasterCore, MasterMotion, MasterNavigation
-from agents.cores.slave import SlaveCore, SlaveNoise, SlaveSensors
+from agents.cores.slave import ReportSchedule, SlaveCore, SlaveNoise, SlaveSensors
 from agents.estimation.filters import SlaveFilter
+from agents.models.guidance import GuidedMotion, LineOfSight
 from agents.models.noise import gaussian
 from agents.models.paths import build_trajectory
 from agents.planning.planners import Planner, PlanningProblem
 from agents.registry import resolve_filter
-from channel.acoustic.config import ChannelConfig, transmit_offset_s
+from channel.acoustic.config import ChannelConfig, packet_duration_s, slot_offsets_s, transmit_offset_s
+from channel.common.errors import BadInput
 from channel.common.seeding import child_rng
+
+
+def report_offsets_s(config: ChannelConfig, master_count: int, slave_count: int, dt_s: float) -> list[float]:
+    """The start of every slave's report slot after the node time, seconds, in slave order.
+
+    The ``ideal`` channel, or TDMA off: 0 (every slave reports at the node time).  Otherwise the slaves'
+    slots of ``tdma.slot_s`` sit back to back just before the masters' block (``align = "end"``: so the
+    masters' pings still end by the node) or just after it (``align = "start"`` or explicit offsets),
+    modulo the cycle.
+    """
+    if config.kind == "ideal" or not config.tdma.enabled:
+        return [0.0] * slave_count
+    slot_s = config.tdma.slot_s
+    masters = slot_offsets_s(config, master_count, dt_s)
+    if config.tdma.align == "end" and not config.tdma.offsets_s:
+        base = masters[0] - slave_count * slot_s
+    else:
+        base = max(masters) + slot_s
+    return [(base + j * slot_s) % dt_s for j in range(slave_count)]
+
+
+def check_report_slots(
+    config: ChannelConfig, master_count: int, slave_count: int, dt_s: float, reports: ReportsConfig
+) -> None:
+    """With reports on and TDMA slots, every master's and slave's slot must fit in one cycle, apart.
+
+    Raises:
+        BadInput: naming ``reports.enabled``.
+    """
+    if not reports.enabled or config.kind == "ideal" or not config.tdma.enabled:
+        return
+    slot_s = config.tdma.slot_s
+    starts = sorted(
+        slot_offsets_s(config, master_count, dt_s) + report_offsets_s(config, master_count, slave_count, dt_s)
+    )
+    gaps = [b - a for a, b in zip(starts, [*starts[1:], starts[0] + dt_s], strict=True)]
+    if len(starts) > 1 and min(gaps) < slot_s - 1e-9:
+        raise BadInput(
+            f"reports.enabled: {master_count} master and {slave_count} slave slots of {slot_s:g} s do not fit "
+            f"apart in one cycle (mission.dt = {dt_s:g} s; packets of {packet_duration_s(config):g} s)"
+        )
 
 
 def range_outliers_m(
@@ -88,8 +134,17 @@ def build_slave(
     master_names: Sequence[str],
     seed: int,
     draw_noise: bool = True,
+    reports: ReportsConfig | None = None,
+    guidance: GuidanceConfig | None = None,
+    current: CurrentConfig | None = None,
+    slave_index: int = 0,
+    slave_count: int = 1,
 ) -> SlaveCore:
-    """Build one slave core with its path, filter, sensors and noise."""
+    """Build one slave core with its path, filter, sensors, noise, motion and report schedule.
+
+    ``guidance.mode = "estimate"`` steers the true track by LOS guidance on the slave's estimate; ``reports``
+    (when enabled) schedules its reports in slot ``slave_index`` of ``slave_count``.
+    """
     trajectory = build_trajectory(slave, mission.steps * mission.dt)
     p0 = np.eye(2) * filter_config.initial_std_m**2
     filt = make_filter(
@@ -104,7 +159,18 @@ def build_slave(
         max_lag_cycles=filter_config.max_lag_cycles,
     )
     draws = slave_noise(seed, slave.name, master_names, mission.steps, noise, draw_noise)
-    return SlaveCore(slave.name, trajectory, mission.dt, filt, sensors, draws)
+    water = current or CurrentConfig()
+    motion = None
+    if guidance is not None and guidance.mode == "estimate":
+        los = LineOfSight(trajectory.positions_m, guidance.lookahead_m, guidance.max_turn_rate_rps)
+        start = (float(slave.start[0]), float(slave.start[1]))
+        heading = float(trajectory.headings_rad[0])
+        motion = GuidedMotion(los, start, heading, trajectory.speed_mps, mission.dt, water)
+    schedule = None
+    if reports is not None and reports.enabled:
+        offset_s = report_offsets_s(channel, len(master_names), slave_count, mission.dt)[slave_index]
+        schedule = ReportSchedule(reports.period_cycles, offset_s)
+    return SlaveCore(slave.name, trajectory, mission.dt, filt, sensors, draws, motion, schedule, water)
 
 
 def build_master(
@@ -117,8 +183,9 @@ def build_master(
     plan: np.ndarray,
     actions_rps: np.ndarray,
     seed: int,
+    current: CurrentConfig | None = None,
 ) -> MasterCore:
-    """Build master ``index`` executing column ``index`` of the joint ``plan``."""
+    """Build master ``index`` executing column ``index`` of the joint ``plan`` (drifting with ``current``)."""
     column = np.asarray(plan[:, index], dtype=np.int64)
     motion = MasterMotion(
         start_m=(float(master.start[0]), float(master.start[1])),
@@ -136,7 +203,7 @@ def build_master(
     )
     navigation = MasterNavigation(dead_reckon=noise.masters_dead_reckon, odometry_noise=odo)
     offset_s = transmit_offset_s(channel, index, plan.shape[1], mission.dt)
-    return MasterCore(master.name, motion, mission.dt, offset_s, navigation)
+    return MasterCore(master.name, motion, mission.dt, offset_s, navigation, current)
 
 
 def compute_plan(planner: Planner, problem: PlanningProblem, seed: int) -> np.ndarray:

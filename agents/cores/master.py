@@ -2,6 +2,8 @@
 
 No transport code.  By default the broadcast position is the true position (the paper's masters are
 references); with dead reckoning on, the master broadcasts its own DR position (Table 1 master noise).
+A master drifts with the ocean current (``agents.models.current``): its navigation sees the drift (it
+is the truth), unless it dead-reckons, whose odometry measures motion through the water only.
 """
 
 from __future__ import annotations
@@ -11,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.config import CurrentConfig
+from agents.models.current import current_velocity_mps, drift_m, is_still
 from agents.models.kinematics import advance_pose
 from agents.models.odometry import OdometryModel
 from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Ping, Transmission
@@ -64,9 +68,12 @@ class MasterCore:
         dt_s: float,
         transmit_offset_s: float = 0.0,
         navigation: MasterNavigation | None = None,
+        current: CurrentConfig | None = None,
     ) -> None:
         self.name, self.motion, self.dt_s, self.transmit_offset_s = name, motion, dt_s, transmit_offset_s
         self.navigation = navigation or MasterNavigation()
+        self.current = current or CurrentConfig()
+        self.still = is_still(self.current)
         self.x_m, self.y_m = motion.start_m
         self.heading_rad = motion.heading_rad
         self.nav_m = np.array(motion.start_m, dtype=float)
@@ -81,7 +88,7 @@ class MasterCore:
     def tick(self, time_s: float, cycle: int) -> AgentOutput:
         """Move through cycle ``cycle - 1`` to node ``cycle``, record it, and ping (cycles ≥ 1)."""
         if cycle > 0:
-            self._move(cycle)
+            self._move(cycle, time_s)
         self.clock_s, self.cycle = time_s, cycle
         tx = (self._ping(),) if cycle > 0 else ()
         return AgentOutput(state=self.true_state(), transmissions=tx, records=(self._record(),))
@@ -103,20 +110,32 @@ class MasterCore:
         """True kinematics now."""
         v = self.motion.speed_mps
         h = self.heading_rad
-        return KinematicState(self.clock_s, (self.x_m, self.y_m), (v * math.cos(h), v * math.sin(h)))
+        velocity = (v * math.cos(h), v * math.sin(h))
+        if not self.still:
+            cx, cy = current_velocity_mps(self.current, self.clock_s, (self.x_m, self.y_m))
+            velocity = (velocity[0] + cx, velocity[1] + cy)
+        return KinematicState(self.clock_s, (self.x_m, self.y_m), velocity)
 
-    def _move(self, cycle: int) -> None:
-        omega = float(self.motion.turn_rates_rps[cycle - 1])
+    def _move(self, cycle: int, time_s: float) -> None:
+        """Move through cycle ``cycle - 1`` (ending at ``time_s``): turn and run through the water, drift."""
+        omega = float(self.turn_rate_of_rps(cycle - 1))
         x0, y0, h0 = self.x_m, self.y_m, self.heading_rad
         self.x_m, self.y_m, self.heading_rad = advance_pose(
             x0, y0, h0, self.motion.speed_mps, omega, self.dt_s, xp=math
         )
+        chord = (self.x_m - x0, self.y_m - y0)  # through the water
+        if not self.still:
+            dx, dy = drift_m(self.current, self.clock_s, time_s, (x0, y0))
+            self.x_m, self.y_m = self.x_m + dx, self.y_m + dy
         if self.navigation.dead_reckon and self.navigation.odometry_noise is not None:
-            chord = (self.x_m - x0, self.y_m - y0)
             d_hat, psi_hat = ODOMETRY.measure(chord, self.navigation.odometry_noise[cycle - 1])
             self.nav_m = self.nav_m + ODOMETRY.increment_m(d_hat, psi_hat)
         else:
             self.nav_m = np.array([self.x_m, self.y_m])
+
+    def turn_rate_of_rps(self, cycle: int) -> float:
+        """Turn rate held over cycle ``cycle`` (the plan's)."""
+        return float(self.motion.turn_rates_rps[cycle])
 
     def _ping(self) -> Transmission:
         """Ping at ``t_k + transmit_offset_s`` with the true and the navigation position at that instant."""
@@ -126,6 +145,11 @@ class MasterCore:
             self.x_m, self.y_m, self.heading_rad, self.motion.speed_mps, omega, tau, xp=math
         )
         nav = (float(self.nav_m[0] + x - self.x_m), float(self.nav_m[1] + y - self.y_m))
+        if not self.still:
+            dx, dy = drift_m(self.current, self.clock_s, self.clock_s + tau, (self.x_m, self.y_m))
+            x, y = x + dx, y + dy
+            if not self.navigation.dead_reckon:
+                nav = (nav[0] + dx, nav[1] + dy)
         ping = Ping(sender=self.name, cycle=self.cycle, position_m=nav, transmit_time_s=self.clock_s + tau)
         return Transmission(ping=ping, true_position_m=(float(x), float(y)))
 

@@ -17,16 +17,20 @@ import numpy as np
 
 from agents.config import (
     BaselineConfig,
+    EnvironmentConfig,
     FilterConfig,
+    GuidanceConfig,
     MasterConfig,
     MdpConfig,
     MissionConfig,
     NoiseConfig,
+    PlannerConfig,
+    ReportsConfig,
     SlaveConfig,
 )
 from agents.cores.core import AgentCore
 from agents.cores.factory import build_master, build_slave, compute_plan
-from agents.planning.planners import Planner, planning_problem
+from agents.planning.planners import Planner, PlanningProblem, planning_problem, sensing_model
 from agents.registry import resolve_planner
 from channel.acoustic.config import ChannelConfig
 from channel.common.errors import BadInput
@@ -45,6 +49,11 @@ class AgentMission(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
         channel: Acoustic channel (sound speed, TDMA slots).
         mdp: Action set and state discretisation.
         baselines: Hand-made planners' parameters.
+        planner: Options of the information planner ``fim`` (and what the masters plan from).
+        range_window_m: ``(r_min, r_fit)``: the master–slave ranges an information planner keeps, metres.
+        reports: The slaves' acoustic reports.
+        guidance: How the slaves steer along their planned paths.
+        environment: The ocean current.
     """
 
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=128)]
@@ -56,6 +65,11 @@ class AgentMission(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     channel: ChannelConfig
     mdp: MdpConfig
     baselines: BaselineConfig
+    planner: PlannerConfig = msgspec.field(default_factory=PlannerConfig)
+    range_window_m: tuple[float, float] = (100.0, 700.0)
+    reports: ReportsConfig = msgspec.field(default_factory=ReportsConfig)
+    guidance: GuidanceConfig = msgspec.field(default_factory=GuidanceConfig)
+    environment: EnvironmentConfig = msgspec.field(default_factory=EnvironmentConfig)
 
     @property
     def agent_names(self) -> list[str]:
@@ -100,13 +114,22 @@ def make_method(name: str, mission: AgentMission, policy: Path | None = None) ->
             )
         planner = resolve_planner("ce")(policy=policy, sampled=name == "ce-sampled")
         return Method(name, planner, mission.filter.kind)
+    if name == "fim":
+        o = mission.planner
+        planner = resolve_planner("fim")(o.horizon, o.criterion, o.penalty, o.max_leaves)
+        return Method(name, planner, mission.filter.kind)
     return Method(name, resolve_planner(name)(), mission.filter.kind)
 
 
 def mission_plan(mission: AgentMission, method: Method, seed: int) -> np.ndarray:
     """The joint plan (N, M) the masters execute for ``method`` and root ``seed``."""
-    problem = planning_problem(mission.mission, mission.masters, mission.slaves, mission.mdp)
-    return compute_plan(method.planner, problem, seed)
+    return compute_plan(method.planner, mission_problem(mission), seed)
+
+
+def mission_problem(mission: AgentMission) -> PlanningProblem:
+    """The planning problem of ``mission``, with its sensing model (for information planners)."""
+    sensing = sensing_model(mission.noise, mission.filter, mission.channel, mission.range_window_m)
+    return planning_problem(mission.mission, mission.masters, mission.slaves, mission.mdp, sensing)
 
 
 def build_core(
@@ -118,7 +141,7 @@ def build_core(
         BadInput: ``name`` is not an agent of ``mission``, or a master was given no plan.
     """
     masters = [m.name for m in mission.masters]
-    for s in mission.slaves:
+    for index, s in enumerate(mission.slaves):
         if s.name == name:
             return build_slave(
                 s,
@@ -128,6 +151,11 @@ def build_core(
                 channel=mission.channel,
                 master_names=masters,
                 seed=seed,
+                reports=mission.reports,
+                guidance=mission.guidance,
+                current=mission.environment.current,
+                slave_index=index,
+                slave_count=len(mission.slaves),
             )
     if name not in masters:
         raise BadInput(f"--name {name!r}: no agent of that name in scenario {mission.name!r}")
@@ -143,6 +171,7 @@ def build_core(
         plan=plan,
         actions_rps=np.asarray(mission.mdp.actions_rps),
         seed=seed,
+        current=mission.environment.current,
     )
 
 

@@ -35,10 +35,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from agents.config import CurrentConfig
 from agents.estimation.filters import FilterState, SlaveFilter, restore_filter, snapshot_filter
+from agents.models.guidance import GuidedMotion, PlannedMotion
 from agents.models.odometry import OdometryModel
 from agents.models.paths import Trajectory
-from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord
+from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Report, Transmission
 
 TIME_EPS_S = 1e-9
 
@@ -83,6 +85,24 @@ class SlaveNoise:
 
     odometry: np.ndarray
     ranges_m: dict[str, np.ndarray]
+
+
+@dataclass(frozen=True)
+class ReportSchedule:
+    """When a slave reports its estimate (``[reports]``, ``docs/closed_loop.md``).
+
+    Attributes:
+        period_cycles: A report at every node k ≥ 1 with k mod period = 0 (and k < N: a report sent at
+            the last node would arrive after the mission).
+        transmit_offset_s: Start of the slave's report slot after the node time, seconds.
+    """
+
+    period_cycles: int
+    transmit_offset_s: float
+
+    def due(self, cycle: int, steps: int) -> bool:
+        """Whether a report is sent at node ``cycle`` of a mission of ``steps`` cycles."""
+        return 1 <= cycle < steps and cycle % self.period_cycles == 0
 
 
 @dataclass(frozen=True)
@@ -161,6 +181,9 @@ class SlaveCore:
         filt: SlaveFilter,
         sensors: SlaveSensors,
         noise: SlaveNoise,
+        motion: GuidedMotion | None = None,
+        reports: ReportSchedule | None = None,
+        current: CurrentConfig | None = None,
     ) -> None:
         self.name, self.trajectory, self.dt_s = name, trajectory, dt_s
         self.filter, self.sensors, self.noise = filt, sensors, noise
@@ -175,6 +198,16 @@ class SlaveCore:
         self.rejected = 0
         self.late_refiltered = 0
         self.late_dropped = 0
+        self.reports_heard = 0
+        self.reports = reports
+        self.motion: PlannedMotion | GuidedMotion = (
+            motion if motion is not None else PlannedMotion(self.track, current or CurrentConfig())
+        )
+        self.motion.start_cycle(0.0, 0, self._estimate())
+
+    def _estimate(self) -> tuple[float, float]:
+        x = self.filter.position_m
+        return float(x[0]), float(x[1])
 
     def tick(self, time_s: float, cycle: int) -> AgentOutput:
         """Advance to node ``cycle``: close the previous node's record, re-filter late ranges, dead reckon,
@@ -188,14 +221,36 @@ class SlaveCore:
             self._fuse_late([self._measurement(d, self.measurement_time_s(d)) for d in late])
             self._close_cycle(self.clock_s, time_s, cycle)
         self.clock_s, self.cycle = time_s, cycle
-        return AgentOutput(state=self.true_state(), records=records)
+        steps = len(self.noise.odometry)
+        if 0 < cycle < steps:
+            self.motion.start_cycle(time_s, cycle, self._estimate())
+        tx = (self._report(),) if self.reports is not None and self.reports.due(cycle, steps) else ()
+        return AgentOutput(state=self.true_state(), transmissions=tx, records=records)
+
+    def _report(self) -> Transmission:
+        """The report of the estimate at this node, sent at the start of the slave's report slot."""
+        assert self.reports is not None
+        transmit_s = self.clock_s + self.reports.transmit_offset_s
+        x, cov = self._estimate(), self.filter.covariance_m2
+        report = Report(
+            sender=self.name,
+            cycle=self.cycle,
+            position_m=x,
+            covariance_m2=tuple(float(c) for c in cov.reshape(4)),  # type: ignore[arg-type]
+            estimate_time_s=self.clock_s,
+            transmit_time_s=transmit_s,
+        )
+        p = self.motion.position_m(transmit_s, self.cycle)
+        return Transmission(ping=report, true_position_m=(float(p[0]), float(p[1])))
 
     def deliver(self, delivery: Delivery) -> AgentOutput:
         """Take a ping: fuse it now if it arrived at the current node time, else keep it for the next tick.
 
         Nothing handed over after a node changes that node's record: what the vehicle knew at the time.
         """
-        if delivery.ping.sender not in self.noise.ranges_m:
+        if isinstance(delivery.ping, Report):
+            self.reports_heard += 1  # another slave's report: no range is taken from it
+        elif delivery.ping.sender not in self.noise.ranges_m:
             self.rejected += 1
         elif delivery.arrival_time_s > self.clock_s + TIME_EPS_S:
             self.pending.append(delivery)
@@ -211,8 +266,8 @@ class SlaveCore:
 
     def true_state(self) -> KinematicState:
         """True kinematics now."""
-        p = self.track.position_m(self.clock_s, self.cycle)
-        return KinematicState(self.clock_s, (float(p[0]), float(p[1])), self.track.velocity_mps(self.clock_s, self.cycle))
+        p = self.motion.position_m(self.clock_s, self.cycle)
+        return KinematicState(self.clock_s, (float(p[0]), float(p[1])), self.motion.velocity_mps(self.clock_s, self.cycle))
 
     def measured_range_m(self, delivery: Delivery) -> float:
         """The range this slave measures from a delivery, metres (c·time of flight + noise)."""
@@ -284,7 +339,7 @@ class SlaveCore:
     def _dead_reckon(self, t0_s: float, t1_s: float, node0: int, cycle: int) -> tuple[np.ndarray, np.ndarray]:
         """Model-A odometry of cycle ``cycle`` (node ``node0`` at ``t0_s`` to node ``cycle`` at ``t1_s``):
         update the DR track, return the increment and its covariance."""
-        chord = self.track.position_m(t1_s, cycle) - self.track.position_m(t0_s, node0)
+        chord = self.motion.water_chord_m(t0_s, t1_s, node0, cycle)
         d_hat, psi_hat = self.odometry.measure(chord, self.noise.odometry[cycle - 1])
         inc = self.odometry.increment_m(d_hat, psi_hat)
         q = self.odometry.covariance_m2(d_hat, psi_hat)
@@ -292,7 +347,7 @@ class SlaveCore:
         return inc, q
 
     def _record(self) -> NodeRecord:
-        p = self.track.position_m(self.clock_s, self.cycle)
+        p = self.motion.position_m(self.clock_s, self.cycle)
         x, cov = self.filter.position_m, self.filter.covariance_m2
         return NodeRecord(
             agent=self.name,

@@ -30,6 +30,30 @@ class Ping(msgspec.Struct, frozen=True, tag="ping"):
     transmit_time_s: float
 
 
+class Report(msgspec.Struct, frozen=True, tag="report"):
+    """Acoustic payload of a slave: its own navigation estimate, broadcast in its report slot.
+
+    Attributes:
+        sender: Name of the reporting slave.
+        cycle: Node index k of the estimate (the report is sent in cycle k's report slot).
+        position_m: The slave's estimate at node k, metres.
+        covariance_m2: Row-major 2x2 covariance of ``position_m`` (xx, xy, yx, yy), m².
+        estimate_time_s: Time of the estimate (node time k·Δt), seconds.
+        transmit_time_s: Simulated transmit time stamped by the sender, seconds.
+    """
+
+    sender: str
+    cycle: int
+    position_m: Vec2
+    covariance_m2: tuple[float, float, float, float]
+    estimate_time_s: float
+    transmit_time_s: float
+
+
+Message = Ping | Report
+"""What a modem carries: a master's ping or a slave's report (tagged on the wire)."""
+
+
 class KinematicState(msgspec.Struct, frozen=True):
     """True kinematics of one vehicle at ``time_s``: the channel's physics input, never seen by receivers.
 
@@ -45,17 +69,17 @@ class KinematicState(msgspec.Struct, frozen=True):
 
 
 class Transmission(msgspec.Struct, frozen=True):
-    """A ping handed to the channel together with the sender's true position at transmit time."""
+    """A message (ping or report) handed to the channel with the sender's true position at transmit time."""
 
-    ping: Ping
+    ping: Message
     true_position_m: Vec2
 
 
 class Delivery(msgspec.Struct, frozen=True):
-    """A ping as it reaches one receiver.
+    """A message as it reaches one receiver.
 
     Attributes:
-        ping: The payload.
+        ping: The payload (a master's ``Ping`` or a slave's ``Report``).
         arrival_time_s: Simulated time the receiver is handed the message, seconds (``acoustic``: after
             the whole packet and the processing delay).
         time_of_flight_s: One-way time of flight the receiver's modem measures: from the transmit stamp
@@ -63,7 +87,7 @@ class Delivery(msgspec.Struct, frozen=True):
             without the hand-over delay), seconds.
     """
 
-    ping: Ping
+    ping: Message
     arrival_time_s: float
     time_of_flight_s: float
 

@@ -1,0 +1,187 @@
+"""Closed-loop cooperation: config, ocean current, LOS guidance, slave reports, the masters' belief."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import pytest
+
+from agents.config import CurrentConfig
+from agents.models.current import current_velocity_mps, drift_m
+from agents.models.guidance import LineOfSight, turn_limited_heading_rad
+from channel.common.errors import BadInput
+from eval.methods import make_method
+from eval.mission import MissionResult, run_inproc
+from eval.scenario import Scenario, with_override
+from tests.conftest import run_cli
+
+
+def _set(scenario: Scenario, **values: object) -> Scenario:
+    for key, value in values.items():
+        scenario = with_override(scenario, key.replace("__", "."), value)
+    return scenario
+
+
+def _digest(result: MissionResult) -> str:
+    return hashlib.sha256(msgspec.msgpack.encode([result.records, result.deliveries])).hexdigest()[:16]
+
+
+# -- config ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "field"),
+    [
+        ("reports.period_cycles", 0, "reports.period_cycles"),
+        ("guidance.mode", "wobble", "guidance.mode"),
+        ("guidance.lookahead_m", -5.0, "guidance.lookahead_m"),
+        ("guidance.max_turn_rate_rps", 0.0, "guidance.max_turn_rate_rps"),
+        ("environment.current.kind", "river", "environment.current.kind"),
+        ("environment.current.east_mps", 50.0, "environment.current.east_mps"),
+        ("environment.current.period_s", 0.0, "environment.current.period_s"),
+        ("planner.state_from", "reports", "planner.state_from"),
+    ],
+)
+def test_a_bad_closed_loop_value_names_its_field(
+    paper: Scenario, key: str, value: object, field: str
+) -> None:
+    with pytest.raises(BadInput, match=rf"^--set {key}: {field}: "):
+        with_override(paper, key, value)
+
+
+def test_a_bad_value_in_a_file_exits_2_naming_the_field(paper: Scenario, tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    text = (Path(__file__).parents[1] / "eval" / "scenarios" / "paper.toml").read_text()
+    path.write_text(text + '\n[environment.current]\nkind = "tidal"\namplitude_mps = -1.0\n')
+    proc = run_cli("scenario", "check", str(path))
+    assert proc.returncode == 2
+    assert "environment.current.amplitude_mps" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_report_slots_that_do_not_fit_name_reports_enabled(paper: Scenario) -> None:
+    acoustic = _set(paper, channel__kind="acoustic", channel__tdma__slot_s=2.5)
+    with pytest.raises(BadInput, match=r"reports\.enabled: 2 master and 3 slave slots of 2\.5 s"):
+        with_override(acoustic, "reports.enabled", True)
+
+
+# -- current --------------------------------------------------------------------------------------------
+
+
+def test_tidal_drift_is_the_integral_of_the_current() -> None:
+    tide = CurrentConfig(kind="tidal", amplitude_mps=0.4, period_s=600.0, direction_deg=30.0)
+    t0, t1 = 130.0, 470.0
+    times = np.linspace(t0, t1, 200_001)
+    v = np.array([current_velocity_mps(tide, t, (0.0, 0.0)) for t in times[::1000]])
+    assert np.allclose(
+        v[0], 0.4 * math.sin(2 * math.pi * t0 / 600.0) * np.array([math.cos(math.pi / 6), 0.5])
+    )
+    speed = 0.4 * np.sin(2 * math.pi * times / 600.0)
+    along = float(np.sum((speed[1:] + speed[:-1]) / 2 * np.diff(times)))
+    dx, dy = drift_m(tide, t0, t1, (0.0, 0.0))
+    assert dx == pytest.approx(along * math.cos(math.pi / 6), abs=1e-6)
+    assert dy == pytest.approx(along * 0.5, abs=1e-6)
+    assert drift_m(CurrentConfig(kind="constant", east_mps=0.2, north_mps=-0.1), 10.0, 60.0, (0.0, 0.0)) == (
+        pytest.approx(10.0),
+        pytest.approx(-5.0),
+    )
+    assert drift_m(CurrentConfig(), 0.0, 1e4, (0.0, 0.0)) == (0.0, 0.0)
+
+
+# -- guidance -------------------------------------------------------------------------------------------
+
+
+def test_the_turn_is_rate_limited_and_takes_the_short_way() -> None:
+    assert turn_limited_heading_rad(0.0, 3.0, 0.1, 2.0) == pytest.approx(0.2)
+    assert turn_limited_heading_rad(0.0, 0.05, 0.1, 2.0) == pytest.approx(0.05)
+    assert turn_limited_heading_rad(3.0, -3.0, 1.0, 1.0) == pytest.approx(3.0 + (2 * math.pi - 6.0))
+
+
+def test_los_guidance_converges_onto_a_straight_track_from_a_50_m_offset() -> None:
+    track = np.column_stack([np.arange(0.0, 3001.0, 3.0), np.zeros(1001)])
+    los = LineOfSight(track, lookahead_m=100.0, max_turn_rate_rps=0.1)
+    x, y, heading, speed = 0.0, 50.0, 0.0, 3.0
+    offsets = []
+    for _ in range(600):
+        heading = los.heading_rad((x, y), heading, 1.0)
+        x, y = x + speed * math.cos(heading), y + speed * math.sin(heading)
+        offsets.append(y)
+    assert max(offsets) <= 50.0 and min(offsets) > -1.0  # no overshoot across the track
+    assert abs(offsets[199]) < 5.0 and abs(offsets[-1]) < 1e-3 and abs(heading) < 1e-4
+    assert 0.99 < x / (speed * 600) <= 1.0  # the approach costs under 1 % of the along-track distance
+
+
+# -- vehicles -------------------------------------------------------------------------------------------
+
+PAPER_STRAIGHT_SEED3 = "781d265af87f717f"  # the traces before closed-loop cooperation existed
+PAPER_ACOUSTIC_ZIGZAG_SEED3 = "2ceb7012e035a779"
+
+
+def _acoustic(paper: Scenario, loss: float = 0.2) -> Scenario:
+    return _set(
+        paper, channel__kind="acoustic", channel__loss__model="bernoulli", channel__loss__probability=loss
+    )
+
+
+def test_zero_current_and_plan_guidance_reproduce_the_earlier_traces(paper: Scenario) -> None:
+    assert _digest(run_inproc(paper, make_method("straight", paper), 3)) == PAPER_STRAIGHT_SEED3
+    acoustic = _acoustic(paper)
+    assert _digest(run_inproc(acoustic, make_method("zigzag", acoustic), 3)) == PAPER_ACOUSTIC_ZIGZAG_SEED3
+    still = _set(acoustic, environment__current__kind="constant", guidance__mode="plan")
+    base, zero = (run_inproc(s, make_method("zigzag", s), 3) for s in (acoustic, still))
+    assert zero.records == base.records and zero.deliveries == base.deliveries
+
+
+def test_every_vehicle_drifts_and_slave_dead_reckoning_does_not_see_it(paper: Scenario) -> None:
+    drift = _set(paper, environment__current__kind="constant", environment__current__north_mps=0.2)
+    base, moved = (run_inproc(s, make_method("straight", s), 3) for s in (paper, drift))
+    for a, b in zip(base.records, moved.records, strict=True):
+        shift = 0.2 * b.time_s
+        assert b.true_m[0] == pytest.approx(a.true_m[0], abs=1e-9)
+        assert b.true_m[1] == pytest.approx(a.true_m[1] + shift, abs=1e-9)
+        if b.agent.startswith("slave"):
+            assert b.dr_m == a.dr_m  # odometry measures motion through the water
+        else:
+            assert b.nav_m[1] == pytest.approx(a.nav_m[1] + shift, abs=1e-9)  # masters' navigation sees it
+    dead = _set(drift, noise__masters_dead_reckon=True)
+    dr_base = run_inproc(_set(paper, noise__masters_dead_reckon=True), make_method("straight", paper), 3)
+    dr_moved = run_inproc(dead, make_method("straight", dead), 3)
+    masters = [(a, b) for a, b in zip(dr_base.records, dr_moved.records, strict=True) if a.agent == "master1"]
+    assert all(b.nav_m == a.nav_m for a, b in masters)  # a dead-reckoning master does not see it
+    assert masters[-1][1].true_m[1] - masters[-1][0].true_m[1] == pytest.approx(200.0)
+
+
+def _off_track_m(point: tuple[float, float], track_m: np.ndarray) -> float:
+    """Distance from ``point`` to the polyline ``track_m`` (N, 2), metres."""
+    a, b = track_m[:-1], track_m[1:]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", np.asarray(point) - a, ab) / np.einsum("ij,ij->i", ab, ab), 0.0, 1.0)
+    return float(np.min(np.hypot(*(a + t[:, None] * ab - np.asarray(point)).T)))
+
+
+def test_guidance_on_the_estimate_departs_from_the_plan_by_the_navigation_error(paper: Scenario) -> None:
+    plan = run_inproc(paper, make_method("dr", paper), 3)
+    tracks = {
+        name: np.array([r.true_m for r in plan.records if r.agent == name]) for name in ("slave1", "slave2")
+    }
+
+    def off_track(result: MissionResult) -> tuple[float, float]:
+        rows = [r for r in result.records if r.agent in tracks and r.cycle > 0]
+        true = np.mean([_off_track_m(r.true_m, tracks[r.agent]) for r in rows])
+        estimate = np.mean([_off_track_m(r.nav_m, tracks[r.agent]) for r in rows])
+        return float(true), float(estimate)
+
+    true_off, estimate_off = off_track(plan)
+    assert true_off == 0.0 and estimate_off > 80.0  # plan: the truth is the plan, the estimate wanders
+    guided = _set(paper, guidance__mode="estimate")
+    true_off, estimate_off = off_track(run_inproc(guided, make_method("dr", guided), 3))
+    assert true_off > 80.0 and estimate_off < 0.25 * true_off  # estimate: the roles swap
+    noiseless = _set(
+        guided, noise__slave_distance_std_m=0.0, noise__slave_heading_std_rad=0.0, guidance__lookahead_m=30.0
+    )
+    clean = run_inproc(noiseless, make_method("dr", noiseless), 3)
+    worst = max(_off_track_m(r.true_m, tracks[r.agent]) for r in clean.records if r.agent in tracks)
+    assert worst < 12.0  # noise off: it follows its sinusoidal track (LOS cuts the corners a little)
