@@ -10,8 +10,14 @@ from typing import Annotated, Literal
 
 import msgspec
 
-Positive = Annotated[float, msgspec.Meta(gt=0.0)]
-NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+#: Every float of a scenario is finite: at most ``MAX_MAGNITUDE`` in size (no ``inf``).
+MAX_MAGNITUDE = 1e9
+Positive = Annotated[float, msgspec.Meta(gt=0.0, le=MAX_MAGNITUDE)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_MAGNITUDE)]
+#: A physical length: at least a millimetre.
+Length = Annotated[float, msgspec.Meta(ge=1e-3, le=MAX_MAGNITUDE)]
+#: A vehicle's speed through the water, m/s (AUVs: a few m/s; 100 m/s is far beyond any).
+VehicleSpeed = Annotated[float, msgspec.Meta(gt=0.0, le=100.0)]
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 Name = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,63}$")]
 Point = tuple[Finite, Finite]
@@ -56,8 +62,8 @@ class LawnmowerPath(msgspec.Struct, tag_field="kind", tag="lawnmower", **_STRUCT
         turn: Side of the first cross leg, ``"left"`` or ``"right"``.
     """
 
-    leg_m: Positive = 500.0
-    spacing_m: Positive = 100.0
+    leg_m: Length = 500.0
+    spacing_m: Length = 100.0
     turn: Literal["left", "right"] = "left"
 
 
@@ -88,7 +94,7 @@ class SlaveConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     name: Name
     start: Point
     heading_deg: Finite = 0.0
-    speed: Positive = 3.0
+    speed: VehicleSpeed = 3.0
     path: PathConfig = msgspec.field(default_factory=StraightPath)
 
 
@@ -105,7 +111,7 @@ class MasterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     name: Name
     start: Point
     heading_deg: Finite = 90.0
-    speed: Positive = 3.0
+    speed: VehicleSpeed = 3.0
 
 
 class RangeOutlierConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]

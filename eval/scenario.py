@@ -23,6 +23,7 @@ from agents.config import (
     EnvironmentConfig,
     FilterConfig,
     GuidanceConfig,
+    LawnmowerPath,
     MasterConfig,
     MdpConfig,
     MissionConfig,
@@ -74,8 +75,8 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
     name: Annotated[str, msgspec.Meta(min_length=1, max_length=128)]
     seed: Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)] = 0
     mission: MissionConfig = msgspec.field(default_factory=MissionConfig)
-    slaves: Annotated[list[SlaveConfig], msgspec.Meta(min_length=1)]
-    masters: Annotated[list[MasterConfig], msgspec.Meta(min_length=1)]
+    slaves: Annotated[list[SlaveConfig], msgspec.Meta(min_length=1, max_length=1000)]
+    masters: Annotated[list[MasterConfig], msgspec.Meta(min_length=1, max_length=100)]
     channel: ChannelConfig = msgspec.field(default_factory=ChannelConfig)
     filter: FilterConfig = msgspec.field(default_factory=FilterConfig)
     noise: NoiseConfig = msgspec.field(default_factory=NoiseConfig)
@@ -93,6 +94,15 @@ class Scenario(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=
         """Every agent name, masters first."""
         return [m.name for m in self.masters] + [s.name for s in self.slaves]
 
+
+#: Largest scenario file, bytes.
+MAX_SCENARIO_BYTES = 1 << 20
+#: Deepest nesting of tables and arrays in a scenario.
+MAX_NESTING = 16
+#: Most legs a lawnmower path may need over the mission.
+MAX_PATH_LEGS = 1_000_000
+#: Agent names reserved for the processes of a distributed run.
+RESERVED_NAMES = ("coordinator",)
 
 _AT = re.compile(r"^(?P<msg>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
 
@@ -113,13 +123,39 @@ def _reject_nan(value: Any, path: str) -> None:
             _reject_nan(item, f"{path}[{i}]")
 
 
+def _check_nesting(data: Any) -> None:
+    """Reject tables and arrays nested deeper than ``MAX_NESTING`` (walked without recursion)."""
+    stack: list[tuple[Any, int]] = [(data, 0)]
+    while stack:
+        value, depth = stack.pop()
+        if depth > MAX_NESTING:
+            raise BadInput(f"(top level): tables and arrays nested more than {MAX_NESTING} deep")
+        children = value.values() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        stack.extend((child, depth + 1) for child in children)
+
+
+def _check_path_size(scenario: Scenario) -> None:
+    """A lawnmower path must cover the mission in at most ``MAX_PATH_LEGS`` legs."""
+    duration_s = scenario.mission.steps * scenario.mission.dt
+    for i, slave in enumerate(scenario.slaves):
+        path = slave.path
+        if isinstance(path, LawnmowerPath) and slave.speed * duration_s / (path.leg_m + path.spacing_m) > MAX_PATH_LEGS:
+            raise BadInput(
+                f"slaves[{i}].path.leg_m: legs of {path.leg_m:g} m and {path.spacing_m:g} m spacing need more than "
+                f"{MAX_PATH_LEGS:,} legs over the mission; make them longer"
+            )
+
+
 def _check_cross_fields(scenario: Scenario) -> None:
     seen: set[str] = set()
     for group in ("masters", "slaves"):
         for i, agent in enumerate(getattr(scenario, group)):
             if agent.name in seen:
                 raise BadInput(f"{group}[{i}].name: duplicate agent name {agent.name!r}")
+            if agent.name in RESERVED_NAMES:
+                raise BadInput(f"{group}[{i}].name: {agent.name!r} is reserved (a distributed run's process)")
             seen.add(agent.name)
+    _check_path_size(scenario)
     if scenario.training.elite > scenario.training.samples:
         raise BadInput("training.elite: larger than training.samples")
     if scenario.cost.r_fit_m <= scenario.cost.r_min_m:
@@ -144,6 +180,7 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
         BadInput: naming ``source`` and the field path.
     """
     try:
+        _check_nesting(data)
         _reject_nan(data, "")
         scenario = msgspec.convert(data, Scenario)
         _check_cross_fields(scenario)
@@ -159,10 +196,14 @@ def from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
 
 def parse_scenario(text: str, source: str = "scenario") -> Scenario:
     """Parse and validate scenario TOML text."""
+    if len(text) > MAX_SCENARIO_BYTES:
+        raise BadInput(f"{source}: larger than {MAX_SCENARIO_BYTES} bytes, the most a scenario may have")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise BadInput(f"{source}: TOML syntax error: {exc}") from None
+    except RecursionError:
+        raise BadInput(f"{source}: (top level): tables and arrays nested more than {MAX_NESTING} deep") from None
     return from_dict(data, source)
 
 
@@ -182,7 +223,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         return parse_scenario(embedded_text(text_name), text_name)
     path = Path(name_or_path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as fh:  # at most one byte more than allowed: /dev/zero must not fill memory
+            raw = fh.read(MAX_SCENARIO_BYTES + 1)
+        if len(raw) > MAX_SCENARIO_BYTES:
+            raise BadInput(f"{path}: larger than {MAX_SCENARIO_BYTES} bytes, the most a scenario may have")
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise BadInput(f"{path}: no such scenario file (embedded scenarios: {', '.join(EMBEDDED)})") from None
     except (OSError, UnicodeDecodeError) as exc:

@@ -67,17 +67,23 @@ def launcher_death(tmp: Path, sig: signal.Signals, replies: int, steps: int = 50
     """Start a distributed run, send ``sig`` to its launcher after ``replies`` replies, see what is left."""
     from eval.scenario import load_scenario, to_toml, with_override
 
+    tmp.mkdir(parents=True, exist_ok=True)
     scenario = tmp / "long.toml"
     scenario.write_text(to_toml(with_override(load_scenario("paper"), "mission.steps", steps)))
     endpoint, run_id = loopback_endpoint(), f"life-{tmp.name}"[-60:]
     progress = Progress(endpoint, run_id)
     argv = [sys.executable, "-m", "eval.cli", "run", str(scenario), "--mode", "distributed", "--out",
             str(tmp / "out"), "--listen", endpoint, "--run-id", run_id]  # fmt: skip
-    launcher = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log = (tmp / "launcher.log").open("wb")
+    launcher = subprocess.Popen(argv, cwd=REPO, stdout=log, stderr=log)
     try:
+        while not (tmp / "out" / "processes.json").exists():  # poll the condition
+            assert launcher.poll() is None, (tmp / "launcher.log").read_text()
+            time.sleep(0.01)
         pids = set(_pids_when_up(tmp / "out").values())
         progress.wait_for(replies)
         pids |= set(run_processes(run_id))
+        assert len(pids) == 7 and all(_alive(p) for p in pids), pids  # launcher, coordinator, 5 agents
         launcher.send_signal(sig)
         sent = time.monotonic()
         deadline = sent + GONE_WITHIN_S
@@ -93,6 +99,7 @@ def launcher_death(tmp: Path, sig: signal.Signals, replies: int, steps: int = 50
             os.kill(pid, signal.SIGKILL)
         launcher.kill()
         launcher.wait(30)
+        log.close()
         progress.close()
     return Trial(sig.name, replies, len(left), gone_s, launcher.returncode)
 

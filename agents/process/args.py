@@ -101,7 +101,15 @@ def read_secret(token_file: Path | None) -> bytes:
     from channel.transport.wire import SECRET_ENV, parse_secret
 
     if token_file is not None:
-        return parse_secret(token_file.read_text(encoding="utf-8"), str(token_file))
+        try:
+            with token_file.open("rb") as fh:
+                raw = fh.read(4097)  # a token is 32-64 hex digits; never read a huge file whole
+            text = raw.decode("ascii")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise BadInput(f"{token_file}: not a readable hex token file ({type(exc).__name__})") from None
+        if len(raw) > 4096:
+            raise BadInput(f"{token_file}: larger than any token file (4096 bytes)")
+        return parse_secret(text, str(token_file))
     text = os.environ.get(SECRET_ENV)
     if not text:
         raise BadInput(

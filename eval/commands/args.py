@@ -3,22 +3,46 @@
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
+#: Upper bounds of the counts the command line takes.
+MAX_COUNT = 1_000_000  # any count (iterations, training seeds, ...)
+MAX_SEEDS = 100_000  # Monte Carlo seeds of one evaluation
+MAX_THREADS = 1024  # CPU threads or worker processes
 
-def positive_int(text: str) -> int:
-    """An integer ≥ 1."""
+
+def _bounded_int(text: str, maximum: int) -> int:
+    if len(text) > 32:
+        raise argparse.ArgumentTypeError(f"{text[:32]!r}...: not an integer of at most {maximum}")
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    if not 1 <= value <= maximum:
+        raise argparse.ArgumentTypeError(f"{text!r} must be in [1, {maximum}]")
     return value
 
 
+def positive_int(text: str) -> int:
+    """An integer in [1, ``MAX_COUNT``]."""
+    return _bounded_int(text, MAX_COUNT)
+
+
+def seed_count(text: str) -> int:
+    """A number of Monte Carlo seeds, in [1, ``MAX_SEEDS``]."""
+    return _bounded_int(text, MAX_SEEDS)
+
+
+def thread_count(text: str) -> int:
+    """A number of threads or worker processes, in [1, ``MAX_THREADS``]."""
+    return _bounded_int(text, MAX_THREADS)
+
+
 def seed_int(text: str) -> int:
-    """A seed: an integer ≥ 0."""
+    """A seed: an integer in [0, 2^63)."""
+    if len(text) > 32:
+        raise argparse.ArgumentTypeError(f"{text[:32]!r}...: must be in [0, 2^63)")
     try:
         value = int(text)
     except ValueError:
@@ -36,11 +60,35 @@ def existing_file(text: str) -> Path:
     return path
 
 
+#: Longest output path, and longest name in it (Linux's PATH_MAX and NAME_MAX).
+MAX_PATH_CHARS, MAX_NAME_CHARS = 4096, 255
+
+
 def out_dir(text: str) -> Path:
-    """An output directory: created if missing; must not be an existing file."""
+    """An output directory that can be written: created if missing, probed with a temporary file.
+
+    Rejects an empty path, one longer than ``MAX_PATH_CHARS`` (or a name longer than ``MAX_NAME_CHARS``),
+    an existing file, a symlink loop, and a place nothing can be written (``/proc/x``, a read-only file
+    system), each with one line.
+    """
+    shown = text if len(text) <= 80 else f"{text[:40]}...{text[-20:]} ({len(text)} characters)"
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path (give a directory, e.g. runs/x)")
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"{shown!r}: a path cannot hold a NUL character")
+    if len(text) > MAX_PATH_CHARS or any(len(part) > MAX_NAME_CHARS for part in text.split("/")):
+        raise argparse.ArgumentTypeError(
+            f"{shown}: longer than {MAX_PATH_CHARS} characters, or a name longer than {MAX_NAME_CHARS}"
+        )
     path = Path(text)
-    if path.exists() and not path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text}: exists and is not a directory")
+    try:
+        if path.exists() and not path.is_dir():
+            raise argparse.ArgumentTypeError(f"{shown}: exists and is not a directory")
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"{shown}: cannot write there ({exc.strerror or type(exc).__name__})") from None
     return path
 
 
