@@ -3,7 +3,8 @@
 Run: ``python benchmarks/bench_estimators.py [--missions 10] [--seeds 30] [--policy FILE]``.
 
 1. One paper mission (``straight`` masters, three slaves, 100 cycles) in this process, for every filter
-   kind on the same seeds: milliseconds per mission, and the part the filter adds over dead reckoning.
+   kind on the same seeds: wall and CPU milliseconds per mission, and the CPU the filter adds over dead
+   reckoning (CPU time stays meaningful on a shared, loaded machine).
 2. ``cenav eval paper --filters pf`` over ``--seeds`` seeds: ``dr`` and ``straight``, ``zigzag``,
    ``random`` with the particle filter, plus ``ce`` with ``--policy`` (five methods; target < 60 s).
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -21,8 +23,8 @@ from pathlib import Path
 KINDS = ("dr", "ekf", "ukf", "pf", "gsf")
 
 
-def mission_ms(kind: str, missions: int) -> float:
-    """Milliseconds per in-process paper mission with the slaves running filter ``kind``."""
+def mission_ms(kind: str, missions: int) -> tuple[float, float]:
+    """(wall, CPU) milliseconds per in-process paper mission with the slaves running filter ``kind``."""
     from eval.mission import run_inproc
     from eval.montecarlo import make_filtered_method
     from eval.scenario import load_scenario
@@ -30,22 +32,26 @@ def mission_ms(kind: str, missions: int) -> float:
     scenario = load_scenario("paper")
     method = make_filtered_method(f"straight[{kind}]", scenario)
     run_inproc(scenario, method, 0)  # warm-up: imports, first-call costs
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for seed in range(missions):
         run_inproc(scenario, method, seed)
-    return (time.perf_counter() - t0) / missions * 1e3
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return wall / missions * 1e3, cpu / missions * 1e3
 
 
-def eval_wall_s(seeds: int, policy: Path | None) -> tuple[float, int]:
-    """Wall seconds of one ``cenav eval paper --filters pf`` command and its method count."""
+def eval_wall_s(seeds: int, policy: Path | None) -> tuple[float, float, int]:
+    """Wall and CPU seconds (all its processes) of one ``cenav eval paper --filters pf`` command, and its
+    method count."""
     methods = "dr,straight,zigzag,random" + (",ce" if policy else "")
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-m", "eval.cli", "eval", "paper", "--methods", methods, "--filters", "pf"]
         cmd += ["--seeds", str(seeds), "--no-progress", "--out", out]
         cmd += ["--policy", str(policy)] if policy else []
-        t0 = time.perf_counter()
+        t0, before = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        return time.perf_counter() - t0, methods.count(",") + 1
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+        return time.perf_counter() - t0, cpu, methods.count(",") + 1
 
 
 def main() -> None:
@@ -57,12 +63,16 @@ def main() -> None:
     args = ap.parse_args()
     cost = {kind: mission_ms(kind, args.missions) for kind in KINDS}
     print(f"one paper mission (straight masters, 3 slaves, 100 cycles), mean of {args.missions}:")
-    for kind, ms in cost.items():
-        print(f"  {kind:4s} {ms:8.1f} ms per mission   filter's share over dr: {ms - cost['dr']:8.1f} ms")
-    wall, count = eval_wall_s(args.seeds, args.policy)
+    base_cpu = cost["dr"][1]
+    for kind, (wall_ms, cpu_ms) in cost.items():
+        print(
+            f"  {kind:4s} {wall_ms:8.1f} ms wall, {cpu_ms:8.1f} ms CPU per mission; "
+            f"the filter's CPU over dr: {cpu_ms - base_cpu:8.1f} ms"
+        )
+    wall, cpu, count = eval_wall_s(args.seeds, args.policy)
     print(
-        f"cenav eval paper --filters pf: {args.seeds} seeds x {count} methods, {os.cpu_count()} cores: "
-        f"{wall:.1f} s wall (target < 60 s)"
+        f"cenav eval paper --filters pf: {args.seeds} seeds x {count} methods, {os.cpu_count()} cores, "
+        f"load average {os.getloadavg()[0]:.1f}: {wall:.1f} s wall (target < 60 s), {cpu:.1f} s CPU"
     )
 
 
