@@ -50,6 +50,11 @@ def _kernel_traces(mx: np.ndarray, my: np.ndarray, sx: np.ndarray, sy: np.ndarra
     return out
 
 
+def _torch_traces(mx: np.ndarray, my: np.ndarray, sx: np.ndarray, sy: np.ndarray, model: InformationModel) -> np.ndarray:
+    tx, ty, tsx, tsy = (torch.tensor(a) for a in (mx, my, sx, sy))
+    return trace_costs(tx, ty, tsx, tsy, model, xp=torch).numpy()
+
+
 def _textbook_traces(mx: np.ndarray, my: np.ndarray, sx: np.ndarray, sy: np.ndarray, model: InformationModel) -> np.ndarray:
     """The recursion with np.linalg, one trajectory and slave at a time (an independent statement)."""
     n, t = mx.shape[0] - 1, mx.shape[1]
@@ -73,7 +78,7 @@ def _textbook_traces(mx: np.ndarray, my: np.ndarray, sx: np.ndarray, sy: np.ndar
 def test_trace_costs_equal_in_numpy_kernel_and_torch(masters: int, slaves: int) -> None:
     mx, my, sx, sy, model = _random_case(np.random.default_rng(100 * masters + slaves), masters, slaves)
     ref = trace_costs(mx, my, sx, sy, model)
-    torch_cost = trace_costs(*(torch.tensor(a) for a in (mx, my, sx, sy)), model, xp=torch).numpy()
+    torch_cost = _torch_traces(mx, my, sx, sy, model)
     assert ref.shape == (12, 5) and np.all(np.isfinite(ref)) and np.all(ref > 0.0)
     np.testing.assert_allclose(torch_cost, ref, rtol=RTOL, atol=0.0)
     np.testing.assert_allclose(_kernel_traces(mx, my, sx, sy, model), ref, rtol=RTOL, atol=0.0)
@@ -86,7 +91,7 @@ def test_a_master_on_a_slave_adds_no_information_in_every_engine() -> None:
     ref = trace_costs(mx, my, sx, sy, model)
     assert np.all(np.isfinite(ref))
     np.testing.assert_allclose(_kernel_traces(mx, my, sx, sy, model), ref, rtol=RTOL, atol=0.0)
-    torch_cost = trace_costs(*(torch.tensor(a) for a in (mx, my, sx, sy)), model, xp=torch).numpy()
+    torch_cost = _torch_traces(mx, my, sx, sy, model)
     np.testing.assert_allclose(torch_cost, ref, rtol=RTOL, atol=0.0)
 
 

@@ -122,7 +122,7 @@ def trace_costs(
         )
         out = xp.empty((n, t), dtype=xp.float64, device=dev)
     j0 = _components(initial, xp)
-    j = info.Sym2(*(np.broadcast_to(c, (t, s)) if xp is np else c.expand(t, s) for c in j0))
+    j = info.Sym2(*(xp.broadcast_to(c, (t, s)) for c in j0))
     for k in range(1, n + 1):
         ranges = _range_terms(master_x_m[k], master_y_m[k], slave_x_m[k], slave_y_m[k], weights, model, xp)
         j = info.information_step(j, _components(process[k - 1], xp), ranges)
