@@ -5,7 +5,8 @@ Run: ``python benchmarks/bench_estimators.py [--missions 10] [--seeds 30] [--pol
 1. One paper mission (``straight`` masters, three slaves, 100 cycles) in this process, for every filter
    kind on the same seeds: wall and CPU milliseconds per mission, and the CPU the filter adds over dead
    reckoning (CPU time stays meaningful on a shared, loaded machine).
-2. ``cenav eval paper --filters pf`` over ``--seeds`` seeds: ``dr`` and ``straight``, ``zigzag``,
+2. The gated EKF's rejected ranges per slave and mission, with 5 % outliers of +50..+200 m and without.
+3. ``cenav eval paper --filters pf`` over ``--seeds`` seeds: ``dr`` and ``straight``, ``zigzag``,
    ``random`` with the particle filter, plus ``ce`` with ``--policy`` (five methods; target < 60 s).
 """
 
@@ -39,6 +40,35 @@ def mission_ms(kind: str, missions: int) -> tuple[float, float]:
     return wall / missions * 1e3, cpu / missions * 1e3
 
 
+def rejected_per_mission(missions: int, gate_probability: float) -> dict[str, float]:
+    """Ranges the gated EKF rejects per slave and mission on ``paper`` (straight masters) with 5 %
+    outliers of +50..+200 m, and without outliers: ``{"outliers": n, "nominal": n}``."""
+    from agents.cores.inproc import InProcessLink
+    from agents.cores.slave import SlaveCore
+    from channel.acoustic.factory import make_channel
+    from channel.coordinator import Coordinator
+    from eval.mission import agent_mission, build_mission_cores, mission_plan
+    from eval.montecarlo import make_filtered_method
+    from eval.scenario import load_scenario, with_override
+
+    out = {}
+    for label, probability in (("outliers", 0.05), ("nominal", 0.0)):
+        scenario = with_override(load_scenario("paper"), "filter.gate_probability", gate_probability)
+        scenario = with_override(scenario, "noise.range_outliers.probability", probability)
+        method, mission = make_filtered_method("straight[ekf]", scenario), agent_mission(scenario)
+        total, slaves = 0, 0
+        for seed in range(missions):
+            cores = build_mission_cores(mission, method, seed, mission_plan(mission, method, seed))
+            channel = make_channel(scenario.channel, seed)
+            Coordinator(InProcessLink(cores), channel, scenario.mission.steps, scenario.mission.dt).run()
+            for core in cores.values():
+                if isinstance(core, SlaveCore):
+                    total += int(getattr(core.filter, "rejected_ranges", 0))
+                    slaves += 1
+        out[label] = total / slaves
+    return out
+
+
 def eval_wall_s(seeds: int, policy: Path | None) -> tuple[float, float, int]:
     """Wall and CPU seconds (all its processes) of one ``cenav eval paper --filters pf`` command, and its
     method count."""
@@ -60,6 +90,7 @@ def main() -> None:
     ap.add_argument("--missions", type=int, default=10, help="missions timed per filter")
     ap.add_argument("--seeds", type=int, default=30, help="seeds of the cenav eval run")
     ap.add_argument("--policy", type=Path, help="trained policy: adds ce as the fifth method")
+    ap.add_argument("--gate", type=float, default=0.999, help="gate probability of the rejection count")
     args = ap.parse_args()
     cost = {kind: mission_ms(kind, args.missions) for kind in KINDS}
     print(f"one paper mission (straight masters, 3 slaves, 100 cycles), mean of {args.missions}:")
@@ -69,6 +100,11 @@ def main() -> None:
             f"  {kind:4s} {wall_ms:8.1f} ms wall, {cpu_ms:8.1f} ms CPU per mission; "
             f"the filter's CPU over dr: {cpu_ms - base_cpu:8.1f} ms"
         )
+    rejected = rejected_per_mission(args.missions, args.gate)
+    print(
+        f"gated EKF (gate_probability {args.gate:g}), straight masters: {rejected['outliers']:.1f} ranges "
+        f"rejected per slave and mission with 5 % outliers, {rejected['nominal']:.1f} without (200 ranges each)"
+    )
     wall, cpu, count = eval_wall_s(args.seeds, args.policy)
     print(
         f"cenav eval paper --filters pf: {args.seeds} seeds x {count} methods, {os.cpu_count()} cores, "
