@@ -26,6 +26,8 @@ ITERATIONS = 3
 class SharedDraws(CETrainer):
     """A trainer whose uniforms come from a seeded CPU generator, whatever its device."""
 
+    shared: torch.Generator
+
     def draw_uniforms(self, out: torch.Tensor | None = None) -> torch.Tensor:
         """The next (N, B, L, M) uniforms of the CPU generator ``self.shared``, on this trainer's device."""
         shape = (self.problem.steps, self.runs, self.cfg.samples, self.problem.masters)
@@ -41,7 +43,7 @@ def trained(device: str) -> SharedDraws:
     scenario = with_override(load_scenario("paper"), "training.samples", 100)
     job = training_job(scenario, [0, 1], device=device, engine="torch")
     trainer = SharedDraws(job.problem, job.spec, job.cost, job.training, job.seeds, job.engine)
-    trainer.shared = torch.Generator().manual_seed(7)  # type: ignore[attr-defined]
+    trainer.shared = torch.Generator().manual_seed(7)
     for _ in range(ITERATIONS):
         trainer.step()
     return trainer
