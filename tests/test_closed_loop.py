@@ -185,3 +185,91 @@ def test_guidance_on_the_estimate_departs_from_the_plan_by_the_navigation_error(
     clean = run_inproc(noiseless, make_method("dr", noiseless), 3)
     worst = max(_off_track_m(r.true_m, tracks[r.agent]) for r in clean.records if r.agent in tracks)
     assert worst < 12.0  # noise off: it follows its sinusoidal track (LOS cuts the corners a little)
+
+
+# -- reports --------------------------------------------------------------------------------------------
+
+
+def test_a_report_arrives_with_the_channels_delay_or_is_lost_by_its_loss_model(
+    paper: Scenario, tmp_path: Path
+) -> None:
+    from agents.cores.factory import report_offsets_s
+    from channel.acoustic.config import packet_duration_s
+    from channel.common.seeding import child_rng
+    from eval.trace_io import write_deliveries
+
+    scenario = _set(_acoustic(paper, loss=0.3), mission__steps=30, reports__enabled=True)
+    result = run_inproc(scenario, make_method("straight", scenario), 5)
+    truth = {(r.agent, r.cycle): r.true_m for r in result.records}
+    channel, dt_s = scenario.channel, scenario.mission.dt
+    offsets = report_offsets_s(channel, 2, 3, dt_s)
+    assert offsets == pytest.approx([2.5, 4.0, 5.5])  # just before the masters' slots (7.0 s, 8.5 s)
+    rows = [d for d in result.deliveries if d.sender == "slave2" and d.receiver == "master1"]
+    assert [d.cycle for d in rows] == list(range(1, 30))  # one report per node k = 1..N-1
+    u = child_rng(5, "channel", "loss", "slave2", "master1").random(len(rows))
+    assert [d.outcome for d in rows] == ["loss" if x >= 0.7 else "delivered" for x in u]
+    for d in rows:
+        assert d.transmit_time_s == pytest.approx(d.cycle * dt_s + offsets[1])
+        (sx, sy), (mx, my) = truth["slave2", d.cycle], truth["master1", d.cycle]
+        range_m = math.hypot(mx - sx, my - sy)  # both move under 3 m/s: ~1 m within the slot
+        delay_s = (
+            d.arrival_time_s - d.transmit_time_s - packet_duration_s(channel) - channel.processing_delay_s
+        )
+        assert delay_s == pytest.approx(range_m / channel.sound_speed_mps, abs=0.02)
+    write_deliveries(result.deliveries, tmp_path / "deliveries.csv")
+    text = (tmp_path / "deliveries.csv").read_text()
+    assert text.count("slave2,master1,") == 29 and "slave1,slave3," in text
+
+
+def test_reports_are_sealed_on_the_wire_like_every_message() -> None:
+    from channel.common.messages import Delivery, Report
+
+    report = Report("slave1", 7, (1.5, -2.0), (4.0, 0.5, 0.5, 9.0), 70.0, 72.5)
+    delivery = Delivery(ping=report, arrival_time_s=73.0, time_of_flight_s=0.3)
+    assert msgspec.msgpack.decode(msgspec.msgpack.encode(delivery), type=Delivery) == delivery
+    assert msgspec.json.decode(msgspec.json.encode(delivery), type=Delivery).ping == report
+
+
+# -- the masters' belief ------------------------------------------------------------------------------
+
+
+def test_a_masters_belief_after_a_report_is_the_report_propagated_by_the_rule() -> None:
+    from agents.models.odometry import OdometryModel
+    from agents.planning.belief import SlaveBelief
+
+    planned = np.stack(
+        [
+            np.column_stack([np.arange(11) * 30.0, np.zeros(11)]),
+            np.column_stack([np.zeros(11), 100.0 + np.arange(11) * 20.0]),
+        ]
+    )
+    odometry = OdometryModel(distance_std_m=15.0, heading_std_rad=0.5)
+    belief = SlaveBelief(("a", "b"), planned, odometry, initial_std_m=1.0)
+    q = [odometry.covariance_m2(30.0, 0.0), odometry.covariance_m2(20.0, math.pi / 2)]
+    assert np.allclose(belief.mean_m(4), planned[:, 4])  # no report yet: the plan, grown from the launch
+    assert np.allclose(belief.covariance_m2(4)[0], np.eye(2) + 4 * q[0])
+    p_report = np.array([[40.0, 3.0], [3.0, 25.0]])
+    assert belief.report("a", 3, (95.0, 12.0), tuple(p_report.reshape(4)))
+    assert not belief.report("a", 2, (0.0, 0.0), (1.0, 0.0, 0.0, 1.0))  # older: ignored
+    for k in (3, 7, 10):
+        assert np.allclose(belief.mean_m(k)[0], np.array([95.0, 12.0]) + planned[0, k] - planned[0, 3])
+        assert np.allclose(belief.covariance_m2(k)[0], p_report + (k - 3) * q[0])
+        assert np.allclose(belief.mean_m(k)[1], planned[1, k])  # the other slave is untouched
+    j = belief.information(7)
+    assert np.allclose([[j.a[0], j.b[0]], [j.b[0], j.c[0]]], np.linalg.inv(p_report + 4 * q[0]))
+
+
+def test_closed_loop_masters_replan_from_the_reports_that_reach_them(paper: Scenario) -> None:
+    base = _set(paper, mission__steps=30, reports__enabled=True, guidance__mode="estimate")
+    open_loop = run_inproc(base, make_method("fim", base), 2)
+    closed = _set(base, planner__state_from="reports")
+    result = run_inproc(closed, make_method("fim", closed), 2)
+    # the slaves steer by their estimates in both, so the first cycles (before any report) agree ...
+    actions = {
+        name: [r.action for r in res.records if r.agent == "master1"]
+        for name, res in (("o", open_loop), ("c", result))
+    }
+    assert actions["o"][:1] == actions["c"][:1]
+    assert actions["o"] != actions["c"]  # ... and the reports change the decisions
+    with pytest.raises(BadInput, match=r"planner\.state_from: 'reports' replans every cycle with fim"):
+        make_method("straight", closed)

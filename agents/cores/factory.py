@@ -23,7 +23,7 @@ from agents.config import (
     ReportsConfig,
     SlaveConfig,
 )
-from agents.cores.master import MasterCore, MasterMotion, MasterNavigation
+from agents.cores.master import MasterCore, MasterMotion, MasterNavigation, Replanner
 from agents.cores.slave import ReportSchedule, SlaveCore, SlaveNoise, SlaveSensors
 from agents.estimation.filters import SlaveFilter
 from agents.models.guidance import GuidedMotion, LineOfSight
@@ -184,8 +184,10 @@ def build_master(
     actions_rps: np.ndarray,
     seed: int,
     current: CurrentConfig | None = None,
+    replanner: Replanner | None = None,
 ) -> MasterCore:
-    """Build master ``index`` executing column ``index`` of the joint ``plan`` (drifting with ``current``)."""
+    """Build master ``index`` executing column ``index`` of the joint ``plan`` (drifting with ``current``), or
+    replanning every cycle with ``replanner``."""
     column = np.asarray(plan[:, index], dtype=np.int64)
     motion = MasterMotion(
         start_m=(float(master.start[0]), float(master.start[1])),
@@ -203,7 +205,7 @@ def build_master(
     )
     navigation = MasterNavigation(dead_reckon=noise.masters_dead_reckon, odometry_noise=odo)
     offset_s = transmit_offset_s(channel, index, plan.shape[1], mission.dt)
-    return MasterCore(master.name, motion, mission.dt, offset_s, navigation, current)
+    return MasterCore(master.name, motion, mission.dt, offset_s, navigation, current, replanner)
 
 
 def compute_plan(planner: Planner, problem: PlanningProblem, seed: int) -> np.ndarray:

@@ -4,12 +4,18 @@ No transport code.  By default the broadcast position is the true position (the 
 references); with dead reckoning on, the master broadcasts its own DR position (Table 1 master noise).
 A master drifts with the ocean current (``agents.models.current``): its navigation sees the drift (it
 is the truth), unless it dead-reckons, whose odometry measures motion through the water only.
+
+Closed loop (``planner.state_from = "reports"``): instead of executing its column of a fixed plan, the
+master keeps a belief of every slave (``agents.planning.belief``), updated by every report that reaches
+it, and at every node runs the ``fim`` planner from that belief and its own navigation position; it
+executes its own column of the joint action it decides (``Replanner``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -17,7 +23,16 @@ from agents.config import CurrentConfig
 from agents.models.current import current_velocity_mps, drift_m, is_still
 from agents.models.kinematics import advance_pose
 from agents.models.odometry import OdometryModel
-from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Ping, Transmission
+from agents.planning.belief import SlaveBelief
+from channel.common.messages import (
+    AgentOutput,
+    Delivery,
+    KinematicState,
+    NodeRecord,
+    Ping,
+    Report,
+    Transmission,
+)
 
 
 @dataclass(frozen=True)
@@ -56,6 +71,70 @@ class MasterNavigation:
     odometry_noise: np.ndarray | None = None
 
 
+class BeliefPlanner(Protocol):
+    """A planner that decides one joint action from a belief of the slaves (``fim``)."""
+
+    def decide_from_belief(
+        self,
+        mission: Any,
+        step: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
+        offsets_m: np.ndarray,
+        information: Any,
+    ) -> np.ndarray:
+        """The joint action (M,) at node ``step``."""
+        ...
+
+
+@dataclass
+class Replanner:
+    """A master's online planning from its belief of the slaves.
+
+    The other masters' poses are predicted from the joint actions this master decided (they run the same
+    planner on what reaches them), moved by this master's own navigation offset from its prediction (the
+    current drifts every vehicle alike).
+
+    Attributes:
+        planner: The planner (``fim``).
+        mission: The planner's mission data (``FimPlanner.prepare``).
+        belief: The belief of every slave.
+        index: This master's column of the joint action.
+        speeds_mps: Every master's speed, shape (M,).
+        actions_rps: Turn rate of each action, shape (A,).
+        dt_s: Cycle length, seconds.
+        x_m, y_m, heading_rad: Every master's predicted pose at the current node, shape (M,).
+    """
+
+    planner: BeliefPlanner
+    mission: Any
+    belief: SlaveBelief
+    index: int
+    speeds_mps: np.ndarray
+    actions_rps: np.ndarray
+    dt_s: float
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    decisions: list[np.ndarray] = field(default_factory=list)
+
+    def decide(self, step: int, nav_m: np.ndarray) -> int:
+        """Plan the joint action at node ``step`` from the belief and this master's ``nav_m``; return this
+        master's action and predict every master's pose at the next node."""
+        shift_x, shift_y = nav_m[0] - self.x_m[self.index], nav_m[1] - self.y_m[self.index]
+        x, y = self.x_m + shift_x, self.y_m + shift_y
+        x[self.index], y[self.index] = nav_m[0], nav_m[1]
+        joint = self.planner.decide_from_belief(
+            self.mission, step, x, y, self.heading_rad, self.belief.offsets_m(), self.belief.information(step)
+        )
+        self.decisions.append(np.asarray(joint))
+        self.x_m, self.y_m, self.heading_rad = advance_pose(
+            self.x_m, self.y_m, self.heading_rad, self.speeds_mps, self.actions_rps[joint], self.dt_s
+        )
+        return int(joint[self.index])
+
+
 class MasterCore:
     """One master AUV."""
 
@@ -69,11 +148,16 @@ class MasterCore:
         transmit_offset_s: float = 0.0,
         navigation: MasterNavigation | None = None,
         current: CurrentConfig | None = None,
+        replanner: Replanner | None = None,
     ) -> None:
         self.name, self.motion, self.dt_s, self.transmit_offset_s = name, motion, dt_s, transmit_offset_s
         self.navigation = navigation or MasterNavigation()
         self.current = current or CurrentConfig()
         self.still = is_still(self.current)
+        self.replanner = replanner
+        self.actions = np.array(motion.actions, dtype=np.int64)
+        self.turn_rates_rps = np.array(motion.turn_rates_rps, dtype=float)
+        self.reports_received = 0
         self.x_m, self.y_m = motion.start_m
         self.heading_rad = motion.heading_rad
         self.nav_m = np.array(motion.start_m, dtype=float)
@@ -90,12 +174,23 @@ class MasterCore:
         if cycle > 0:
             self._move(cycle, time_s)
         self.clock_s, self.cycle = time_s, cycle
+        if self.replanner is not None and cycle < self.steps:
+            action = self.replanner.decide(cycle, self.nav_m)
+            self.actions[cycle] = action
+            self.turn_rates_rps[cycle] = self.replanner.actions_rps[action]
         tx = (self._ping(),) if cycle > 0 else ()
         return AgentOutput(state=self.true_state(), transmissions=tx, records=(self._record(),))
 
     def deliver(self, delivery: Delivery) -> AgentOutput:
-        """Masters do not use pings; count them."""
+        """Masters take no ranges; a slave's report updates the belief (when replanning); count them."""
         self.received += 1
+        message = delivery.ping
+        if isinstance(message, Report):
+            self.reports_received += 1
+            if self.replanner is not None and message.sender in self.replanner.belief.names:
+                self.replanner.belief.report(
+                    message.sender, message.cycle, message.position_m, message.covariance_m2
+                )
         return AgentOutput()
 
     def finish(self) -> AgentOutput:
@@ -104,7 +199,7 @@ class MasterCore:
 
     def turn_rate_now_rps(self) -> float:
         """Turn rate held over the cycle that starts now (0 after the last cycle)."""
-        return float(self.motion.turn_rates_rps[self.cycle]) if self.cycle < self.steps else 0.0
+        return float(self.turn_rates_rps[self.cycle]) if self.cycle < self.steps else 0.0
 
     def true_state(self) -> KinematicState:
         """True kinematics now."""
@@ -134,8 +229,8 @@ class MasterCore:
             self.nav_m = np.array([self.x_m, self.y_m])
 
     def turn_rate_of_rps(self, cycle: int) -> float:
-        """Turn rate held over cycle ``cycle`` (the plan's)."""
-        return float(self.motion.turn_rates_rps[cycle])
+        """Turn rate held over cycle ``cycle`` (the plan's, or the one decided online)."""
+        return float(self.turn_rates_rps[cycle])
 
     def _ping(self) -> Transmission:
         """Ping at ``t_k + transmit_offset_s`` with the true and the navigation position at that instant."""
@@ -154,7 +249,7 @@ class MasterCore:
         return Transmission(ping=ping, true_position_m=(float(x), float(y)))
 
     def _record(self) -> NodeRecord:
-        action = int(self.motion.actions[self.cycle]) if self.cycle < self.steps else -1
+        action = int(self.actions[self.cycle]) if self.cycle < self.steps else -1
         return NodeRecord(
             agent=self.name,
             cycle=self.cycle,

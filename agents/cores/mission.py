@@ -30,6 +30,9 @@ from agents.config import (
 )
 from agents.cores.core import AgentCore
 from agents.cores.factory import build_master, build_slave, compute_plan
+from agents.cores.master import Replanner
+from agents.models.odometry import OdometryModel
+from agents.planning.belief import SlaveBelief
 from agents.planning.planners import Planner, PlanningProblem, planning_problem, sensing_model
 from agents.registry import resolve_planner
 from channel.acoustic.config import ChannelConfig
@@ -98,9 +101,17 @@ def make_method(name: str, mission: AgentMission, policy: Path | None = None) ->
     ``mission.baselines``; ``ce`` / ``ce-sampled`` run a trained policy greedily / by sampling; any other
     name is a registered planner (or ``module:attr``) run with the mission's filter.
 
+    With ``planner.state_from = "reports"`` only ``fim`` may run: its masters replan every cycle from their
+    belief of the slaves (``closed_loop_replanner``).
+
     Raises:
-        BadInput: an unknown planner, or ``ce`` without a policy.
+        BadInput: an unknown planner, ``ce`` without a policy, or a method that cannot plan from reports.
     """
+    if mission.planner.state_from == "reports" and name != "fim":
+        raise BadInput(
+            f"planner.state_from: 'reports' replans every cycle with fim; method {name!r} plans once "
+            "(set planner.state_from = 'planned', or run --method fim)"
+        )
     if name == "dr":
         return Method(name, resolve_planner("straight")(), "dr")
     if name == "zigzag":
@@ -162,6 +173,7 @@ def build_core(
     if plan is None:
         raise BadInput(f"--name {name!r}: a master needs the joint plan")
     index = masters.index(name)
+    closed = mission.planner.state_from == "reports"
     return build_master(
         index,
         mission.masters[index],
@@ -172,6 +184,29 @@ def build_core(
         actions_rps=np.asarray(mission.mdp.actions_rps),
         seed=seed,
         current=mission.environment.current,
+        replanner=closed_loop_replanner(mission, index) if closed else None,
+    )
+
+
+def closed_loop_replanner(mission: AgentMission, index: int) -> Replanner:
+    """Master ``index``'s online ``fim`` planning from its belief of the slaves (``planner.state_from =
+    "reports"``): the planner with the scenario's options, its mission data, a belief started at launch."""
+    options = mission.planner
+    planner = resolve_planner("fim")(options.horizon, options.criterion, options.penalty, options.max_leaves)
+    problem = mission_problem(mission)
+    odometry = OdometryModel(mission.noise.slave_distance_std_m, mission.noise.slave_heading_std_rad)
+    belief = SlaveBelief(problem.slave_names, problem.slave_nodes_m, odometry, mission.filter.initial_std_m)
+    return Replanner(
+        planner=planner,
+        mission=planner.prepare(problem),
+        belief=belief,
+        index=index,
+        speeds_mps=np.asarray(problem.master_speeds_mps, dtype=float),
+        actions_rps=np.asarray(problem.actions_rps, dtype=float),
+        dt_s=problem.dt_s,
+        x_m=problem.master_starts_m[:, 0].astype(float),
+        y_m=problem.master_starts_m[:, 1].astype(float),
+        heading_rad=np.asarray(problem.master_headings_rad, dtype=float),
     )
 
 

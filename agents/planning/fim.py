@@ -28,7 +28,7 @@ cheapest parents that fit the budget (a beam: then the result may differ from th
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -141,6 +141,30 @@ class FimPlanner:
                 x, y, heading, problem.master_speeds_mps, problem.actions_rps[joint], problem.dt_s
             )
         return plan
+
+    # -- planning from a belief (closed loop) ---------------------------------------------------------
+
+    def prepare(self, problem: PlanningProblem) -> _Mission:
+        """The mission data every decision of ``problem`` shares (``decide``, ``decide_from_belief``)."""
+        return _Mission.of(problem)
+
+    def decide_from_belief(
+        self,
+        mission: _Mission,
+        step: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
+        offsets_m: np.ndarray,
+        information: info.Sym2,
+    ) -> np.ndarray:
+        """The joint action (M,) at node ``step`` planned from a belief of the slaves, not their plan.
+
+        The belief moves each slave's planned path by ``offsets_m`` (S, 2) (its latest report's shift) and
+        starts the recursion from ``information`` (every slave's J_k = Σ_k⁻¹), ``agents.planning.belief``.
+        """
+        shifted = replace(mission, slave_nodes_m=mission.slave_nodes_m + offsets_m[:, None, :])
+        return self.decide(shifted, step, x_m, y_m, heading_rad, information)[0]
 
     # -- one decision ---------------------------------------------------------------------------------
 
