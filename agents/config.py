@@ -16,6 +16,8 @@ Positive = Annotated[float, msgspec.Meta(gt=0.0, le=MAX_MAGNITUDE)]
 NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_MAGNITUDE)]
 #: A physical length: at least a millimetre.
 Length = Annotated[float, msgspec.Meta(ge=1e-3, le=MAX_MAGNITUDE)]
+#: Smallest non-zero noise standard deviation (metres or radians): a smaller one's variance underflows.
+MIN_STD = 1e-6
 #: A vehicle's speed through the water, m/s (AUVs: a few m/s; 100 m/s is far beyond any).
 VehicleSpeed = Annotated[float, msgspec.Meta(gt=0.0, le=100.0)]
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
@@ -156,6 +158,12 @@ class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     master_heading_std_rad: NonNegative = 0.1
     masters_dead_reckon: bool = False
     range_outliers: RangeOutlierConfig = msgspec.field(default_factory=RangeOutlierConfig)
+
+    def __post_init__(self) -> None:
+        for key in ("slave_distance_std_m", "slave_heading_std_rad", "range_std_m", "master_distance_std_m",
+                    "master_heading_std_rad"):  # fmt: skip
+            if 0.0 < getattr(self, key) < MIN_STD:  # its square underflows: 0 (noise off) or at least MIN_STD
+                raise ValueError(f"{key} = {getattr(self, key)!r}: give 0 (no noise) or at least {MIN_STD:g}")
 
 
 class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
