@@ -176,6 +176,27 @@ def test_distributed_equals_inproc_with_the_acoustic_channel(paper: Scenario, tm
     assert result.records == expected.records and result.deliveries == expected.deliveries
 
 
+def test_distributed_equals_inproc_closed_loop_with_reports_guidance_and_current(
+    paper: Scenario, tmp_path: Path
+) -> None:
+    scenario = with_override(paper, "mission.steps", 30)
+    for key, value in (
+        ("channel.kind", "acoustic"),
+        ("channel.loss.model", "bernoulli"),
+        ("channel.loss.probability", 0.3),
+        ("reports.enabled", True),
+        ("planner.state_from", "reports"),
+        ("guidance.mode", "estimate"),
+        ("environment.current.kind", "constant"),
+        ("environment.current.east_mps", -0.2),
+    ):
+        scenario = with_override(scenario, key, value)
+    result = run_distributed(scenario, "fim", 6, tmp_path)
+    expected = run_inproc(scenario, make_method("fim", scenario), 6)
+    assert any(d.sender == "slave1" and d.outcome == "delivered" for d in expected.deliveries)
+    assert result.records == expected.records and result.deliveries == expected.deliveries
+
+
 def _long(paper: Scenario, steps: int = 3000) -> Scenario:
     return with_override(paper, "mission.steps", steps)
 
