@@ -1,15 +1,22 @@
 """Benchmark: distributed missions over Zenoh (one OS process per agent plus the coordinator).
 
-Run: ``python benchmarks/bench_distributed.py [--repeat 3] [--agents 5,20,50,100] [--steps 20]``.
+Run: ``python benchmarks/bench_distributed.py [--repeat 3] [--agents 6,20,50] [--steps 20] [--full 50]``.
 
 1. The paper mission (6 processes) in distributed mode, wall time of ``run_distributed`` with start-up
    (interpreters, Zenoh sessions, joining) and shut-down included (target: ≤ 10 s), next to the same
    mission in process.
-2. The coordinator's cost per simulated step with 5, 20, 50 and 100 agents (2 masters, the rest slaves,
-   every ping delivered to every other agent): wall and CPU time of the coordinator per step, and the same
-   divided by the number of agents.  Growth no worse than linear means the per-agent figures do not grow.
+2. For 6, 20 and 50 agents (2 masters, the rest slaves on a grid: ``fleet.fleet_scenario``, every ping
+   delivered to every other agent), ``--steps`` cycles: the start-up time (agents joining after the
+   coordinator listened), the resident memory of each agent process (sampled every 0.2 s; its peak,
+   median and largest over the agents) and the peak of all processes together, and the coordinator's
+   wall and CPU time per simulated step, also per agent.  Growth no worse than linear means the
+   per-agent figures do not grow.
+3. ``--full N``: the whole paper mission (100 cycles) with N agent processes (2 masters, N − 2 slaves),
+   once: start-up time, mission time and peak memory.
 
-Prints the machine load too: on a shared 2-core machine, compare figures taken at similar load.
+RSS counts the shared libraries in every process (numpy, Zenoh); the sum is an upper bound of the memory
+the run takes.  Prints the machine load too: on a shared 2-core machine, compare figures taken at
+similar load.
 """
 
 from __future__ import annotations
@@ -18,27 +25,79 @@ import argparse
 import json
 import os
 import statistics
+import sys
 import tempfile
+import threading
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import psutil
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from fleet import fleet_scenario
 
 from eval.distributed import run_distributed
 from eval.methods import make_method
-from eval.mission import run_inproc
-from eval.scenario import Scenario, from_dict, load_scenario, to_dict
+from eval.mission import MissionResult, run_inproc
+from eval.scenario import load_scenario
+
+SAMPLE_S = 0.2
 
 
-def scenario_with(agents: int, steps: int) -> Scenario:
-    """The paper scenario with 2 masters and ``agents - 2`` slaves on a grid, ``steps`` cycles."""
-    data = to_dict(load_scenario("paper"))
-    template = data["slaves"][0]
-    data["slaves"] = [
-        template | {"name": f"slave{i + 1}", "start": [-300.0 + 60.0 * (i % 10), 60.0 * (i // 10)]}
-        for i in range(agents - 2)
-    ]
-    data["mission"]["steps"] = steps
-    data["name"] = f"bench{agents}"
-    return from_dict(data, f"bench{agents}")
+@dataclass
+class MemorySampler:
+    """Samples the resident memory of this process's descendants until stopped.
+
+    Attributes:
+        peak_mb: Peak RSS of each descendant seen, by pid, MiB.
+        agents: Pids of the agent processes (``-m agents.process``) among them.
+        total_peak_mb: Peak of the descendants' RSS summed at one sample, MiB.
+    """
+
+    peak_mb: dict[int, float] = field(default_factory=dict)
+    agents: set[int] = field(default_factory=set)
+    total_peak_mb: float = 0.0
+    _stop: threading.Event = field(default_factory=threading.Event)
+    _thread: threading.Thread | None = None
+
+    def __enter__(self) -> MemorySampler:
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join()
+
+    def _run(self) -> None:
+        me = psutil.Process()
+        while not self._stop.wait(SAMPLE_S):
+            total = 0.0
+            for child in me.children(recursive=True):
+                try:
+                    mb = child.memory_info().rss / 2**20
+                    if child.pid not in self.peak_mb and "agents.process" in child.cmdline():
+                        self.agents.add(child.pid)
+                except psutil.Error:
+                    continue
+                total += mb
+                self.peak_mb[child.pid] = max(self.peak_mb.get(child.pid, 0.0), mb)
+            self.total_peak_mb = max(self.total_peak_mb, total)
+
+
+def distributed_run(scenario_agents: int, steps: int) -> tuple[MissionResult, dict[str, float], MemorySampler, float]:
+    """One distributed zigzag mission of a fleet: its result, summary, memory and whole wall time."""
+    scenario = fleet_scenario(2, scenario_agents - 2, steps=steps)
+    with tempfile.TemporaryDirectory() as out, MemorySampler() as memory:
+        t0 = time.perf_counter()
+        result = run_distributed(scenario, "zigzag", 0, Path(out), startup_timeout_s=900.0, reply_timeout_s=120.0,
+                                 run_timeout_s=3600.0)
+        total = time.perf_counter() - t0
+        summary = json.loads((Path(out) / "distributed.json").read_text())
+    return result, summary, memory, total
 
 
 def load() -> str:
@@ -69,35 +128,56 @@ def paper_wall(repeat: int) -> None:
     print(f"  in process: {inproc:.2f} s")
 
 
+def agent_memory_mb(memory: MemorySampler) -> tuple[float, float]:
+    """Median and largest peak RSS of the agent processes, MiB."""
+    peaks = [memory.peak_mb[pid] for pid in memory.agents] or [0.0]
+    return statistics.median(peaks), max(peaks)
+
+
 def step_cost(agent_counts: list[int], steps: int) -> None:
-    """Coordinator cost per simulated step for each agent count."""
-    print(f"coordinator cost per simulated step ({steps} steps, 2 masters pinging every step):")
-    print("  agents  processes  round trips/step  wall ms/step  CPU ms/step  wall ms/agent/step  CPU ms/agent/step"
-          "  wall us/round trip  start-up s  load")
+    """Start-up, memory and coordinator cost per simulated step for each agent count."""
+    print(f"distributed runs, {steps} steps, 2 masters pinging every step:")
+    print("| agents | processes | start-up s | agent RSS median MiB | agent RSS max MiB | all processes peak MiB "
+          "| round trips/step | wall ms/step | CPU ms/step | wall ms/agent/step | CPU ms/agent/step | load |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for n in agent_counts:
-        scenario = scenario_with(n, steps)
-        with tempfile.TemporaryDirectory() as out:
-            t0 = time.perf_counter()
-            result = run_distributed(scenario, "zigzag", 0, Path(out), startup_timeout_s=600.0, reply_timeout_s=60.0)
-            total = time.perf_counter() - t0
-            summary = json.loads((Path(out) / "distributed.json").read_text())
+        result, summary, memory, _ = distributed_run(n, steps)
         trips = (len(result.deliveries) + n * (steps + 2)) / (steps + 1)  # deliveries, ticks and finish
         wall_ms = 1000.0 * summary["mission_s"] / (steps + 1)
         cpu_ms = 1000.0 * summary["coordinator_cpu_s"] / (steps + 1)
-        print(f"  {n:6d}  {n + 1:9d}  {trips:16.0f}  {wall_ms:12.2f}  {cpu_ms:11.2f}  {wall_ms / n:18.3f}"
-              f"  {cpu_ms / n:17.3f}  {1000.0 * wall_ms / trips:18.0f}  {summary['startup_s']:10.1f}  {load()}"
-              f"   (whole run {total:.1f} s)")
+        median_mb, max_mb = agent_memory_mb(memory)
+        print(f"| {n} | {n + 1} | {summary['startup_s']:.1f} | {median_mb:.0f} | {max_mb:.0f} "
+              f"| {memory.total_peak_mb:.0f} | {trips:.0f} | {wall_ms:.1f} | {cpu_ms:.1f} | {wall_ms / n:.2f} "
+              f"| {cpu_ms / n:.3f} | {load()} |", flush=True)
+
+
+def full_mission(agents: int) -> None:
+    """The whole paper mission (100 cycles) with ``agents`` agent processes, once."""
+    result, summary, memory, total = distributed_run(agents, load_scenario("paper").mission.steps)
+    slaves = {r.agent for r in result.records if r.agent.startswith("slave")}
+    last = max(r.cycle for r in result.records)
+    median_mb, max_mb = agent_memory_mb(memory)
+    print(f"paper mission, {agents} agent processes (2 masters, {len(slaves)} slaves), {last} cycles, load {load()}:")
+    print(f"  start-up {summary['startup_s']:.1f} s, mission {summary['mission_s']:.1f} s, whole run {total:.1f} s; "
+          f"{len(result.records)} node records, {len(result.deliveries)} deliveries")
+    print(f"  memory: {len(memory.agents)} agent processes, RSS median {median_mb:.0f} MiB, max {max_mb:.0f} MiB; "
+          f"all {len(memory.peak_mb)} processes together peak {memory.total_peak_mb:.0f} MiB")
 
 
 def main() -> None:
-    """Run both benchmarks."""
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--repeat", type=int, default=3, help="paper-mission repetitions")
-    ap.add_argument("--agents", default="5,20,50,100", help="agent counts for the per-step cost")
-    ap.add_argument("--steps", type=int, default=20, help="simulated steps for the per-step cost")
+    """Run the benchmarks asked for."""
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=int, default=3, help="paper-mission repetitions (0: skip)")
+    ap.add_argument("--agents", default="6,20,50", help="agent counts for the scale table ('' to skip)")
+    ap.add_argument("--steps", type=int, default=20, help="simulated steps for the scale table")
+    ap.add_argument("--full", type=int, default=0, help="agent processes of one whole paper mission (0: skip)")
     args = ap.parse_args()
-    paper_wall(args.repeat)
-    step_cost([int(n) for n in args.agents.split(",")], args.steps)
+    if args.repeat:
+        paper_wall(args.repeat)
+    if args.agents:
+        step_cost([int(n) for n in args.agents.split(",")], args.steps)
+    if args.full:
+        full_mission(args.full)
 
 
 if __name__ == "__main__":
