@@ -104,9 +104,9 @@ def test_bad_channel_config_exits_2_naming_the_field(case: str, tmp_path: Path) 
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-def test_tdma_checks_apply_only_to_the_acoustic_channel() -> None:
-    scenario = parse_scenario(_small("[channel.tdma]\nslot_s = 2.0\noffsets_s = [0.0, 1.0]\n"))
-    assert transmit_offset_s(scenario.channel, 1, 2, 10.0) == 0.0
+def test_the_ideal_channel_has_no_tdma_slots() -> None:
+    ideal = ChannelConfig(kind="ideal", tdma=TdmaConfig(slot_s=2.0, offsets_s=[0.0, 1.0]))
+    assert transmit_offset_s(ideal, 1, 2, 10.0) == 0.0
 
 
 def test_default_tdma_layout_ends_at_the_next_node() -> None:
@@ -146,7 +146,10 @@ def test_a_preset_fills_the_modem_and_the_slot_and_explicit_keys_override() -> N
     assert (nm3.modem.packet_bits, nm3.modem.source_level_db, nm3.tdma.slot_s) == (512, 168.0, 2.2)
     assert packet_duration_s(nm3) == p.packet_duration_s == 0.8
     mixed = parse_scenario(
-        _small("[channel.modem]\npreset = 'nm3'\nbit_rate_bps = 320.0\n[channel.tdma]\nslot_s = 3.0\n")
+        _small(
+            "[channel]\nkind = 'acoustic'\n[channel.modem]\npreset = 'nm3'\nbit_rate_bps = 320.0\n"
+            "[channel.tdma]\nslot_s = 3.0\n"
+        )
     ).channel
     assert (mixed.modem.bit_rate_bps, mixed.modem.bandwidth_hz, mixed.tdma.slot_s) == (320.0, 8000.0, 3.0)
     generic = ChannelConfig()
