@@ -13,11 +13,12 @@ from hypothesis import strategies as st
 
 from agents.models.kinematics import odometry_covariance_m2
 from agents.planning.planners import planning_problem, sensing_model
-from agents.planning.policy import StateSpec
+from agents.planning.policy import StateSpec, state_spec
 from channel.common.errors import BadInput
-from eval.scenario import Scenario
-from training import kernel_information
-from training.ce import CETrainer
+from eval.reproduce import VARIANTS, apply_variant
+from eval.scenario import Scenario, load_scenario
+from training import kernel_information, reference
+from training.ce import CETrainer, torch_seed
 from training.config import CostConfig
 from training.cost import distance_penalty
 from training.cost_information import InformationModel, information_model, information_node_costs, trace_costs
@@ -178,3 +179,34 @@ def test_rollout_node_costs_equal_numpy_along_the_track(paper: Scenario, engine:
     np.testing.assert_allclose(again[1].reshape(problem.steps, -1).numpy(), r2, rtol=RTOL, atol=0.0)
     with pytest.raises(ValueError, match="InformationModel"):
         rollout(tp, enc, policy, 2, 6, u, engine=engine, cost=cost)
+
+
+@pytest.mark.parametrize("scenario", ["paper", "one-master"])
+@pytest.mark.parametrize("engine", [KERNEL, TORCH_CPU], ids=["kernel", "torch"])
+def test_both_engines_train_the_information_cost_as_the_reference(scenario: str, engine: Engine) -> None:
+    """Three CE iterations (phase-window, L = 80) through the numpy reference and an engine: same tables, same η."""
+    sc = apply_variant(load_scenario(scenario), VARIANTS["phase-window"])
+    cost, cfg = msgspec.structs.replace(sc.cost, kind="information"), msgspec.structs.replace(sc.training, samples=80)
+    sc = msgspec.structs.replace(sc, cost=cost, training=cfg)
+    sensing = sensing_model(sc.noise, sc.filter, sc.channel, (sc.cost.r_min_m, sc.cost.r_fit_m))
+    problem = planning_problem(sc.mission, sc.masters, sc.slaves, sc.mdp, sensing)
+    spec = state_spec(sc.mdp, len(sc.masters), len(sc.slaves), sc.mission.steps)
+    policy = reference.ReferencePolicy(spec.masters, int(problem.actions_rps.size))
+    trainer = CETrainer(problem, spec, sc.cost, sc.training, [7], engine)
+    g = torch.Generator().manual_seed(torch_seed(7))
+    shape = (problem.steps, sc.training.samples, len(problem.master_names))
+    rtol = 1e-15 if engine.compiled else 1e-12  # torch's cos/sin differ in the last bit (1e-13 m)
+    for m in range(3):
+        u = torch.rand(shape, generator=g, dtype=torch.float64).numpy()
+        ref = reference.ce_iteration(problem, spec, sc.cost, sc.training, policy, u, m)
+        row = trainer.step()[0]
+        assert row is not None
+        for name, want in ref.history.items():
+            assert row[name] == pytest.approx(want, rel=rtol, abs=0.0), (m, name)
+        keys, probs = policy.sorted()
+        got = trainer.export(0)
+        np.testing.assert_array_equal(got.keys, keys, err_msg=f"iteration {m}")  # type: ignore[union-attr]
+        np.testing.assert_array_equal(got.probs, probs, err_msg=f"iteration {m}")  # type: ignore[union-attr]
+    # R¹ is the predicted variance (hundreds to thousands of m² per node), R² the metres outside the window
+    assert 1e5 * problem.steps > ref.history["elite_angle_cost"] > 10.0 * problem.steps
+    assert ref.history["elite_distance_cost"] > 0.0 and len(keys) > 100

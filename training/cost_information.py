@@ -95,6 +95,37 @@ def _range_terms_torch(dx: Any, dy: Any, weights: Any) -> info.Sym2:
     return info.Sym2(scale * dx * dx, scale * dx * dy, scale * dy * dy)
 
 
+def start_information(model: InformationModel, trajectories: int, xp: Any = np, device: Any = None) -> info.Sym2:
+    """J_0 of every slave for ``trajectories`` trajectories, components (T, S), m⁻²."""
+    initial = model.initial_m2 if xp is np else xp.as_tensor(model.initial_m2, dtype=xp.float64, device=device)
+    return info.Sym2(*(xp.broadcast_to(c, (trajectories, initial.shape[0])) for c in _components(initial, xp)))
+
+
+def information_node(
+    information: info.Sym2,
+    master_x_m: Any,
+    master_y_m: Any,
+    slave_x_m: Any,
+    slave_y_m: Any,
+    process_m2: Any,
+    weights_per_m2: Any,
+    xp: Any = np,
+) -> tuple[info.Sym2, Any]:
+    """One node of the recursion for every trajectory: the new J (T, S) and R¹ = Σ_slaves trace(J⁻¹) (T,), m².
+
+    Args:
+        information: J of every trajectory and slave at the previous node, components (T, S), m⁻².
+        master_x_m, master_y_m: Master positions at this node, (T, M), metres.
+        slave_x_m, slave_y_m: Slave positions at this node, (S,), metres.
+        process_m2: Q of the cycle that ends at this node, components (S, 3), m².
+        weights_per_m2: p_i / σ_r² per master (M,), m⁻².
+        xp: ``np`` or ``torch`` (arrays of that module).
+    """
+    ranges = _range_terms(master_x_m, master_y_m, slave_x_m, slave_y_m, weights_per_m2, xp)
+    information = info.information_step(information, _components(process_m2, xp), ranges)
+    return information, ordered_sum(info.trace_of_inverse_m2(information), xp)
+
+
 def trace_costs(
     master_x_m: Any, master_y_m: Any, slave_x_m: Any, slave_y_m: Any, model: InformationModel, xp: Any = np
 ) -> Any:
@@ -110,28 +141,24 @@ def trace_costs(
         The cost per node; a NaN (a broken geometry) becomes +inf, as in ``training.cost.node_costs``.
     """
     n, t = master_x_m.shape[0] - 1, master_x_m.shape[1]
-    s = slave_x_m.shape[1]
     if xp is np:
-        initial, process, weights = model.initial_m2, model.process_m2, model.weights_per_m2
+        process, weights = model.process_m2, model.weights_per_m2
         out = np.empty((n, t))
+        j = start_information(model, t)
     else:
         dev = master_x_m.device
-        initial, process, weights = (
-            xp.as_tensor(a, dtype=xp.float64, device=dev)
-            for a in (model.initial_m2, model.process_m2, model.weights_per_m2)
-        )
+        process, weights = (xp.as_tensor(a, dtype=xp.float64, device=dev) for a in (model.process_m2, model.weights_per_m2))
         out = xp.empty((n, t), dtype=xp.float64, device=dev)
-    j0 = _components(initial, xp)
-    j = info.Sym2(*(xp.broadcast_to(c, (t, s)) for c in j0))
+        j = start_information(model, t, xp, dev)
     for k in range(1, n + 1):
-        ranges = _range_terms(master_x_m[k], master_y_m[k], slave_x_m[k], slave_y_m[k], weights, model, xp)
-        j = info.information_step(j, _components(process[k - 1], xp), ranges)
-        out[k - 1] = ordered_sum(info.trace_of_inverse_m2(j), xp)
+        j, out[k - 1] = information_node(
+            j, master_x_m[k], master_y_m[k], slave_x_m[k], slave_y_m[k], process[k - 1], weights, xp
+        )
     inf = float("inf")
     return xp.nan_to_num(out, nan=inf, posinf=inf)
 
 
-def _range_terms(mx: Any, my: Any, sx: Any, sy: Any, weights: Any, model: InformationModel, xp: Any) -> info.Sym2:
+def _range_terms(mx: Any, my: Any, sx: Any, sy: Any, weights: Any, xp: Any) -> info.Sym2:
     """Σ_i p_i h_i h_iᵀ / σ_r² of every (trajectory, slave) at one node: masters (T, M), slaves (S,) → (T, S)."""
     if xp is np:
         slave = np.stack([sx, sy], axis=-1)[None, :, None, :]  # (1, S, 1, 2)

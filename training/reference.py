@@ -29,6 +29,7 @@ from agents.planning.planners import PlanningProblem
 from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_keys
 from training.config import CostConfig, TrainingConfig
 from training.cost import node_costs, ordered_sum
+from training.cost_information import information_model, information_node, start_information
 
 
 @dataclass
@@ -103,11 +104,12 @@ class StopRule:
 
 
 def check_supported(cost: CostConfig, cfg: TrainingConfig) -> None:
-    """Raise ``ValueError`` for what the reference does not state (yet): only the paper's CE is written here."""
+    """Raise ``ValueError`` for what the reference does not state (yet): the counting update of a tabular policy.
+
+    Both costs are stated: the paper's (``cost.kind = "paper"``) and the information cost.
+    """
     if cfg.update != "counting" or cfg.policy != "tabular":
         raise ValueError("the reference CE states the counting update of a tabular policy (eq. 25) only")
-    if cost.kind != "paper":
-        raise ValueError("the reference CE states the paper's cost (eqs. 16-18) only")
 
 
 def ce_iteration(
@@ -142,6 +144,8 @@ def ce_iteration(
     states = np.zeros((n, samples), dtype=np.int64)
     actions = np.zeros((n, samples, masters), dtype=np.int64)
     angle, distance = np.zeros((n, samples)), np.zeros((n, samples))
+    model = information_model(problem) if cost.kind == "information" else None  # not in the paper
+    information = None if model is None else start_information(model, samples)  # J_0 = P_0⁻¹ of every slave
     for k in range(n):
         features = encode_features(x, y, h, slave_x[:, k], slave_y[:, k], k, spec)  # Table 2 state at node k
         states[k] = state_keys(features, spec)  # the joint state s (mixed radix)
@@ -153,6 +157,12 @@ def ce_iteration(
         x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, rates, problem.dt_s)  # the move to node k+1
         ranges, cos_abs = pair_geometry(x, y, slave_x[:, k + 1], slave_y[:, k + 1], spec)
         angle[k], distance[k] = node_costs(ranges, cos_abs, spec.pairs, cost)  # R¹_{k+1} (16), R²_{k+1} (17)
+        if model is not None and information is not None:  # cost.kind = "information": R¹_{k+1} = Σ_slaves tr J⁻¹
+            # J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_i p_i h_i h_iᵀ / σ_r², h_i from master i to the slave at node k+1
+            information, trace = information_node(
+                information, x, y, slave_x[:, k + 1], slave_y[:, k + 1], model.process_m2[k], model.weights_per_m2
+            )
+            angle[k] = np.nan_to_num(trace, nan=np.inf, posinf=np.inf)
 
     # (d) the trajectories' costs and the elite
     node_cost = angle + distance  # R_k = R¹_k + R²_k (18)
