@@ -31,7 +31,9 @@ __all__ = [
     "SlaveRun",
     "SweepFile",
     "SweepPointResult",
+    "distributed_file",
     "metrics_file",
+    "run_file",
 ]
 
 _STRUCT: dict[str, Any] = {"kw_only": True, "forbid_unknown_fields": True}
@@ -200,3 +202,13 @@ def metrics_file(metrics: dict[str, Any]) -> MetricsFile:
     """The typed ``metrics.json`` of ``eval.montecarlo.summarize``'s result (``msgspec.ValidationError`` if
     it does not match the schema, e.g. a key that is not documented here)."""
     return msgspec.convert({"schema_version": SCHEMA_VERSION, **metrics}, MetricsFile)
+
+
+def run_file(metrics: dict[str, Any]) -> RunFile:
+    """The typed ``metrics.json`` of one mission (``{"scenario", "seeds", "methods"}`` as ``cenav run`` builds it)."""
+    return msgspec.convert({"schema_version": SCHEMA_VERSION, **metrics}, RunFile)
+
+
+def distributed_file(summary: dict[str, Any]) -> DistributedFile:
+    """The typed ``distributed.json`` of a distributed run's summary (``eval.distributed``)."""
+    return msgspec.convert({"schema_version": SCHEMA_VERSION, **summary}, DistributedFile)

@@ -28,14 +28,10 @@ from training.job import training_job
 from training.session import Session
 
 
-def _one_master(paper: Scenario) -> Scenario:
-    return msgspec.structs.replace(paper, name="one-master", masters=paper.masters[:1])
-
-
 @pytest.mark.parametrize("observation", tenv.OBSERVATIONS)
-@pytest.mark.parametrize("which", ["paper", "one-master"])
-def test_parallel_api(paper: Scenario, which: str, observation: str) -> None:
-    scenario = paper if which == "paper" else _one_master(paper)
+@pytest.mark.parametrize("which", ["paper", "one-master", "three-masters"])
+def test_parallel_api(which: str, observation: str) -> None:
+    scenario = load_scenario(which)
     env = parallel_env(scenario, observation=observation)
     assert env.possible_agents == [m.name for m in scenario.masters]
     parallel_api_test(env, num_cycles=scenario.mission.steps + 5)

@@ -11,10 +11,10 @@ import msgspec
 import pytest
 
 from eval.montecarlo import comparison_table, evaluate, markdown_table, summarize, write_eval_outputs
-from eval.results import MetricsFile, RunFile, SweepFile, metrics_file
+from eval.results import DistributedFile, MetricsFile, SweepFile, distributed_file, metrics_file, run_file
 from eval.scenario import parse_scenario
 from tests.conftest import SMALL_SCENARIO, run_cli
-from training.results import TrainingFile, encode_json, read_json, training_file
+from training.results import TrainingFile, encode_json, read_json, training_file, write_json
 
 
 def strict_loads(text: str) -> Any:
@@ -105,7 +105,19 @@ def test_every_cli_json_output_is_strict(tmp_path: Path, small_file: Path) -> No
     run = tmp_path / "run"
     assert run_cli("run", str(small_file), "--method", "zigzag", "--out", str(run)).returncode == 0
     data = strict_loads((run / "metrics.json").read_text())
-    msgspec.convert({"schema_version": 1, **data}, RunFile)  # schema_version: once cenav run writes RunFile
+    assert strict_loads(encode_json(run_file(data)).decode())["schema_version"] == 1  # what run_file writes
+
+
+def test_distributed_summary_schema(tmp_path: Path) -> None:
+    summary = {
+        "run_id": "t1", "endpoint": "tcp/127.0.0.1:7447", "status": "ok", "message": "",
+        "processes": {"slave1": {"pid": 10}}, "rejected": 0, "coordinator_sent": 1200, "last_cycle": 100,
+        "startup_s": 1.5, "mission_s": math.inf, "coordinator_cpu_s": 0.8,
+    }  # fmt: skip
+    path = tmp_path / "distributed.json"
+    write_json(path, distributed_file(summary))
+    data = _check_file(path, DistributedFile)
+    assert data["mission_s"] is None and data["last_cycle"] == 100
 
 
 @pytest.fixture(scope="module")
