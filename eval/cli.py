@@ -42,7 +42,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     SIGTERM and SIGHUP stop a command as Ctrl-C does (exit 130).  A distributed run's child process
     (``cenav channel`` started by a launcher) ends here with ``os._exit``, so no library thread can hold
-    up its exit (``channel.transport.process``).
+    up its exit (``channel.transport.process``).  An ``OSError`` that reaches here (a full disk) is one
+    line and exit 1.
     """
     from channel.transport.process import finish, interrupt_on_signals
 
@@ -60,6 +61,10 @@ def _main(argv: Sequence[str] | None) -> int:
         return 2
     except RunFailed as exc:
         print(f"cenav: run failed: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except OSError as exc:  # the environment failed (a full disk, a file system gone read-only): one line
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"cenav: run failed: {where}{exc.strerror or _one_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("cenav: interrupted", file=sys.stderr)

@@ -121,7 +121,7 @@ def run_distributed(
     work = Path(out_dir) / "distributed"
     (work / "logs").mkdir(parents=True, exist_ok=True)
     scenario_file = work / "scenario.toml"
-    scenario_file.write_text(to_toml(scenario), encoding="utf-8")
+    atomic_write(scenario_file, to_toml(scenario))
     write_agent_mission(agent_mission(scenario), work / AGENT_MISSION_FILE)
     run_id = opts.run_id or f"{re.sub(r'[^A-Za-z0-9_.-]', '_', scenario.name)[:40]}-{secrets.token_hex(4)}"
     for attempt in range(3):

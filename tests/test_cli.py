@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import json
+import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from eval.methods import make_method
 from eval.mission import run_inproc
@@ -75,3 +78,59 @@ def test_run_writes_a_trace_numpy_loads(small_file: Path, tmp_path: Path) -> Non
     assert read_trace(out / "trace.csv") == expected
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["seeds"] == [9] and set(metrics["methods"]["zigzag"]["slaves"]) == {"s1", "s2"}
+
+
+# --- a full disk -----------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def full_disk(tmp_path: Path) -> Iterator[Path]:
+    """A 1 MiB tmpfs filled to its last 8 KiB (skipped where tmpfs cannot be mounted)."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(disk)], capture_output=True, check=False)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    try:
+        with (disk / "filler").open("wb") as fh:
+            fh.write(b"\0" * (1024 * 1024 - 8192))
+        yield disk
+    finally:
+        subprocess.run(["umount", str(disk)], check=False)
+
+
+def _one_failed_line(result: subprocess.CompletedProcess[str]) -> None:
+    assert result.returncode == 1, result.stderr
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "No space left on device" in lines[0] and "Traceback" not in result.stderr, lines
+
+
+def test_a_full_disk_fails_run_with_one_line_and_no_partial_file(full_disk: Path, small_file: Path) -> None:
+    out = full_disk / "run"
+    _one_failed_line(run_cli("run", str(small_file), "--out", str(out)))
+    finals = {"trace.csv": "agent,role,cycle", "deliveries.csv": "sender,receiver", "metrics.json": "{"}
+    written = {p.name for p in out.iterdir()}
+    assert written <= set(finals), written  # no temporary file left behind
+    for name in written:  # what is there is whole: the last line is complete
+        text = (out / name).read_text()
+        assert text.startswith(finals[name]) and text.endswith("\n"), name
+    assert len(written) < len(finals)  # and the disk did run out
+
+
+def test_a_full_disk_fails_train_and_eval_with_one_line(full_disk: Path, small_file: Path) -> None:
+    _one_failed_line(run_cli("train", str(small_file), "--max-iterations", "2", "--no-progress", "--out",
+                             str(full_disk / "train")))  # fmt: skip
+    for name in ("policy.pt", "policy.npz"):  # written atomically: absent, never truncated
+        assert not (full_disk / "train" / name).exists()
+    _one_failed_line(run_cli("eval", str(small_file), "--methods", "random", "--seeds", "2", "--no-progress", "--out",
+                             str(full_disk / "eval")))  # fmt: skip
+
+
+@pytest.mark.xfail(strict=True, reason="training/session.py (training.csv/json) and eval/montecarlo.py (metrics.*) "
+                   "must write through channel.common.atomic")  # fmt: skip
+def test_a_full_disk_leaves_no_partial_training_or_metrics_file(full_disk: Path, small_file: Path) -> None:
+    for command, out in (("train", "train"), ("eval", "eval")):
+        extra = ["--max-iterations", "2"] if command == "train" else ["--methods", "random", "--seeds", "2"]
+        run_cli(command, str(small_file), *extra, "--no-progress", "--out", str(full_disk / out))
+        for path in (full_disk / out).iterdir():
+            assert not path.name.endswith(".tmp") and path.stat().st_size > 0, path
