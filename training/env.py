@@ -42,7 +42,7 @@ from agents.planning.policy import StateSpec, encode_features, pair_geometry, st
 from channel.acoustic.config import ChannelConfig
 from channel.common.errors import BadInput
 from training.config import CostConfig
-from training.cost import distance_cost, node_costs, ordered_sum
+from training.cost import distance_cost, node_costs
 
 try:
     import gymnasium
@@ -107,36 +107,34 @@ class PaperCost:
 class InformationCost:
     """R¹_k = Σ_slaves trace(J_k⁻¹) of ``training.cost_information`` (m²) and the distance penalty R²_k.
 
-    Each slave's information J is carried from node to node by the recursion the trainer uses
-    (``agents.estimation.information.information_step`` on ``training.cost_information``'s model), so an
-    episode's costs equal ``information_node_costs`` of its master track.
+    Each slave's information J is carried from node to node by ``cost_information.information_node``, the
+    recursion the trainer runs, so an episode's costs equal ``information_node_costs`` of its master track.
     """
 
     def __init__(self, problem: PlanningProblem, spec: StateSpec, cost: CostConfig) -> None:
         from training import cost_information
 
-        self.model, self.cost, self.steps = cost_information.information_model(problem), cost, problem.steps
-        self._range_terms, self._components = cost_information._range_terms, cost_information._components
+        self.model, self.cost = cost_information.information_model(problem), cost
         self.reset()
 
     def reset(self) -> None:
         """J_0 = P_0⁻¹ of every slave."""
-        self.information = self._components(self.model.initial_m2[None], np)
+        from training.cost_information import start_information
+
+        self.information = start_information(self.model, 1)
 
     def __call__(self, node: NodeState) -> dict[str, float]:
         """``{"information_cost": Σ trace J_k⁻¹ (m²), "distance_cost": R²_k}``."""
-        from agents.estimation import information as info
+        from training.cost_information import information_node
 
-        ranges = self._range_terms(
-            node.x_m[None], node.y_m[None], node.slave_x_m, node.slave_y_m, self.model.weights_per_m2, self.model, np
-        )
-        process = self._components(self.model.process_m2[node.step - 1], np)
-        self.information = info.information_step(self.information, process, ranges)
-        r1 = ordered_sum(info.trace_of_inverse_m2(self.information), np)[0]
+        self.information, r1 = information_node(
+            self.information, node.x_m[None], node.y_m[None], node.slave_x_m, node.slave_y_m,
+            self.model.process_m2[node.step - 1], self.model.weights_per_m2,
+        )  # fmt: skip
         r2 = distance_cost(node.ranges_m, self.cost)
         inf = math.inf
         return {
-            "information_cost": float(np.nan_to_num(r1, nan=inf, posinf=inf)),
+            "information_cost": float(np.nan_to_num(r1[0], nan=inf, posinf=inf)),
             "distance_cost": float(np.nan_to_num(r2, nan=inf, posinf=inf)),
         }
 
