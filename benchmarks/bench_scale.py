@@ -122,7 +122,7 @@ def eval_slaves(slaves: list[int], missions: int) -> None:
             walls.append(time.perf_counter() - t0)
             cpus.append(time.process_time() - c0)
         ms, cpu_ms = 1e3 * statistics.median(walls), 1e3 * statistics.median(cpus)
-        print(f"| {s} | {ms:.1f} | {cpu_ms:.1f} | {1e3 / ms:.0f} | {cpu_ms / s:.2f} | {load()} |", flush=True)
+        print(f"| {s} | {ms:.1f} | {cpu_ms:.1f} | {1e3 / ms:.2f} | {cpu_ms / s:.2f} | {load()} |", flush=True)
 
 
 def eval_seeds(seeds: list[int]) -> None:
@@ -139,7 +139,7 @@ def eval_seeds(seeds: list[int]) -> None:
         t0 = time.perf_counter()
         run_seeds(scenario, ["straight"], list(range(n)), progress=False)
         wall = time.perf_counter() - t0
-        print(f"| {n} | {min(cores(), n)} | {wall:.1f} | {n / wall:.0f} | {load()} |", flush=True)
+        print(f"| {n} | {min(cores(), n)} | {wall:.1f} | {n / wall:.2f} | {load()} |", flush=True)
 
 
 def main() -> None:
