@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from agents.planning.policy import export_path
 from agents.registry import check_filter_name
+from channel.common.atomic import atomic_write
 from channel.common.errors import BadInput
 from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool, seed_chunks
 from eval.methods import Method, make_method
@@ -315,4 +316,4 @@ def write_eval_outputs(metrics: Mapping[str, Any], out_dir: Path) -> None:
     """Write ``metrics.json`` and ``metrics.md`` into ``out_dir`` (created if missing)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_metrics_json(metrics, out_dir)
-    (out_dir / "metrics.md").write_text(markdown_table(metrics), encoding="utf-8")
+    atomic_write(out_dir / "metrics.md", markdown_table(metrics))

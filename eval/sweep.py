@@ -24,6 +24,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from channel.common.atomic import atomic_open, atomic_write_with
 from channel.common.errors import BadInput
 from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, open_pool
 from eval.metrics import RUN_KEYS, aggregate
@@ -189,7 +190,7 @@ def run_sweep(
 
 def write_sweep_csv(rows: Sequence[Mapping[str, Any]], path: Path) -> None:
     """Write ``sweep.csv`` (``CSV_COLUMNS``)."""
-    with path.open("w", newline="", encoding="utf-8") as f:
+    with atomic_open(path, "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=list(CSV_COLUMNS))
         writer.writeheader()
         for row in rows:
@@ -262,7 +263,7 @@ def plot_sweep(rows: Sequence[Mapping[str, Any]], key: str, title: str, path: Pa
         f"{title} (lines: mean over seeds; bands: 5–95 %, clipped at 2.5x the largest mean)", fontsize=10
     )
     fig.tight_layout()
-    fig.savefig(path)
+    atomic_write_with(path, fig.savefig)
     plt.close(fig)
 
 

@@ -12,6 +12,8 @@ from typing import Any, TypeVar
 
 import msgspec
 
+from channel.common.atomic import atomic_write
+
 SCHEMA_VERSION = 1
 Number = float | None
 """A float that may be missing: ``null`` in the file where the value was NaN or infinite."""
@@ -26,10 +28,9 @@ def encode_json(value: Any) -> bytes:
 
 
 def write_json(path: Path, value: Any) -> None:
-    """Write ``encode_json(value)`` to ``path`` atomically (a temporary file renamed over it)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(encode_json(value))
-    tmp.replace(path)
+    """Write ``encode_json(value)`` to ``path`` atomically (``channel.common.atomic``: a failed write leaves
+    no file and raises ``RunFailed``)."""
+    atomic_write(path, encode_json(value))
 
 
 def read_json(path: Path, kind: type[T]) -> T:
