@@ -209,3 +209,55 @@ def test_ce_sampled_method_draws_from_the_policy(paper: Scenario, tmp_path: Path
     assert not greedy.planner.sampled and sampled.planner.sampled  # type: ignore[attr-defined]
     with pytest.raises(BadInput, match="ce-sampled: needs --policy"):
         make_method("ce-sampled", paper)
+
+
+def test_the_state_equations_are_one_definition_for_numpy_torch_and_compiled_scalars() -> None:
+    """``agents.planning.state`` on numpy arrays, torch tensors (``xp=torch``) and njit-compiled scalars: equal bits."""
+    import numba
+    import torch
+
+    from agents.planning import state
+
+    rng = np.random.default_rng(4)
+    dx, dy = rng.uniform(-900.0, 900.0, (2, 500)), rng.uniform(-900.0, 900.0, (2, 500))
+    dx[:, 0] = dy[:, 0] = 0.0  # a master on the slave: the floor, |cos| = 0
+    heading = np.concatenate([rng.uniform(-40.0, 40.0, 490), np.arange(-5, 5) * (2.0 * math.pi / 12)])
+    edges, thresholds = (100.0, 700.0), (math.cos(math.radians(30.0)), math.cos(math.radians(60.0)))
+    r = state.range_m(dx, dy)
+    c = state.subtended_cos_abs(dx[0], dy[0], dx[1], dy[1], r[0], r[1])
+    r_bins, c_bins = r.copy(), c.copy()
+    r_bins[0, 1:4], r_bins[1, 1:3] = (100.0, 700.0, np.nextafter(100.0, 0.0)), (0.0, np.inf)  # on the edges
+    c_bins[1:3] = thresholds  # exactly 30° and 60°: bins [30, 60) and [60, 90]
+    numpy_out = [r, c, state.heading_bin(heading, 12), state.range_bin(r_bins, edges), state.angle_bin(c_bins, thresholds)]
+
+    tx, ty, tr, th = (torch.as_tensor(a) for a in (dx, dy, r, heading))
+    floor = torch.tensor(state.DISTANCE_FLOOR_M, dtype=torch.float64)
+    torch_out = [
+        state.range_m(tx, ty, torch),
+        state.subtended_cos_abs(tx[0], ty[0], tx[1], ty[1], tr[0], tr[1], floor, torch),
+        state.heading_bin(th, 12, torch),
+        state.range_bin(torch.as_tensor(r_bins), edges),
+        state.angle_bin(torch.as_tensor(c_bins), thresholds),
+    ]
+    f_range, f_cos, f_heading, f_rbin, f_abin = (
+        numba.njit(f) for f in (state.range_m, state.subtended_cos_abs, state.heading_bin, state.range_bin, state.angle_bin)
+    )
+    edges_a, thresholds_a, geometry = np.array(edges), np.array(thresholds), (dx[0], dy[0], dx[1], dy[1], r[0], r[1])
+    scalar_out = [
+        np.array([[f_range(a, b) for a, b in zip(dx[i], dy[i], strict=True)] for i in range(2)]),
+        np.array([f_cos(*(v[j] for v in geometry), state.DISTANCE_FLOOR_M) for j in range(500)]),
+        np.array([f_heading(h, 12.0) for h in heading]),
+        np.array([[f_rbin(v, edges_a) for v in row] for row in r_bins]),
+        np.array([f_abin(v, thresholds_a) for v in c_bins]),
+    ]
+    for i, (a, b, sc) in enumerate(zip(numpy_out, torch_out, scalar_out, strict=True)):
+        np.testing.assert_array_equal(np.asarray(a), sc, err_msg=f"compiled {i}")
+        if i == 0:  # torch's CPU sqrt is not always correctly rounded: the last bit of ~1 % of ranges
+            np.testing.assert_allclose(b.numpy(), a, rtol=3e-16, atol=0.0)
+        else:
+            np.testing.assert_array_equal(np.asarray(a), b.numpy(), err_msg=f"torch {i}")
+    assert c[0] == 0.0 and list(numpy_out[3][0, 1:4]) == [1, 2, 0] and list(numpy_out[3][1, 1:3]) == [0, 2]
+    assert list(numpy_out[4][1:3]) == [1, 2] and set(np.unique(numpy_out[2])) == set(range(12))
+    digits, weights = np.array([[3, 2, 1], [0, 0, 5]]), np.array([1, 12, 36])
+    assert state.mixed_radix_key(digits, weights).tolist() == [3 + 24 + 36, 180]
+    assert numba.njit(state.mixed_radix_key)(digits[0].astype(float), weights.astype(float)) == 63.0

@@ -3,8 +3,10 @@
 Each function is written once and serves every caller: numpy arrays (the agents, ``training.reference``),
 torch tensors (the torch training engine, ``xp=torch``) and scalars in compiled loops (the kernel engine
 njit-compiles these very functions, as it does ``agents.models.kinematics.advance_pose``).  ``xp`` is the
-array module (numpy by default); every operation is elementwise, so the results are bit-identical across
-the three (IEEE sqrt, products, quotients and comparisons; no transcendental function here).
+array module (numpy by default); every operation is elementwise (sqrt, products, quotients, comparisons;
+no transcendental function), so numpy and the compiled scalars are bit-identical.  Torch agrees but for
+its CPU sqrt, which is not always correctly rounded: the last bit of ~1 % of the ranges (as its vectorised
+cos/sin differ in the last bit).
 
 Geometry of one slave and one pair of masters (i, j), with u, v the vectors from the slave to them:
 
