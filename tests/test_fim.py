@@ -177,6 +177,20 @@ def test_the_whole_plan_replans_every_cycle_and_carries_j_forward() -> None:
     assert np.array_equal(plan, FimPlanner(horizon=2).plan(problem, np.random.default_rng(9)))  # no rng used
 
 
+def test_an_equal_problem_is_planned_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    planner = FimPlanner(horizon=1)
+    first = planner.plan(_problem(2, 2, steps=4), np.random.default_rng(0))
+    calls: list[int] = []
+    original = planner._plan
+    monkeypatch.setattr(planner, "_plan", lambda problem: calls.append(1) or original(problem))
+    again = planner.plan(_problem(2, 2, steps=4), np.random.default_rng(1))  # equal, not the same object
+    assert calls == [] and np.array_equal(first, again)
+    again[0, 0] += 1  # the caller's copy, not the kept plan
+    assert np.array_equal(planner.plan(_problem(2, 2, steps=4), np.random.default_rng(2)), first)
+    other = planner.plan(_problem(2, 3, steps=4), np.random.default_rng(0))
+    assert calls == [1] and other.shape == (4, 2)
+
+
 def test_under_a_loss_model_ranges_are_weighted_by_their_delivery_probability() -> None:
     channel = msgspec.convert(
         {"kind": "acoustic", "loss": {"model": "range", "half_range_m": 400.0, "width_m": 100.0}},

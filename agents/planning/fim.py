@@ -27,6 +27,7 @@ cheapest parents that fit the budget (a beam: then the result may differ from th
 
 from __future__ import annotations
 
+import pickle
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Literal
@@ -123,11 +124,22 @@ class FimPlanner:
             raise BadInput(f"planner.max_leaves: {max_leaves} (must be at least 1)")
         self.horizon, self.criterion = int(horizon), criterion
         self.penalty, self.max_leaves = float(penalty), int(max_leaves)
+        self._last: tuple[bytes, np.ndarray] | None = None
 
     # -- mission --------------------------------------------------------------------------------------
 
     def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
-        """The joint plan (N, M): the first action of the best sequence, replanned every cycle."""
+        """The joint plan (N, M): the first action of the best sequence, replanned every cycle.
+
+        The plan depends on ``problem`` alone (``rng`` is unused), so the last plan is kept and returned
+        again, as a copy, for an equal problem: a Monte Carlo study plans once, not once per seed.
+        """
+        key = pickle.dumps(problem, protocol=pickle.HIGHEST_PROTOCOL)
+        if self._last is None or self._last[0] != key:
+            self._last = (key, self._plan(problem))
+        return self._last[1].copy()
+
+    def _plan(self, problem: PlanningProblem) -> np.ndarray:
         mission = _Mission.of(problem)
         n, m = problem.steps, len(problem.master_names)
         plan = np.zeros((n, m), dtype=np.int64)
