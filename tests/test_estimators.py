@@ -19,7 +19,7 @@ from agents.cores.factory import build_slave, make_filter, range_outliers_m
 from agents.cores.inproc import InProcessLink
 from agents.cores.slave import SlaveCore
 from agents.estimation.filters import RangeEkf
-from agents.estimation.gating import GatedRangeEkf, gate_threshold
+from agents.estimation.gating import LOCKOUT_RANGES, GatedRangeEkf, gate_threshold
 from agents.estimation.gsf import GaussianSumRangeFilter, reflect_across_line_m
 from agents.estimation.particle import RangeParticleFilter, systematic_resample
 from agents.estimation.ukf import RangeUkf
@@ -399,3 +399,25 @@ def test_every_estimator_refilters_late_ranges_and_repeats_its_mission(kind: str
     assert first == again
     assert all(s.late_refiltered > 0 for s in slaves)
     assert all(np.all(np.isfinite(s.filter.position_m)) for s in slaves)
+
+
+@pytest.mark.parametrize("kind", ["ekf", "ukf", "gsf"])
+def test_a_filter_off_its_track_is_not_locked_out_by_its_gate(kind: str) -> None:
+    """150 m off with a 5 m covariance every range fails the gate; after LOCKOUT_RANGES rejections in a
+    row the gate re-opens (until a range passes), and the filter comes back within 30 cycles."""
+    truth = np.array([100.0, 50.0])
+    config = FilterConfig(kind=kind, gate_probability=0.999)
+    filt = make_filter(config, truth + np.array([150.0, 0.0]), np.eye(2) * 25.0, child_rng(0, "x"))
+    beacons = [np.array([-300.0, 0.0]), np.array([300.0, -200.0]), np.array([0.0, 400.0])]
+    for k in range(30):  # a still slave: odometry noise of 10 m per cycle, one range per cycle
+        filt.predict(np.zeros(2), np.eye(2) * 100.0)
+        b = beacons[k % 3]
+        filt.update_range(range_m(truth, b), b, 64.0)
+    gate = filt.gate  # type: ignore[attr-defined]
+    assert gate.rejected >= LOCKOUT_RANGES and gate.reopened >= 1 and gate.in_a_row == 0
+    assert np.linalg.norm(filt.position_m - truth) < 5.0
+    closed = make_filter(config, truth + np.array([150.0, 0.0]), np.eye(2) * 25.0, child_rng(0, "x"))
+    for b in beacons:  # the first LOCKOUT_RANGES failures are rejected: the estimate has not moved
+        closed.predict(np.zeros(2), np.eye(2) * 100.0)
+        closed.update_range(range_m(truth, b), b, 64.0)
+    assert np.array_equal(closed.position_m, truth + np.array([150.0, 0.0]))

@@ -10,6 +10,11 @@ of freedom, so a gate of probability p accepts a range when
 open (γ = ∞) and every range is used.  A rejected range is not fused and is counted, so a long multipath
 range does not drag the estimate, and the metrics can report how many were dropped.
 
+Lock-out guard: a filter that has drifted off rejects the very ranges that would bring it back.  After
+``LOCKOUT_RANGES`` rejections in a row the gate re-opens — every range is fused — until a range passes
+the test again (with 5 % outliers, three outliers in a row happen about once in 8,000 ranges).  Ranges
+fused with the gate re-opened are counted in ``reopened``.
+
 ``GatedRangeEkf`` is the on-board EKF with this gate in front of its update.
 """
 
@@ -24,6 +29,8 @@ from agents.config import FilterConfig
 from agents.estimation.filters import RangeEkf
 from agents.models.kinematics import range_jacobian, range_m
 from channel.common.errors import BadInput
+
+LOCKOUT_RANGES = 3
 
 
 def gate_threshold(probability: float) -> float:
@@ -46,42 +53,55 @@ def normalised_innovation_squared(innovation_m: float, innovation_var_m2: float)
     return innovation_m**2 / innovation_var_m2
 
 
+GateCounts = tuple[int, int, int, int]
+"""(accepted, rejected, rejected in a row, re-opened): a gate's part of a filter's snapshot."""
+
+
 class RangeGate:
     """The χ² gate of one filter, with the count of the ranges it accepted and rejected.
 
     Attributes:
         probability: Gate probability p in (0, 1]; 1 is the open gate.
         threshold: γ(p), the largest accepted NIS.
-        accepted: Ranges that passed.
-        rejected: Ranges that failed (not fused).
+        accepted: Ranges that passed the test.
+        rejected: Ranges that failed it and were not fused.
+        in_a_row: Ranges rejected since the last one that passed.
+        reopened: Ranges that failed the test but were fused because the gate had re-opened.
     """
 
     def __init__(self, probability: float = 1.0) -> None:
         self.probability = probability
         self.threshold = gate_threshold(probability)
-        self.accepted = 0
-        self.rejected = 0
+        self.accepted = self.rejected = self.in_a_row = self.reopened = 0
 
-    def counts(self) -> tuple[int, int]:
-        """(accepted, rejected): the part of a filter's snapshot that is the gate's."""
-        return self.accepted, self.rejected
+    def counts(self) -> GateCounts:
+        """The gate's state for a filter's snapshot."""
+        return self.accepted, self.rejected, self.in_a_row, self.reopened
 
-    def set_counts(self, counts: tuple[int, int]) -> None:
-        """Put the counts of ``counts()`` back (a filter's restore)."""
-        self.accepted, self.rejected = counts
+    def set_counts(self, counts: GateCounts) -> None:
+        """Put the state of ``counts()`` back (a filter's restore)."""
+        self.accepted, self.rejected, self.in_a_row, self.reopened = counts
 
     def passes(self, nis: float) -> bool:
-        """Whether a range of normalised innovation squared ``nis`` is accepted (no counting)."""
+        """Whether a range of normalised innovation squared ``nis`` passes the test (no counting)."""
         return nis <= self.threshold
 
     def admit(self, nis: float) -> bool:
-        """Test one range of normalised innovation squared ``nis`` and count the outcome."""
-        ok = self.passes(nis)
-        if ok:
+        """Whether to fuse a range of normalised innovation squared ``nis``; counts the outcome.
+
+        A range that fails is rejected, unless ``LOCKOUT_RANGES`` ranges in a row have failed: then the
+        gate has re-opened and the range is fused (see the module docstring).
+        """
+        if self.passes(nis):
             self.accepted += 1
-        else:
-            self.rejected += 1
-        return ok
+            self.in_a_row = 0
+            return True
+        if self.in_a_row >= LOCKOUT_RANGES:
+            self.reopened += 1
+            return True
+        self.rejected += 1
+        self.in_a_row += 1
+        return False
 
 
 def ekf_range_nis(
@@ -138,11 +158,11 @@ class GatedRangeEkf:
         """Ranges the gate rejected so far."""
         return self.gate.rejected
 
-    def snapshot(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[int, int]]:
+    def snapshot(self) -> tuple[tuple[np.ndarray, np.ndarray], GateCounts]:
         """Copies of the EKF's (x, P) and the gate's counts."""
         return self._ekf.snapshot(), self.gate.counts()
 
-    def restore(self, state: tuple[tuple[np.ndarray, np.ndarray], tuple[int, int]]) -> None:
+    def restore(self, state: tuple[tuple[np.ndarray, np.ndarray], GateCounts]) -> None:
         """Put (x, P) and the gate's counts back."""
         ekf_state, counts = state
         self._ekf.restore(ekf_state)

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agents.config import FilterConfig
-from agents.estimation.gating import RangeGate, normalised_innovation_squared
+from agents.estimation.gating import GateCounts, RangeGate, normalised_innovation_squared
 
 MIN_BASELINE_M = 1.0
 PRUNE_WEIGHT = 1e-3
@@ -96,7 +96,7 @@ class GsfState(NamedTuple):
     means_m: list[np.ndarray]
     covariances_m2: list[np.ndarray]
     last_beacon_m: np.ndarray | None
-    gate_counts: tuple[int, int]
+    gate_counts: GateCounts
 
 
 class GaussianSumRangeFilter:

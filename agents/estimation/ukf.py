@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.config import FilterConfig
-from agents.estimation.gating import RangeGate, normalised_innovation_squared
+from agents.estimation.gating import GateCounts, RangeGate, normalised_innovation_squared
 
 SIGMA_ALPHA = 1.0
 SIGMA_BETA = 2.0
@@ -79,11 +79,11 @@ class RangeUkf:
         """Ranges the gate rejected so far."""
         return self.gate.rejected
 
-    def snapshot(self) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, GateCounts]:
         """Copies of (x, P) and the gate's counts (the sigma points are redrawn from them before use)."""
         return self._ukf.x.copy(), self._ukf.P.copy(), self.gate.counts()
 
-    def restore(self, state: tuple[np.ndarray, np.ndarray, tuple[int, int]]) -> None:
+    def restore(self, state: tuple[np.ndarray, np.ndarray, GateCounts]) -> None:
         """Put (x, P) and the gate's counts back."""
         x, p, counts = state
         self._ukf.x, self._ukf.P = x.copy(), p.copy()
