@@ -105,6 +105,7 @@ class Replanner:
         actions_rps: Turn rate of each action, shape (A,).
         dt_s: Cycle length, seconds.
         x_m, y_m, heading_rad: Every master's predicted pose at the current node, shape (M,).
+        decisions: The joint action decided at every node so far, each shape (M,).
     """
 
     planner: BeliefPlanner
