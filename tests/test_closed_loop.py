@@ -273,3 +273,44 @@ def test_closed_loop_masters_replan_from_the_reports_that_reach_them(paper: Scen
     assert actions["o"] != actions["c"]  # ... and the reports change the decisions
     with pytest.raises(BadInput, match=r"planner\.state_from: 'reports' replans every cycle with fim"):
         make_method("straight", closed)
+
+
+def test_in_a_mission_each_masters_belief_is_anchored_on_the_newest_report_that_reached_it(
+    paper: Scenario,
+) -> None:
+    from agents.cores.inproc import InProcessLink
+    from agents.cores.master import MasterCore
+    from agents.cores.mission import build_mission_cores, mission_plan
+    from channel.acoustic.factory import make_channel
+    from channel.coordinator import Coordinator
+    from eval.mission import agent_mission
+
+    scenario = _set(
+        _acoustic(paper, loss=0.5), mission__steps=12, reports__enabled=True, planner__state_from="reports"
+    )
+    mission, method = agent_mission(scenario), make_method("fim", scenario)
+    cores = build_mission_cores(mission, method, 9, mission_plan(mission, method, 9))
+    coordinator = Coordinator(
+        InProcessLink(cores), make_channel(scenario.channel, 9), 12, scenario.mission.dt
+    )
+    records = coordinator.run()
+    estimates = {(r.agent, r.cycle): r for r in records}
+    for master in ("master1", "master2"):
+        core = cores[master]
+        assert isinstance(core, MasterCore) and core.replanner is not None
+        belief = core.replanner.belief
+        for s, slave in enumerate(belief.names):
+            got = [
+                d.cycle
+                for d in coordinator.deliveries
+                if (d.sender, d.receiver, d.outcome) == (slave, master, "delivered")
+            ]
+            anchor = belief.anchors[s]
+            assert anchor.cycle == max(got, default=0)
+            if got:  # the report carried the slave's estimate at that node, as its trace records it
+                row = estimates[slave, anchor.cycle]
+                assert tuple(anchor.mean_m) == row.nav_m
+                assert tuple(anchor.covariance_m2.reshape(4)) == pytest.approx(row.covariance_m2, abs=1e-12)
+        k = 11
+        mean = belief.mean_m(k)
+        assert np.allclose(mean - belief.planned_m[:, k], belief.offsets_m())
