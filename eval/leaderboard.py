@@ -32,8 +32,9 @@ import numpy as np
 from tqdm import tqdm
 
 from channel.common.errors import BadInput
+from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool
 from eval.metrics import is_lost
-from eval.scenario import Scenario, load_scenario, parse_override_values, with_override
+from eval.scenario import Scenario, load_scenario, parse_override_values, with_overrides
 from eval.stats import mean_ci, paired_difference_ci, verdict
 
 SUITE = (
@@ -80,10 +81,8 @@ class Entry:
         return _SLUG.sub("_", self.label)
 
     def apply(self, scenario: Scenario) -> Scenario:
-        """``scenario`` with this entry's overrides."""
-        for key, value in self.overrides:
-            scenario = with_override(scenario, key, value)
-        return scenario
+        """``scenario`` with this entry's overrides (validated together, so their order does not matter)."""
+        return with_overrides(scenario, self.overrides) if self.overrides else scenario
 
 
 def parse_entry(text: str) -> Entry:
@@ -230,14 +229,14 @@ def evaluate_cell(
     policy: Path | None,
     training_s: float,
     progress: bool,
-    jobs: int | None = None,
+    pool: ExecutorSpec | TaskPool = LOCAL_EXECUTOR,
 ) -> Cell:
-    """Evaluate ``entry`` on ``scenario`` over ``seeds``."""
+    """Evaluate ``entry`` on ``scenario`` over ``seeds`` (on ``pool``, an executor spec or an open pool)."""
     from eval.montecarlo import run_seeds
 
     variant = entry.apply(scenario)
     per_seed = run_seeds(
-        variant, [entry.method], seeds, policy, jobs=jobs, progress=progress, desc=f"{scenario.name} {entry.label}"
+        variant, [entry.method], seeds, policy, progress=progress, desc=f"{scenario.name} {entry.label}", executor=pool
     )
     slaves = [s.name for s in scenario.slaves]
     runs = [per_seed[s][entry.method] for s in seeds]
@@ -255,7 +254,7 @@ def cell_for(
     train_seeds: Sequence[int],
     out: Path,
     progress: bool,
-    jobs: int | None = None,
+    pool: ExecutorSpec | TaskPool = LOCAL_EXECUTOR,
 ) -> Cell:
     """The cell of ``entry`` on scenario ``name``: from the cache in ``out`` or computed (and cached)."""
     from eval.scenario import to_dict
@@ -273,7 +272,7 @@ def cell_for(
         policy, training_s = train_entry(
             scenario, entry, train_seeds, out / "training" / _SLUG.sub("_", scenario.name) / entry.slug, progress
         )
-    cell = evaluate_cell(scenario, entry, seeds, policy, training_s, progress, jobs)
+    cell = evaluate_cell(scenario, entry, seeds, policy, training_s, progress, pool)
     _write_json(cache, {"key": key, "cell": cell.to_dict()})
     return cell
 
@@ -430,8 +429,11 @@ def leaderboard(
     train_seeds: int = 3,
     progress: bool = True,
     jobs: int | None = None,
+    executor: ExecutorSpec = LOCAL_EXECUTOR,
 ) -> dict[str, Any]:
     """Train what needs training, evaluate every entry on every scenario, write the outputs into ``out``.
+
+    Every cell runs on one pool of ``executor`` (``jobs`` local workers, or a Dask cluster).
 
     Returns:
         ``{"rows": [...], "pairs": [...], "best": {scenario: entry}}``.
@@ -448,14 +450,17 @@ def leaderboard(
     pairs: list[dict[str, Any]] = []
     bests: dict[str, str] = {}
     cells_total = len(loaded) * len(entries)
-    with tqdm(total=cells_total, desc="leaderboard", unit="cell", disable=not progress) as bar:
+    with (
+        open_pool(executor, jobs, seeds) as pool,
+        tqdm(total=cells_total, desc="leaderboard", unit="cell", disable=not progress) as bar,
+    ):
         for name, scenario in loaded.items():
             noise = seed_list(scenario, seeds)
             train = [scenario.seed + i for i in range(train_seeds)]
             cells = {}
             for entry in entries:
                 bar.set_postfix_str(f"{scenario.name} {entry.label}")
-                cells[entry.label] = cell_for(name, entry, noise, train, out, progress, jobs)
+                cells[entry.label] = cell_for(name, entry, noise, train, out, progress, pool)
                 bar.update()
             r, p, best = score_rows(scenario.name, [s.name for s in scenario.slaves], cells)
             rows += r

@@ -10,6 +10,7 @@ from eval.commands.args import out_dir, positive_int
 
 def register(sub: Any) -> None:
     """Add the ``leaderboard`` command."""
+    from eval.executor import LOCAL_EXECUTOR, executor_arg
     from eval.leaderboard import DEFAULT_ENTRIES, SUITE
 
     p = sub.add_parser(
@@ -29,7 +30,13 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--train-seeds", type=positive_int, default=3, help="training seeds of each ce entry (default 3)"
     )
-    p.add_argument("--jobs", type=positive_int, help="worker processes (default: one per core)")
+    p.add_argument("--jobs", type=positive_int, help="local worker processes (default: one per core)")
+    p.add_argument(
+        "--executor",
+        type=executor_arg,
+        default=LOCAL_EXECUTOR,
+        help="where missions run: local (default) or dask://HOST:PORT (a Dask scheduler; extra cenav[cluster])",
+    )
     p.add_argument("--out", type=out_dir, required=True, help="output directory (reused: resumes)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
@@ -49,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         train_seeds=args.train_seeds,
         progress=not args.no_progress,
         jobs=args.jobs,
+        executor=args.executor,
     )
     for scenario, best in result["best"].items():
         print(f"{scenario}: best {best}")
