@@ -314,3 +314,17 @@ def test_in_a_mission_each_masters_belief_is_anchored_on_the_newest_report_that_
         k = 11
         mean = belief.mean_m(k)
         assert np.allclose(mean - belief.planned_m[:, k], belief.offsets_m())
+
+
+def test_reports_every_period_cycles_at_the_node_time_on_the_ideal_channel(paper: Scenario) -> None:
+    scenario = _set(paper, mission__steps=12, reports__enabled=True, reports__period_cycles=3)
+    result = run_inproc(scenario, make_method("straight", scenario), 1)
+    rows = [d for d in result.deliveries if d.sender == "slave1"]
+    assert sorted({d.cycle for d in rows}) == [3, 6, 9]  # k mod 3 = 0, 1 <= k < N
+    assert {d.receiver for d in rows} == {"master1", "master2", "slave2", "slave3"}
+    assert all(d.transmit_time_s == d.arrival_time_s == d.cycle * 10.0 for d in rows)
+    assert all(d.outcome == "delivered" for d in rows)
+    quiet = _set(paper, mission__steps=12)
+    assert (
+        run_inproc(quiet, make_method("straight", quiet), 1).records == result.records
+    )  # open loop: unchanged
