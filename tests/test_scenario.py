@@ -7,7 +7,14 @@ from pathlib import Path
 import pytest
 
 from channel.common.errors import BadInput
-from eval.scenario import load_scenario, parse_override_values, parse_scenario, to_toml, with_override
+from eval.scenario import (
+    load_scenario,
+    parse_override_values,
+    parse_scenario,
+    to_toml,
+    with_override,
+    with_overrides,
+)
 from tests.conftest import SMALL_SCENARIO, run_cli
 
 
@@ -92,8 +99,11 @@ def test_bad_input_exits_2_with_one_line(args: list[str], expected: str, tmp_pat
 
 
 def test_overrides_are_validated(paper) -> None:  # type: ignore[no-untyped-def]
-    changed = with_override(paper, "channel.loss.probability", 0.3)
+    lossy = [("channel.kind", "acoustic"), ("channel.loss.model", "bernoulli"), ("channel.loss.probability", 0.3)]
+    changed = with_overrides(paper, lossy)
     assert changed.channel.loss.probability == 0.3 and paper.channel.loss.probability == 0.0
+    with pytest.raises(BadInput, match=r"channel\.loss"):  # loss does nothing on the ideal channel
+        with_override(paper, "channel.loss.probability", 0.3)
     assert with_override(paper, "slaves.1.speed", 2.0).slaves[1].speed == 2.0
     with pytest.raises(BadInput, match="no such config key"):
         with_override(paper, "channel.loss.probabilty", 0.3)
