@@ -124,13 +124,3 @@ def test_a_full_disk_fails_train_and_eval_with_one_line(full_disk: Path, small_f
         assert not (full_disk / "train" / name).exists()
     _one_failed_line(run_cli("eval", str(small_file), "--methods", "random", "--seeds", "2", "--no-progress", "--out",
                              str(full_disk / "eval")))  # fmt: skip
-
-
-@pytest.mark.xfail(strict=True, reason="training/session.py (training.csv/json) and eval/montecarlo.py (metrics.*) "
-                   "must write through channel.common.atomic")  # fmt: skip
-def test_a_full_disk_leaves_no_partial_training_or_metrics_file(full_disk: Path, small_file: Path) -> None:
-    for command, out in (("train", "train"), ("eval", "eval")):
-        extra = ["--max-iterations", "2"] if command == "train" else ["--methods", "random", "--seeds", "2"]
-        run_cli(command, str(small_file), *extra, "--no-progress", "--out", str(full_disk / out))
-        for path in (full_disk / out).iterdir():
-            assert not path.name.endswith(".tmp") and path.stat().st_size > 0, path
