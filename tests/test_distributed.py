@@ -590,3 +590,21 @@ def test_cenav_run_with_a_killed_agent_exits_1_naming_it_and_saves_the_partial_t
     rows = (out / "trace.csv").read_text().splitlines()
     assert 1 + 5 < len(rows) < 1 + 5 * 5001
     assert not any(_alive(pid) for pid in procs.values())
+
+
+def test_a_module_in_the_working_directory_cannot_shadow_the_processes(tmp_path: Path) -> None:
+    """The children start with ``python -P``: a ``queue.py`` where the user stands changes nothing."""
+    from eval.scenario import load_scenario, to_toml
+
+    cenav = Path(sys.executable).with_name("cenav")
+    if not cenav.exists():
+        pytest.skip("no cenav console script beside this interpreter")
+    (tmp_path / "queue.py").write_text("raise ImportError('the working directory shadowed the queue module')\n")
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(to_toml(with_override(load_scenario("paper"), "mission.steps", 5)))
+    result = subprocess.run(
+        [str(cenav), "run", str(scenario), "--mode", "distributed", "--out", str(tmp_path / "out")],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert len((tmp_path / "out" / "trace.csv").read_text().splitlines()) == 1 + 5 * 6
