@@ -72,7 +72,7 @@ def test_run_writes_a_trace_numpy_loads(small_file: Path, tmp_path: Path) -> Non
     for name in ("trace.csv", "deliveries.csv", "metrics.json", "trajectories.png"):
         assert (out / name).stat().st_size > 0
     table = np.genfromtxt(out / "trace.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
-    assert len(table) == 4 * 13 and {"true_x_m", "nav_x_m", "dr_y_m"} <= set(table.dtype.names)
+    assert len(table) == 4 * 13 and {"true_x_m", "nav_x_m", "dr_y_m"} <= set(table.dtype.names or ())
     scenario = load_scenario(small_file)
     expected = run_inproc(scenario, make_method("zigzag", scenario), 9).records
     assert read_trace(out / "trace.csv") == expected

@@ -227,7 +227,7 @@ def test_a_killed_slave_ends_the_run_naming_it(paper: Scenario, tmp_path: Path) 
     elapsed = time.monotonic() - killed["at"]
     assert "slave2" in str(info.value) and "SIGKILL" in str(info.value)
     assert elapsed < 2.0 + 4.0, f"took {elapsed:.1f} s to notice"
-    partial = info.value.partial
+    partial: Any = info.value.partial
     assert partial is not None and 0 < len(partial.records) < 5 * 3001
     assert {r.agent for r in partial.records} == {"master1", "master2", "slave1", "slave2", "slave3"}
     assert not any(_alive(pid) for pid in _processes(tmp_path).values())
@@ -278,7 +278,7 @@ def test_a_hung_coordinator_is_named_within_the_lease_and_its_partial_trace_kept
     noticed_s = times["noticed"] - times["stopped"]
     assert noticed_s < lease_s + 2.0, f"noticed after {noticed_s:.1f} s (lease {lease_s} s)"
     assert failed_s < noticed_s + 1.0 + 4.0, f"failed after {failed_s:.1f} s"  # + the coordinator's partial write
-    partial = info.value.partial
+    partial: Any = info.value.partial
     assert partial is not None and 5 * 4 <= len(partial.records) < 5 * 3001
     assert (tmp_path / "distributed" / "trace.csv").exists()
     assert not any(_alive(pid) for pid in _processes(tmp_path).values())

@@ -236,7 +236,9 @@ def test_mutated_scenarios_are_checked_and_run_or_rejected_in_one_line(
         path.write_text(short, encoding="utf-8")
         quick_figures(case % 25 == 0)  # a real figure now and then
         method = _pick(rng, ["straight", "zigzag", "random", "dr"])
-        status, stderr = cli(["run", str(path), "--method", method, "--out", str(tmp_path / f"out{case}")], capsys)
+        status, stderr = cli(
+            ["run", str(path), "--method", method, "--out", str(tmp_path / f"out{case}")], capsys
+        )
         tally.add(f"run {status}")
         if (why := one_line_outcome(status, stderr, allowed=(0,))) is not None:
             tally.failures.append(f"case {case} ({what}): accepted by check, run --method {method}: {why}")
@@ -255,13 +257,26 @@ def _values(tmp: Path, small: Path) -> dict[str, list[str]]:
     if not loop.is_symlink():
         loop.symlink_to(loop)
     return {
-        "scenario": [str(small)] * 4 + ["paper", "/dev/zero", str(tmp / "missing.toml"), str(tmp), str(binary), ""],
+        "scenario": [str(small)] * 4
+        + ["paper", "/dev/zero", str(tmp / "missing.toml"), str(tmp), str(binary), ""],
         "--seed": ["0", "7", "-1", "9223372036854775808", "x", "", "1e3", "9" * 40],
         "--seeds": ["1", "2", "0", "-1", "abc", "1e3", "99999999999999999999", "", "9" * 40],
-        "--method": ["straight", "zigzag", "random", "dr", "ce", "os:system", "nonexistent", "a:b:c", "",
-                     "agents.planning.planners:StraightPlanner", "ce-sampled"],
+        "--method": [
+            "straight",
+            "zigzag",
+            "random",
+            "dr",
+            "ce",
+            "os:system",
+            "nonexistent",
+            "a:b:c",
+            "",
+            "agents.planning.planners:StraightPlanner",
+            "ce-sampled",
+        ],
         "--methods": ["random", "straight,zigzag", "os:system", "", ",", "ce", "random,random"],
-        "--out": [str(tmp / "o{case}")] * 5 + ["/proc/x", "", "a" * 5000, "/etc/passwd", str(loop), str(loop / "a")],
+        "--out": [str(tmp / "o{case}")] * 5
+        + ["/proc/x", "", "a" * 5000, "/etc/passwd", str(loop), str(loop / "a")],
         "--policy": [str(tmp / "missing.npz"), str(binary), str(small), ""],
         "--jobs": ["1", "0", "-3", "x"],
         "--mode": ["inproc", "bogus", ""],
@@ -329,7 +344,17 @@ def test_random_flag_sets_end_in_exit_0_or_2_with_one_line(
         ["eval", "paper", "--seeds", "99999999999999999999", "--out", "{tmp}/o"],
         ["run", "{small}", "--out", "/proc/x"],
         ["run", "{small}", "--out", ""],
-        ["agent", "--scenario", "paper", "--name", "slave1", "--connect", "tcp/127.0.0.1:1", "--token-file", "{bin}"],
+        [
+            "agent",
+            "--scenario",
+            "paper",
+            "--name",
+            "slave1",
+            "--connect",
+            "tcp/127.0.0.1:1",
+            "--token-file",
+            "{bin}",
+        ],
         ["scenario", "check", "{deep}"],
     ],
     ids=["dev-zero", "huge-seeds", "proc-out", "empty-out", "binary-token", "deep-nesting"],
@@ -339,22 +364,36 @@ def test_hostile_inputs_in_a_fresh_process_are_one_line_exit_2(tmp_path: Path, a
     small.write_text(SMALL_SCENARIO, encoding="utf-8")
     (tmp_path / "bin").write_bytes(bytes(range(256)))
     (tmp_path / "deep.toml").write_text('name = "deep"\nv = ' + "[" * 100_000 + "]" * 100_000 + "\n")
-    argv = [a.format(tmp=tmp_path, small=small, bin=tmp_path / "bin", deep=tmp_path / "deep.toml") for a in args]
+    argv = [
+        a.format(tmp=tmp_path, small=small, bin=tmp_path / "bin", deep=tmp_path / "deep.toml") for a in args
+    ]
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     result = subprocess.run(
-        [sys.executable, "-m", "eval.cli", *argv], capture_output=True, text=True, cwd=REPO, timeout=120, check=False
+        [sys.executable, "-m", "eval.cli", *argv],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+        check=False,
     )
     assert result.returncode == 2 and one_line_outcome(2, result.stderr) is None, result.stderr
     peak = max(before, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) * 1024
     assert peak < PEAK_MEMORY_BYTES
 
 
-@pytest.mark.xfail(strict=True, reason="eval/commands/train.py --threads must take args.thread_count (<= 1024)")
+@pytest.mark.xfail(
+    strict=True, reason="eval/commands/train.py --threads must take args.thread_count (<= 1024)"
+)
 def test_a_huge_thread_count_is_one_line_exit_2(tmp_path: Path) -> None:
     small = tmp_path / "small.toml"
     small.write_text(SMALL_SCENARIO, encoding="utf-8")
     argv = ["train", str(small), "--out", str(tmp_path / "o"), "--threads", "100000", "--max-iterations", "1"]
     result = subprocess.run(
-        [sys.executable, "-m", "eval.cli", *argv], capture_output=True, text=True, cwd=REPO, timeout=300, check=False
+        [sys.executable, "-m", "eval.cli", *argv],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+        check=False,
     )
     assert result.returncode == 2 and one_line_outcome(2, result.stderr) is None, result.stderr

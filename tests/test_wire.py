@@ -320,9 +320,11 @@ def test_two_coordinators_of_one_run_id_see_each_other() -> None:
 
     endpoint = loopback_endpoint()
     keys = RunKeys("claimtest")
-    with Endpoint(ZenohOptions(listen=(endpoint,)), keys, SECRET, COORDINATOR, ["slave1"]) as first:
-        with Endpoint(ZenohOptions(connect=(endpoint,)), keys, SECRET, COORDINATOR, ["slave1"]) as second:
-            seen = [_next_of_kind(ep, "rival") for ep in (first, second)]
+    with (
+        Endpoint(ZenohOptions(listen=(endpoint,)), keys, SECRET, COORDINATOR, ["slave1"]) as first,
+        Endpoint(ZenohOptions(connect=(endpoint,)), keys, SECRET, COORDINATOR, ["slave1"]) as second,
+    ):
+        seen = [_next_of_kind(ep, "rival") for ep in (first, second)]
     assert seen == [second.nonce, first.nonce]
 
 

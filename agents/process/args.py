@@ -104,12 +104,12 @@ def read_secret(token_file: Path | None) -> bytes:
         try:
             with token_file.open("rb") as fh:
                 raw = fh.read(4097)  # a token is 32-64 hex digits; never read a huge file whole
-            text = raw.decode("ascii")
+            token_text = raw.decode("ascii")
         except (OSError, UnicodeDecodeError) as exc:
             raise BadInput(f"{token_file}: not a readable hex token file ({type(exc).__name__})") from None
         if len(raw) > 4096:
             raise BadInput(f"{token_file}: larger than any token file (4096 bytes)")
-        return parse_secret(text, str(token_file))
+        return parse_secret(token_text, str(token_file))
     text = os.environ.get(SECRET_ENV)
     if not text:
         raise BadInput(

@@ -152,7 +152,9 @@ def open_sealed_zip(path: Path, what: str) -> bytes:
     tail = len(DIGEST_TAG) + DIGEST_HEX
     head, digest = data[:-DIGEST_HEX], data[-DIGEST_HEX:]
     if len(data) < _EOCD_BYTES + tail or head[-len(DIGEST_TAG) :] != DIGEST_TAG:
-        raise BadInput(f"{path}: not a cenav {what} file with a digest (truncated, or written by another program)")
+        raise BadInput(
+            f"{path}: not a cenav {what} file with a digest (truncated, or written by another program)"
+        )
     if hashlib.sha256(head).hexdigest().encode("ascii") != digest:
         raise BadInput(f"{path}: corrupted {what} file (its SHA-256 digest does not match its contents)")
     return data

@@ -121,7 +121,9 @@ def guard_process(title: str, parent_pid: int | None, grace_s: float = 4.0) -> N
     _prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM))
     if os.getppid() != parent_pid:  # the launcher died before the death signal was set
         raise SystemExit(1)
-    threading.Thread(target=_watch_parent, args=(parent_pid, grace_s), name="cenav-parent-watchdog", daemon=True).start()
+    threading.Thread(
+        target=_watch_parent, args=(parent_pid, grace_s), name="cenav-parent-watchdog", daemon=True
+    ).start()
 
 
 def interrupt_on_signals() -> None:
