@@ -35,14 +35,13 @@ from typing import Any, ClassVar, Protocol
 import msgspec
 import numpy as np
 
-from agents.config import FilterConfig, MasterConfig, MdpConfig, MissionConfig, NoiseConfig, SlaveConfig
 from agents.models.kinematics import advance_pose, wrap_angle_rad
-from agents.planning.planners import PlanningProblem, planning_problem, sensing_model
-from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_spec
-from channel.acoustic.config import ChannelConfig
+from agents.planning.planners import PlanningProblem
+from agents.planning.policy import StateSpec, encode_features, pair_geometry
 from channel.common.errors import BadInput
 from training.config import CostConfig
 from training.cost import distance_cost, node_costs
+from training.job import ProblemScenario, training_problem
 
 try:
     import gymnasium
@@ -146,25 +145,7 @@ COSTS: dict[str, Callable[[PlanningProblem, StateSpec, CostConfig], NodeCost]] =
 """Node costs by ``cost.kind``: ``paper`` (eqs. 16–18) and ``information`` (predicted position variance)."""
 
 
-class ScenarioLike(Protocol):
-    """The parts of a scenario the environment reads (``eval.scenario.Scenario`` is one)."""
-
-    @property
-    def mission(self) -> MissionConfig: ...
-    @property
-    def masters(self) -> list[MasterConfig]: ...
-    @property
-    def slaves(self) -> list[SlaveConfig]: ...
-    @property
-    def mdp(self) -> MdpConfig: ...
-    @property
-    def cost(self) -> CostConfig: ...
-    @property
-    def noise(self) -> NoiseConfig: ...
-    @property
-    def filter(self) -> FilterConfig: ...
-    @property
-    def channel(self) -> ChannelConfig: ...
+ScenarioLike = ProblemScenario  # the parts of a scenario the environment reads (as a training does)
 
 
 class MastersMDP:
@@ -429,12 +410,9 @@ class MastersGymEnv(gymnasium.Env[np.ndarray, Any]):
 
 
 def problem_of(scenario: ScenarioLike) -> tuple[PlanningProblem, StateSpec]:
-    """The planning problem (with the slaves' sensing model) and Table 2 encoding of a scenario."""
-    window_m = (scenario.cost.r_min_m, scenario.cost.r_fit_m)
-    sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m)
-    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp, sensing)
-    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
-    return problem, spec
+    """The planning problem (with the slaves' sensing model) and Table 2 encoding of a scenario, as the
+    trainer builds them (``training.job.training_problem``)."""
+    return training_problem(scenario)
 
 
 def parallel_env(scenario: ScenarioLike, observation: str = "table2", cost: str | None = None) -> MastersParallelEnv:

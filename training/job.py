@@ -13,18 +13,17 @@ from typing import Any, Protocol
 
 import msgspec
 
-from agents.config import MasterConfig, MdpConfig, MissionConfig, SlaveConfig
-from agents.planning.planners import PlanningProblem, planning_problem
+from agents.config import FilterConfig, MasterConfig, MdpConfig, MissionConfig, NoiseConfig, SlaveConfig
+from agents.planning.planners import PlanningProblem, planning_problem, sensing_model
 from agents.planning.policy import StateSpec, state_spec
+from channel.acoustic.config import ChannelConfig
 from training.config import CostConfig, TrainingConfig
 from training.engine import KERNEL, Engine
 
 
-class TrainingScenario(Protocol):
-    """The parts of a scenario (``eval.scenario.Scenario``, a msgspec struct) a training reads."""
+class ProblemScenario(Protocol):
+    """The parts of a scenario (``eval.scenario.Scenario``, a msgspec struct) a planning problem is built of."""
 
-    @property
-    def name(self) -> str: ...
     @property
     def mission(self) -> MissionConfig: ...
     @property
@@ -36,7 +35,36 @@ class TrainingScenario(Protocol):
     @property
     def cost(self) -> CostConfig: ...
     @property
+    def noise(self) -> NoiseConfig: ...
+    @property
+    def filter(self) -> FilterConfig: ...
+    @property
+    def channel(self) -> ChannelConfig: ...
+
+
+class TrainingScenario(ProblemScenario, Protocol):
+    """The parts of a scenario a training reads."""
+
+    @property
+    def name(self) -> str: ...
+    @property
     def training(self) -> TrainingConfig: ...
+
+
+def training_problem(scenario: ProblemScenario) -> tuple[PlanningProblem, StateSpec]:
+    """The planning problem of a scenario, with the slaves' sensing model (what the information cost
+    reads: odometry and range noise, launch std, the channel, the range window [r_min, r_fit] of
+    ``[cost]``), and its state encoding (checked to fit exact keys).
+
+    Raises:
+        BadInput: a state space too large for exact keys.
+    """
+    window_m = (scenario.cost.r_min_m, scenario.cost.r_fit_m)
+    sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m)
+    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp, sensing)
+    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
+    spec.check()
+    return problem, spec
 
 
 @dataclass(frozen=True)
@@ -71,9 +99,7 @@ def training_job(
         BadInput: a state space too large for exact keys, an unknown engine, the kernel off the CPU or a
             CUDA device torch does not see.
     """
-    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
-    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
-    spec.check()
+    problem, spec = training_problem(scenario)
     chosen = Engine.choose(engine, device)
     provenance = {"scenario": scenario.name, "scenario_content": msgspec.to_builtins(scenario)}
     return TrainingJob(problem, spec, scenario.cost, scenario.training, tuple(int(s) for s in seeds), provenance, chosen)
