@@ -193,3 +193,14 @@ def test_clock_drift_grows_the_measured_travel_time() -> None:
     assert at_1000 == pytest.approx(
         clock_reading_s(drifting, "s", 1000.5) - clock_reading_s(drifting, "m", 1000.0), abs=1e-12
     )
+
+
+def test_setting_a_preset_on_a_written_out_scenario_takes_the_preset(paper: Scenario) -> None:
+    """``--set channel.modem.preset=nm3`` on a scenario whose every key is written out (generic values)."""
+    acoustic = with_override(paper, "channel.kind", "acoustic")
+    nm3 = with_override(acoustic, "channel.modem.preset", "nm3").channel
+    assert (nm3.modem.bit_rate_bps, nm3.modem.packet_bits, nm3.tdma.slot_s) == (640.0, 512, 2.2)
+    slower = with_override(
+        with_override(acoustic, "channel.modem.preset", "nm3"), "channel.modem.bit_rate_bps", 320.0
+    )
+    assert (slower.channel.modem.bit_rate_bps, slower.channel.modem.bandwidth_hz) == (320.0, 8000.0)

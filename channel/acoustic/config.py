@@ -26,6 +26,7 @@ ClockOffset = Annotated[float, msgspec.Meta(ge=-3600.0, le=3600.0)]
 ClockDrift = Annotated[float, msgspec.Meta(ge=-1000.0, le=1000.0)]
 PresetName = Literal["none", "whoi-micromodem-psk", "nm3", "evologics-s2c-18-34"]
 UNSET = math.nan  # a modem key left out: the preset fills it
+PRESET_KEYS = ("frequency_khz", "source_level_db", "bandwidth_hz", "bit_rate_bps", "packet_bits")
 
 _STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
 
@@ -81,11 +82,10 @@ class ModemConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     def __post_init__(self) -> None:
         """Fill the keys left out from the preset."""
         preset = PRESETS[self.preset]
-        for key in ("frequency_khz", "source_level_db", "bandwidth_hz", "bit_rate_bps"):
-            if math.isnan(getattr(self, key)):
+        for key in PRESET_KEYS:
+            value = getattr(self, key)
+            if (key == "packet_bits" and value == 0) or (key != "packet_bits" and math.isnan(value)):
                 msgspec.structs.force_setattr(self, key, getattr(preset, key))
-        if self.packet_bits == 0:
-            msgspec.structs.force_setattr(self, "packet_bits", preset.packet_bits)
 
 
 class TdmaConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
@@ -147,10 +147,29 @@ class ChannelConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     tdma: TdmaConfig = msgspec.field(default_factory=TdmaConfig)
 
     def __post_init__(self) -> None:
-        """A TDMA slot left out takes the modem preset's."""
-        if math.isnan(self.tdma.slot_s):
-            slot_s = PRESETS[self.modem.preset].slot_s
-            msgspec.structs.force_setattr(self, "tdma", msgspec.structs.replace(self.tdma, slot_s=slot_s))
+        """A TDMA slot left out takes the modem preset's.
+
+        A preset named over a table whose preset keys all hold cenav's generic values (the slot
+        included) takes the preset's values: that is what ``--set channel.modem.preset=...`` on a
+        scenario without a preset produces, since the scenario's every key was written out.
+        """
+        preset = PRESETS[self.modem.preset]
+        if self.modem.preset != "none" and _all_generic(self.modem, self.tdma.slot_s):
+            filled = {key: getattr(preset, key) for key in PRESET_KEYS}
+            msgspec.structs.force_setattr(self, "modem", msgspec.structs.replace(self.modem, **filled))
+            msgspec.structs.force_setattr(
+                self, "tdma", msgspec.structs.replace(self.tdma, slot_s=preset.slot_s)
+            )
+        elif math.isnan(self.tdma.slot_s):
+            msgspec.structs.force_setattr(
+                self, "tdma", msgspec.structs.replace(self.tdma, slot_s=preset.slot_s)
+            )
+
+
+def _all_generic(modem: ModemConfig, slot_s: float) -> bool:
+    """Whether every key a preset fills holds the generic value (preset ``none``)."""
+    generic = PRESETS["none"]
+    return slot_s == generic.slot_s and all(getattr(modem, k) == getattr(generic, k) for k in PRESET_KEYS)
 
 
 def clock_reading_s(config: ChannelConfig, agent: str, true_time_s: float) -> float:
