@@ -31,8 +31,8 @@ from agents.config import (
     PlannerConfig,
     ReportsConfig,
     SlaveConfig,
+    check_report_slots,
 )
-from agents.cores.factory import check_report_slots
 from channel.acoustic.config import ChannelConfig, check_channel
 from channel.common.errors import BadInput
 from eval.config_effect import check_effect

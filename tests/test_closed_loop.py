@@ -193,7 +193,7 @@ def test_guidance_on_the_estimate_departs_from_the_plan_by_the_navigation_error(
 def test_a_report_arrives_with_the_channels_delay_or_is_lost_by_its_loss_model(
     paper: Scenario, tmp_path: Path
 ) -> None:
-    from agents.cores.factory import report_offsets_s
+    from agents.config import report_offsets_s
     from channel.acoustic.config import packet_duration_s
     from channel.common.seeding import child_rng
     from eval.trace_io import write_deliveries

@@ -22,6 +22,7 @@ from agents.config import (
     RangeOutlierConfig,
     ReportsConfig,
     SlaveConfig,
+    report_offsets_s,
 )
 from agents.cores.master import MasterCore, MasterMotion, MasterNavigation, Replanner
 from agents.cores.slave import ReportSchedule, SlaveCore, SlaveNoise, SlaveSensors
@@ -31,50 +32,8 @@ from agents.models.noise import gaussian
 from agents.models.paths import build_trajectory
 from agents.planning.planners import Planner, PlanningProblem
 from agents.registry import resolve_filter
-from channel.acoustic.config import ChannelConfig, packet_duration_s, slot_offsets_s, transmit_offset_s
-from channel.common.errors import BadInput
+from channel.acoustic.config import ChannelConfig, transmit_offset_s
 from channel.common.seeding import child_rng
-
-
-def report_offsets_s(config: ChannelConfig, master_count: int, slave_count: int, dt_s: float) -> list[float]:
-    """The start of every slave's report slot after the node time, seconds, in slave order.
-
-    The ``ideal`` channel, or TDMA off: 0 (every slave reports at the node time).  Otherwise the slaves'
-    slots of ``tdma.slot_s`` sit back to back just before the masters' block (``align = "end"``: so the
-    masters' pings still end by the node) or just after it (``align = "start"`` or explicit offsets),
-    modulo the cycle.
-    """
-    if config.kind == "ideal" or not config.tdma.enabled:
-        return [0.0] * slave_count
-    slot_s = config.tdma.slot_s
-    masters = slot_offsets_s(config, master_count, dt_s)
-    if config.tdma.align == "end" and not config.tdma.offsets_s:
-        base = masters[0] - slave_count * slot_s
-    else:
-        base = max(masters) + slot_s
-    return [(base + j * slot_s) % dt_s for j in range(slave_count)]
-
-
-def check_report_slots(
-    config: ChannelConfig, master_count: int, slave_count: int, dt_s: float, reports: ReportsConfig
-) -> None:
-    """With reports on and TDMA slots, every master's and slave's slot must fit in one cycle, apart.
-
-    Raises:
-        BadInput: naming ``reports.enabled``.
-    """
-    if not reports.enabled or config.kind == "ideal" or not config.tdma.enabled:
-        return
-    slot_s = config.tdma.slot_s
-    starts = sorted(
-        slot_offsets_s(config, master_count, dt_s) + report_offsets_s(config, master_count, slave_count, dt_s)
-    )
-    gaps = [b - a for a, b in zip(starts, [*starts[1:], starts[0] + dt_s], strict=True)]
-    if len(starts) > 1 and min(gaps) < slot_s - 1e-9:
-        raise BadInput(
-            f"reports.enabled: {master_count} master and {slave_count} slave slots of {slot_s:g} s do not fit "
-            f"apart in one cycle (mission.dt = {dt_s:g} s; packets of {packet_duration_s(config):g} s)"
-        )
 
 
 def range_outliers_m(
