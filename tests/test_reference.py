@@ -106,8 +106,7 @@ def test_reference_stop_rule_is_the_trainers() -> None:
     assert capped.stopped and not capped.converged
 
 
-def test_reference_states_only_the_paper_ce() -> None:
+def test_reference_states_the_counting_update_only() -> None:
     with pytest.raises(ValueError, match="counting"):
         reference.check_supported(CostConfig(), TrainingConfig(update="gradient"))
-    with pytest.raises(ValueError, match="paper"):
-        reference.check_supported(CostConfig(kind="information"), TrainingConfig())
+    reference.check_supported(CostConfig(kind="information"), TrainingConfig())  # both costs are stated

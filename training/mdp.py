@@ -197,10 +197,11 @@ class StepWorkspace:
         dev = encoder.range_edges.device
         m, s, p = spec.masters, spec.slaves, len(spec.pairs)
         self.encoder = encoder
-        self.digits = torch.zeros((t, m + m * s + p * s), dtype=DTYPE, device=dev)
-        self.d_heading = self.digits[:, :m]
-        self.d_range = self.digits[:, m : m + m * s]
-        self.d_angle = self.digits[:, m + m * s :]
+        self.dx = torch.empty((t, m, s), dtype=DTYPE, device=dev)  # offsets master − slave
+        self.dy = torch.empty_like(self.dx)
+        # one pair (two masters): views into the offset buffers, valid at every step; gathers otherwise
+        self.pair_views = (state.pair_rows(self.dx, spec.pairs), state.pair_rows(self.dy, spec.pairs)) if len(spec.pairs) == 1 else None
+        self.digits = torch.zeros((t, m + m * s + p * s), dtype=DTYPE, device=dev)  # headings, ranges, angles
         self.weights = encoder.weights[: m + m * s + p * s].contiguous()  # the phase enters as an offset
         self.range_edges = encoder.range_edges  # views of the encoding for the kernel engine
         self.cos_thresholds = encoder.cos_thresholds
@@ -209,8 +210,19 @@ class StepWorkspace:
         self, x_m: torch.Tensor, y_m: torch.Tensor, slave_x_m: torch.Tensor, slave_y_m: torch.Tensor,
         ranges: torch.Tensor, cos_abs: torch.Tensor,
     ) -> None:
-        """Write ``TorchEncoder.geometry`` of masters (T, M, 1) and slaves (S,) into ``ranges`` (T, M, S), ``cos_abs`` (T, P, S)."""
-        self.encoder.geometry(x_m[..., 0], y_m[..., 0], slave_x_m, slave_y_m, out=(ranges, cos_abs))
+        """Write ``TorchEncoder.geometry`` of masters (T, M, 1) and slaves (S,) into ``ranges`` (T, M, S), ``cos_abs`` (T, P, S).
+
+        The same ``agents.planning.state`` equations on persistent offset buffers (fewer tensor operations).
+        """
+        torch.sub(x_m, slave_x_m, out=self.dx)
+        torch.sub(y_m, slave_y_m, out=self.dy)
+        ranges.copy_(state.range_m(self.dx, self.dy, torch))
+        if not self.encoder.spec.pairs:
+            return
+        pairs = self.encoder.spec.pairs
+        (dxi, dxj), (dyi, dyj) = self.pair_views or (state.pair_rows(self.dx, pairs), state.pair_rows(self.dy, pairs))
+        ri, rj = state.pair_rows(ranges, pairs)
+        cos_abs.copy_(state.subtended_cos_abs(dxi, dyi, dxj, dyj, ri, rj, self.encoder.floor_m, torch))
 
     def keys(
         self, heading_rad: torch.Tensor, ranges_4d: torch.Tensor, cos_4d: torch.Tensor, offset: torch.Tensor,
@@ -226,9 +238,12 @@ class StepWorkspace:
             out: Keys (T,), float64.
         """
         spec, t = self.encoder.spec, heading_rad.shape[0]
-        self.d_heading.copy_(state.heading_bin(heading_rad, spec.heading_bins, torch).view(t, -1))
-        self.d_range.copy_(state.range_bin(ranges_4d, spec.range_edges_m).view(t, -1))
-        self.d_angle.copy_(state.angle_bin(cos_4d, spec.angle_cos_thresholds).view(t, -1))
+        digits = (
+            state.heading_bin(heading_rad, spec.heading_bins, torch).view(t, -1),
+            state.range_bin(ranges_4d, spec.range_edges_m).view(t, -1),
+            state.angle_bin(cos_4d, spec.angle_cos_thresholds).view(t, -1),
+        )
+        torch.cat(digits, dim=1, out=self.digits)  # float64: the integer bins are exact
         torch.addmv(offset, self.digits, self.weights, out=out)
 
     def phase_offset(self, step: int) -> torch.Tensor:

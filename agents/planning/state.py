@@ -59,12 +59,11 @@ def subtended_cos_abs(
 
 
 def heading_bin(heading_rad: Any, bins: Any, xp: Any = np) -> Any:
-    """⌊ψ·H/2π⌋ mod H of any unwrapped heading, as an exact integer in float64: q − H·⌊q/H⌋, q = ⌊ψ·H/2π⌋.
+    """⌊ψ·H/2π⌋ mod H of any unwrapped heading, as an exact integer in float64 (``bins`` is H, int or float).
 
-    Exact for |q| < 2^40 (headings below ~10^11 turns).  ``bins`` is H (an int or a float).
+    The remainder of an integer-valued float is exact (torch may give −0 where numpy gives +0: the same value).
     """
-    turns = xp.floor(heading_rad * (bins / (2.0 * math.pi)))
-    return turns - bins * xp.floor(turns / bins)
+    return xp.remainder(xp.floor(heading_rad * (bins / (2.0 * math.pi))), bins)
 
 
 def range_bin(range_m: Any, edges_m: Any) -> Any:
@@ -72,17 +71,21 @@ def range_bin(range_m: Any, edges_m: Any) -> Any:
 
     A NaN range is in bin 0.  ``edges_m`` is a tuple or a 1-d numpy array.
     """
-    count = 0 * (range_m < -math.inf)  # zeros of the argument's shape and kind (a scalar in compiled code)
-    for edge in edges_m:
-        count = count + (range_m >= edge)
+    if len(edges_m) == 0:
+        return 0 * (range_m < -math.inf)  # zeros of the argument's shape and kind (a scalar in compiled code)
+    count = 1 * (range_m >= edges_m[0])
+    for e in range(1, len(edges_m)):
+        count = count + (range_m >= edges_m[e])
     return count
 
 
 def angle_bin(cos_abs: Any, cos_thresholds: Any) -> Any:
     """Angle bin of a folded angle: the number of ``cos_thresholds`` (cos of the edges) ≥ ``cos_abs``."""
-    count = 0 * (cos_abs < -math.inf)
-    for threshold in cos_thresholds:
-        count = count + (cos_abs <= threshold)
+    if len(cos_thresholds) == 0:
+        return 0 * (cos_abs < -math.inf)
+    count = 1 * (cos_abs <= cos_thresholds[0])
+    for e in range(1, len(cos_thresholds)):
+        count = count + (cos_abs <= cos_thresholds[e])
     return count
 
 
