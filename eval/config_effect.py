@@ -16,15 +16,44 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import msgspec
 
+from agents.config import (
+    EnvironmentConfig,
+    FilterConfig,
+    GuidanceConfig,
+    MasterConfig,
+    NoiseConfig,
+    ReportsConfig,
+)
 from channel.acoustic.config import ChannelConfig, ModemConfig
 from channel.common.errors import BadInput
+from training.config import CostConfig, TrainingConfig
 
-if TYPE_CHECKING:
-    from eval.scenario import Scenario
+
+class Scenario(Protocol):
+    """The tables of a scenario (``eval.scenario.Scenario``) whose kinds make other keys inert."""
+
+    @property
+    def channel(self) -> ChannelConfig: ...
+    @property
+    def cost(self) -> CostConfig: ...
+    @property
+    def environment(self) -> EnvironmentConfig: ...
+    @property
+    def filter(self) -> FilterConfig: ...
+    @property
+    def guidance(self) -> GuidanceConfig: ...
+    @property
+    def masters(self) -> list[MasterConfig]: ...
+    @property
+    def noise(self) -> NoiseConfig: ...
+    @property
+    def reports(self) -> ReportsConfig: ...
+    @property
+    def training(self) -> TrainingConfig: ...
 
 
 @dataclass(frozen=True)
