@@ -7,7 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from agents.config import FilterConfig
+from agents.cores.factory import make_filter
 from agents.estimation.filters import DeadReckoningFilter, RangeEkf
+from agents.estimation.gating import GatedRangeEkf
 from agents.models.kinematics import odometry_covariance_m2, range_m
 from agents.registry import resolve_filter
 from channel.common.errors import BadInput
@@ -61,9 +64,33 @@ def test_dead_reckoning_ignores_ranges() -> None:
 
 
 def test_registry_resolves_names_and_module_paths() -> None:
-    assert resolve_filter("ekf") is RangeEkf
+    assert resolve_filter("ekf") is GatedRangeEkf
     assert resolve_filter("agents.estimation.filters:DeadReckoningFilter") is DeadReckoningFilter
     with pytest.raises(BadInput, match="not known"):
         resolve_filter("kalman9000")
     with pytest.raises(BadInput, match="cannot import"):
         resolve_filter("nope.module:Thing")
+
+
+def test_the_default_ekf_is_the_plain_ekf_bit_for_bit() -> None:
+    """``filter.kind = "ekf"`` with the default (open) gate fuses every range exactly as ``RangeEkf``."""
+    config = FilterConfig()
+    assert (config.kind, config.gate_probability) == ("ekf", 1.0)
+    start, p0 = np.array([5.0, -3.0]), np.eye(2) * 20.0**2
+    built = make_filter(config, start, p0, np.random.default_rng(0))
+    assert isinstance(built, GatedRangeEkf)
+    plain = RangeEkf(start, p0)
+    rng = np.random.default_rng(7)
+    beacons = [np.array([-400.0, 100.0]), np.array([350.0, 250.0])]
+    for k in range(60):
+        increment = np.array([12.0 * np.cos(0.1 * k), 12.0 * np.sin(0.1 * k)])
+        q = odometry_covariance_m2(12.0, 0.1 * k, 1.5, 0.05)
+        ranges = [range_m(start + increment * (k + 1), b) + rng.normal(0.0, 40.0) for b in beacons]
+        offset = rng.normal(0.0, 3.0, 2) if k % 3 == 0 else None
+        for filt in (built, plain):
+            filt.predict(increment, q)
+            for r, b in zip(ranges, beacons, strict=True):
+                filt.update_range(r, b, 64.0, offset_m=offset)
+        assert np.array_equal(built.position_m, plain.position_m)
+        assert np.array_equal(built.covariance_m2, plain.covariance_m2)
+    assert built.rejected_ranges == 0 and built.gate.accepted == 120
