@@ -147,6 +147,30 @@ def test_delivery_carries_what_a_modem_gives() -> None:
     assert math.isclose(delivery.time_of_flight_s, 1.0 + 0.005, rel_tol=1e-12)
 
 
+def test_clock_drift_grows_the_measured_time_of_flight() -> None:
+    # 1500 m apart at 1500 m/s: every ping takes 1 s.  The receiver's clock runs 50 ppm fast and the
+    # sender's 20 ppm slow, so a ping sent at t_s and heard at t_s + 1 is measured 10⁻⁶·(50·(t_s + 1) +
+    # 20·t_s) s long on top of the offsets; the drift grows with the time since the start.
+    positions = {"m1": (0.0, 0.0), "s": (0.0, 1500.0)}
+    script = {1: [("m1", 0.0)], 50: [("m1", 0.0)]}
+    offsets = {"s": 0.004, "m1": -0.001}
+    steady, drifting = ScriptedLink(positions, script), ScriptedLink(positions, script)
+    run_script(steady, acoustic(clock_offsets_s=offsets), steps=51)
+    run_script(
+        drifting, acoustic(clock_offsets_s=offsets, clock_drift_ppm={"s": 50.0, "m1": -20.0}), steps=51
+    )
+    assert [d.ping.transmit_time_s for _, d in drifting.received] == [10.0, 500.0]
+    assert [d.time_of_flight_s for _, d in steady.received] == [1.0 + 0.004 + 0.001] * 2
+    growth_s = [
+        d.time_of_flight_s - s.time_of_flight_s
+        for (_, d), (_, s) in zip(drifting.received, steady.received, strict=True)
+    ]
+    assert growth_s == pytest.approx(
+        [1e-6 * (50.0 * 11.0 + 20.0 * 10.0), 1e-6 * (50.0 * 501.0 + 20.0 * 500.0)], rel=1e-9
+    )
+    assert [d.arrival_time_s for _, d in drifting.received] == [d.arrival_time_s for _, d in steady.received]
+
+
 def test_receiver_moving_away_hears_later() -> None:
     script = {1: [("m1", 0.0)]}
     still = ScriptedLink({"m1": (0.0, 0.0), "s": (0.0, 1500.0)}, script)

@@ -13,8 +13,10 @@ arrival of the packet to its end; at the end the outcome is decided, in this ord
 
 and a decoded packet is handed to the receiver ``processing_delay_s`` later.  The modem measures the
 time of flight from the transmit stamp to the first arrival of the packet, on its own clock: a clock
-offset per agent biases it by (receiver offset − sender offset).  Simultaneous events run in the order
-they were created (SimPy's event counter), which the name order above fixes, so a seed gives one trace.
+offset per agent biases it by (receiver offset − sender offset), and a clock drift per agent by what
+each clock has drifted since the start (``channel.acoustic.config.measured_time_of_flight_s``).
+Simultaneous events run in the order they were created (SimPy's event counter), which the name order
+above fixes, so a seed gives one trace.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import Any
 
 import simpy
 
-from channel.acoustic.config import ChannelConfig, packet_duration_s
+from channel.acoustic.config import ChannelConfig, measured_time_of_flight_s, packet_duration_s
 from channel.acoustic.ideal import DeliverFn
 from channel.acoustic.physics import (
     ebn0_db,
@@ -147,12 +149,8 @@ class AcousticChannel:
         )
         if outcome != "delivered":
             return
-        offsets = self.config.clock_offsets_s
-        tof_s = (
-            rec.start_s
-            - ping.transmit_time_s
-            + offsets.get(rec.receiver, 0.0)
-            - offsets.get(ping.sender, 0.0)
+        tof_s = measured_time_of_flight_s(
+            self.config, ping.sender, rec.receiver, ping.transmit_time_s, rec.start_s
         )
         delivery = Delivery(ping=ping, arrival_time_s=handover_s, time_of_flight_s=tof_s)
         if handover_s > env.now:
