@@ -3,7 +3,7 @@
 Two trainings, batched over the training seeds:
 
 * the default variant (``--variant phase-window``) — what reaches the accuracy goal, see ``VARIANTS``;
-* ``table2`` — the paper's reading exactly as SPEC states it (Table 2 state, whole-trajectory elite,
+* ``table2`` — the paper's method read literally (Table 2 state, whole-trajectory elite,
   μ₁ = max(0.05, 0.4·0.99^m)), for comparison (skipped with ``--no-compare``).
 
 The evaluated policy is the best converged run of the default variant (lowest greedy cost, distance cost
@@ -12,7 +12,6 @@ The evaluated policy is the best converged run of the default variant (lowest gr
 
 from __future__ import annotations
 
-import json
 import math
 import platform
 import resource
@@ -49,7 +48,7 @@ class Variant:
 VARIANTS: dict[str, Variant] = {
     "table2": Variant(
         "table2",
-        "the paper's reading as SPEC states it: Table 2 state, elite = the 30 cheapest whole trajectories, "
+        "the paper's method read literally: Table 2 state, elite = the 30 cheapest whole trajectories, "
         "μ₁ = max(0.05, 0.4·0.99^m)",
     ),
     "phase-window": Variant(
@@ -170,7 +169,7 @@ def reproduce(
     from agents.planning.planners import planning_problem
     from agents.planning.policy import load_policy, policy_rollout, state_spec
     from eval.figures import FigureData, fig_methods, write_figures
-    from eval.montecarlo import evaluate, seed_list, write_eval_outputs
+    from eval.montecarlo import evaluate, seed_list, write_eval_outputs, write_metrics_json
     from eval.reproduce_report import write_report, write_table3
     from eval.scenario import load_scenario
 
@@ -248,7 +247,7 @@ def reproduce(
     write_table3(metrics, out / "table3.md")
     write_report(metrics, figures, out)
     metrics["reproduce"]["total_seconds"] = time.perf_counter() - start
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=True) + "\n", encoding="utf-8")
+    write_metrics_json(metrics, out)
     return metrics
 
 

@@ -11,7 +11,7 @@ from tests.conftest import REPO
 OUTSIDE = re.compile(r"\bSPEC\b")
 SHIPPED = ("agents", "channel", "training", "eval", "docs")
 # Files other parts of the project still have to reword (each must still match, so that the list shrinks).
-PENDING = {"eval/reproduce.py", "eval/commands/reproduce.py"}
+PENDING: set[str] = set()
 
 
 def _shipped_files() -> list[Path]:

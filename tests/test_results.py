@@ -165,10 +165,5 @@ def test_reproduce_report_speaks_for_itself(reproduction: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="eval/reproduce.py rewrites metrics.json with json.dumps (Infinity for cost.r_max_m = inf); it is "
-    "to call eval.montecarlo.write_metrics_json(metrics, out)",
-)
 def test_reproduce_metrics_are_strict_json(reproduction: Path) -> None:
     _check_file(reproduction / "metrics.json", MetricsFile)

@@ -20,7 +20,7 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--variant",
         default="phase-window",
-        help="training variant: phase-window (default, reaches the accuracy goal) or table2 (SPEC's plain reading)",
+        help="training variant: phase-window (default, reaches the accuracy goal) or table2 (the paper's method read literally)",
     )
     p.add_argument("--no-compare", action="store_true", help="skip training and evaluating the table2 reference")
     p.add_argument("--jobs", type=positive_int, help="evaluation worker processes (default: one per core)")
