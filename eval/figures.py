@@ -21,6 +21,7 @@ import numpy as np
 
 from agents.planning.planners import PlanningProblem, master_tracks_m
 from agents.planning.policy import PolicyTrace, StateSpec, pair_geometry_signed
+from channel.common.atomic import atomic_write_with
 from channel.common.messages import NodeRecord
 from eval.metrics import by_agent
 
@@ -69,9 +70,8 @@ def _finish(
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=DPI))
     plt.close(fig)
     return path
 

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from channel.common.atomic import atomic_open, atomic_write, atomic_write_with
 from channel.common.errors import BadInput
 from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool
 from eval.metrics import is_lost
@@ -159,10 +160,7 @@ class Cell:
 
 def _write_json(path: Path, data: Any) -> None:
     """Write ``data`` as strict JSON (non-finite values as null), atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(_finite(data), indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    tmp.replace(path)
+    atomic_write(path, json.dumps(_finite(data), indent=1, allow_nan=False) + "\n")
 
 
 def _finite(value: Any) -> Any:
@@ -344,13 +342,12 @@ def score_rows(
 
 
 def _write_csv(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
+    """Write ``rows`` as CSV (floats to 6 significant digits), atomically."""
+    with atomic_open(path, "w", newline="", encoding="utf-8") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()
         for row in rows:
             writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    tmp.replace(path)
 
 
 def _fmt_ci(row: Mapping[str, Any], key: str, lo: str, hi: str) -> str:
@@ -412,11 +409,8 @@ def figure(rows: Sequence[Mapping[str, Any]], path: Path) -> Path:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=120)
+    atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=120))
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 
@@ -469,8 +463,6 @@ def leaderboard(
     _write_csv(out / "leaderboard.csv", rows)
     if pairs:
         _write_csv(out / "pairwise.csv", pairs)
-    tmp = out / "leaderboard.md.tmp"
-    tmp.write_text(markdown(rows, bests, seeds), encoding="utf-8")
-    tmp.replace(out / "leaderboard.md")
+    atomic_write(out / "leaderboard.md", markdown(rows, bests, seeds))
     figure(rows, out / "leaderboard.png")
     return {"rows": rows, "pairs": pairs, "best": bests}

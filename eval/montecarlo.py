@@ -118,10 +118,7 @@ def _worker_policy(policy: PolicyFile | None) -> Path | None:
         return Path(path)
     copy = Path(tempfile.gettempdir()) / "cenav-policies" / f"{hashlib.sha256(blob).hexdigest()}.npz"
     if not copy.is_file():
-        copy.parent.mkdir(parents=True, exist_ok=True)
-        part = copy.with_suffix(f".{id(blob)}.part")
-        part.write_bytes(blob)
-        part.replace(copy)
+        atomic_write(copy, blob)
     return copy
 
 

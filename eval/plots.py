@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from channel.common.atomic import atomic_write_with
 from channel.common.messages import NodeRecord
 from eval.metrics import by_agent
 
@@ -44,7 +45,6 @@ def plot_trajectories(
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="best")
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path)
+    atomic_write_with(path, fig.savefig)
     plt.close(fig)

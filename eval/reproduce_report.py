@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from channel.common.atomic import atomic_write
 from eval.montecarlo import comparison_table
 
 # Table 3 of the paper: slave → (average DR, max DR, average cooperative, max cooperative), metres.
@@ -47,8 +48,8 @@ def table3_markdown(metrics: Mapping[str, Any]) -> str:
 
 
 def write_table3(metrics: Mapping[str, Any], path: Path) -> None:
-    """Write ``table3.md``."""
-    path.write_text(table3_markdown(metrics), encoding="utf-8")
+    """Write ``table3.md`` atomically."""
+    atomic_write(path, table3_markdown(metrics))
 
 
 TARGETS_TEXT = (
@@ -219,5 +220,5 @@ def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out
 
 
 def write_report(metrics: Mapping[str, Any], figures: Mapping[str, Path], out_dir: Path) -> None:
-    """Write ``report.md`` into ``out_dir``."""
-    (out_dir / "report.md").write_text(report_markdown(metrics, figures, out_dir), encoding="utf-8")
+    """Write ``report.md`` into ``out_dir`` atomically."""
+    atomic_write(out_dir / "report.md", report_markdown(metrics, figures, out_dir))

@@ -124,3 +124,5 @@ def test_a_full_disk_fails_train_and_eval_with_one_line(full_disk: Path, small_f
         assert not (full_disk / "train" / name).exists()
     _one_failed_line(run_cli("eval", str(small_file), "--methods", "random", "--seeds", "2", "--no-progress", "--out",
                              str(full_disk / "eval")))  # fmt: skip
+    for path in (full_disk / "eval").iterdir():  # eval's writers are atomic: no temporary or empty file left
+        assert not path.name.endswith(".tmp") and path.stat().st_size > 0, path

@@ -17,6 +17,7 @@ import msgspec
 from agents.cores.core import AgentCore
 from agents.cores.mission import AgentMission, Method, build_core, make_method, mission_plan
 from agents.process.args import prepare_process, read_secret, zenoh_options
+from channel.common.atomic import atomic_write
 from channel.common.errors import BadInput
 from channel.transport.wire import MissionSpec, check_process_name
 
@@ -60,10 +61,9 @@ def mission_spec(mission: AgentMission, method: Method, seed: int, policy: Path 
 
 
 def write_agent_mission(mission: AgentMission, path: Path) -> None:
-    """Write ``mission`` as an agent-mission file (JSON) that ``load_agent_mission`` reads back exactly."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(msgspec.json.format(msgspec.json.encode(mission)) + b"\n")
-    tmp.replace(path)
+    """Write ``mission`` as an agent-mission file (JSON) that ``load_agent_mission`` reads back exactly,
+    atomically (``channel.common.atomic``)."""
+    atomic_write(path, msgspec.json.format(msgspec.json.encode(mission)) + b"\n")
 
 
 def load_agent_mission(path: Path) -> AgentMission:
