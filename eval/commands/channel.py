@@ -103,12 +103,13 @@ def _write(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
 
 def _write_metrics(result: Any, scenario: Any, spec: Any, seed: int, out: Path) -> None:
     """``metrics.json`` in the schema ``cenav run`` writes (manual runs; a launcher writes its own)."""
-    from channel.common.atomic import atomic_write
     from eval.metrics import run_metrics
+    from eval.results import run_file
+    from training.results import write_json
 
     slaves = run_metrics(result.records, scenario, uses_ranges=spec.filter_kind != "dr")
     metrics = {"scenario": scenario.name, "seeds": [seed], "methods": {spec.method: {"slaves": slaves}}}
-    atomic_write(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_json(out / "metrics.json", run_file(metrics))
 
 
 def _json_events(event: str, data: dict[str, Any]) -> None:

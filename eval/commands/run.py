@@ -43,9 +43,10 @@ def _write(result: Any, out: Path, uses_ranges: bool, figure: bool = True) -> di
     A failed or interrupted run saves its data without the figure: drawing it means importing matplotlib,
     seconds on a busy machine, between the user's Ctrl-C and the exit.
     """
-    from channel.common.atomic import atomic_write
     from eval.metrics import run_metrics
+    from eval.results import run_file
     from eval.trace_io import write_deliveries, write_trace
+    from training.results import write_json
 
     sc = result.scenario
     roles = {m.name: "master" for m in sc.masters} | {s.name: "slave" for s in sc.slaves}
@@ -53,7 +54,7 @@ def _write(result: Any, out: Path, uses_ranges: bool, figure: bool = True) -> di
     write_deliveries(result.deliveries, out / "deliveries.csv")
     slaves = run_metrics(result.records, sc, uses_ranges=uses_ranges)
     metrics = {"scenario": sc.name, "seeds": [result.seed], "methods": {result.method: {"slaves": slaves}}}
-    atomic_write(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    write_json(out / "metrics.json", run_file(metrics))
     if not figure:
         return metrics
     from eval.plots import plot_trajectories
