@@ -9,8 +9,12 @@ from typing import Annotated, Literal
 
 import msgspec
 
-Positive = Annotated[float, msgspec.Meta(gt=0.0)]
-NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+#: Largest value a bounded field takes (so inf is rejected; no setting here is that large).
+MAX_VALUE = 1e9
+Positive = Annotated[float, msgspec.Meta(gt=0.0, le=MAX_VALUE)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_VALUE)]
+PositiveOrInf = Annotated[float, msgspec.Meta(gt=0.0)]
+"""A positive limit where ``inf`` means none."""
 Fraction = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 
 _STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
@@ -46,7 +50,7 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     k: NonNegative = 50.0
     r_min_m: NonNegative = 100.0
     r_fit_m: Positive = 700.0
-    r_max_m: Positive = float("inf")
+    r_max_m: PositiveOrInf = float("inf")
     c1: NonNegative = 50.0
     c2: NonNegative = 50.0
     exponent_clip: Positive = 50.0

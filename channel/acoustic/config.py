@@ -18,8 +18,10 @@ import msgspec
 from channel.acoustic.presets import PRESETS
 from channel.common.errors import BadInput
 
-Positive = Annotated[float, msgspec.Meta(gt=0.0)]
-NonNegative = Annotated[float, msgspec.Meta(ge=0.0)]
+#: Largest value a bounded field takes (so inf is rejected; no setting here is that large).
+MAX_VALUE = 1e9
+Positive = Annotated[float, msgspec.Meta(gt=0.0, le=MAX_VALUE)]
+NonNegative = Annotated[float, msgspec.Meta(ge=0.0, le=MAX_VALUE)]
 Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
 Decibel = Annotated[float, msgspec.Meta(ge=-400.0, le=400.0)]
 ClockOffset = Annotated[float, msgspec.Meta(ge=-3600.0, le=3600.0)]
