@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from eval.commands.args import out_dir, positive_int
+from eval.commands.args import out_dir, positive_int, seed_count, thread_count
 
 
 def register(sub: Any) -> None:
@@ -26,11 +26,11 @@ def register(sub: Any) -> None:
         help="comma-separated entries METHOD[@KEY=VALUE...], e.g. fim@planner.horizon=3 "
         f"(default: {','.join(DEFAULT_ENTRIES)})",
     )
-    p.add_argument("--seeds", type=positive_int, default=100, help="Monte Carlo noise seeds (default 100)")
+    p.add_argument("--seeds", type=seed_count, default=100, help="Monte Carlo noise seeds (default 100)")
     p.add_argument(
         "--train-seeds", type=positive_int, default=3, help="training seeds of each ce entry (default 3)"
     )
-    p.add_argument("--jobs", type=positive_int, help="local worker processes (default: one per core)")
+    p.add_argument("--jobs", type=thread_count, help="local worker processes (default: one per core)")
     p.add_argument(
         "--executor",
         type=executor_arg,

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from eval.commands.args import out_dir, positive_int
+from eval.commands.args import out_dir, positive_int, seed_count, thread_count
 
 
 def register(sub: Any) -> None:
@@ -15,7 +15,7 @@ def register(sub: Any) -> None:
         "reproduce", help="train on the paper scenario, evaluate every method, write Table 3, Figs. 6-14, a report"
     )
     p.add_argument("--out", type=out_dir, default=Path("reproduction"), help="output directory (default ./reproduction)")
-    p.add_argument("--seeds", type=positive_int, default=30, help="Monte Carlo noise seeds (default 30)")
+    p.add_argument("--seeds", type=seed_count, default=30, help="Monte Carlo noise seeds (default 30)")
     p.add_argument("--train-seeds", type=positive_int, default=3, help="training seeds, batched (default 3)")
     p.add_argument(
         "--variant",
@@ -23,9 +23,9 @@ def register(sub: Any) -> None:
         help="training variant: phase-window (default, reaches the accuracy goal) or table2 (the paper's method read literally)",
     )
     p.add_argument("--no-compare", action="store_true", help="skip training and evaluating the table2 reference")
-    p.add_argument("--jobs", type=positive_int, help="evaluation worker processes (default: one per core)")
+    p.add_argument("--jobs", type=thread_count, help="evaluation worker processes (default: one per core)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="torch device for training")
-    p.add_argument("--threads", type=positive_int, help="torch CPU threads for training")
+    p.add_argument("--threads", type=thread_count, help="torch CPU threads for training")
     p.add_argument(
         "--scenario", default="paper", help="scenario to reproduce on (default paper; Table 3's paper column is paper's)"
     )

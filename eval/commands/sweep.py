@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from eval.commands.args import existing_file, out_dir, positive_int
+from eval.commands.args import existing_file, out_dir, seed_count, thread_count
 from eval.executor import LOCAL, executor_arg
 
 
@@ -34,9 +34,9 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--policy", type=existing_file, help="trained policy for the ce method")
     p.add_argument(
-        "--seeds", type=positive_int, default=30, help="Monte Carlo noise seeds per point (default 30)"
+        "--seeds", type=seed_count, default=30, help="Monte Carlo noise seeds per point (default 30)"
     )
-    p.add_argument("--jobs", type=positive_int, help="local worker processes (default: one per core)")
+    p.add_argument("--jobs", type=thread_count, help="local worker processes (default: one per core)")
     p.add_argument(
         "--executor",
         type=executor_arg,
