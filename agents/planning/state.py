@@ -59,11 +59,13 @@ def subtended_cos_abs(
 
 
 def heading_bin(heading_rad: Any, bins: Any, xp: Any = np) -> Any:
-    """⌊ψ·H/2π⌋ mod H of any unwrapped heading, as an exact integer in float64 (``bins`` is H, int or float).
+    """⌊ψ·H/2π⌋ mod H of any unwrapped heading, as an exact integer in float64: q − H·⌊q/H⌋, q = ⌊ψ·H/2π⌋.
 
-    The remainder of an integer-valued float is exact (torch may give −0 where numpy gives +0: the same value).
+    Exact for |q| < 2^40 (headings below ~10^11 turns).  ``bins`` is H (an int or a float).  Written with
+    floors rather than a remainder, which compiles to a library call in the kernel's inner loop.
     """
-    return xp.remainder(xp.floor(heading_rad * (bins / (2.0 * math.pi))), bins)
+    turns = xp.floor(heading_rad * (bins / (2.0 * math.pi)))
+    return turns - bins * xp.floor(turns / bins)
 
 
 def range_bin(range_m: Any, edges_m: Any) -> Any:
