@@ -116,6 +116,7 @@ def build_slave(
         sound_speed_mps=filter_config.assumed_sound_speed_mps or channel.sound_speed_mps,
         delay_aware=filter_config.delay_aware,
         max_lag_cycles=filter_config.max_lag_cycles,
+        late_ranges=channel.kind != "ideal",  # the ideal channel hands every ping over at its transmit time
     )
     draws = slave_noise(seed, slave.name, master_names, mission.steps, noise, draw_noise)
     water = current or CurrentConfig()

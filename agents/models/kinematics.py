@@ -54,7 +54,7 @@ def odometry_covariance_m2(
     """
     c, s = math.cos(heading_rad), math.sin(heading_rad)
     jac = np.array([[c, -distance_m * s], [s, distance_m * c]])
-    return jac @ np.diag([distance_std_m**2, heading_std_rad**2]) @ jac.T
+    return jac @ np.array([[distance_std_m**2, 0.0], [0.0, heading_std_rad**2]]) @ jac.T
 
 
 def range_m(position_m: np.ndarray, beacon_m: np.ndarray) -> float:
