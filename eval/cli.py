@@ -2,7 +2,8 @@
 
 Sub-commands live in ``eval/commands/``: each module has ``register(subparsers)`` that adds its parser
 and sets ``func`` to a ``run(args) -> int``.  Exit status: 0 done, 2 bad input (one line naming the field
-or file, no traceback), 1 a run that failed, 130 interrupted.
+or file, no traceback), 1 a run that failed (or an ``OSError``: a full disk), 130 interrupted
+(``channel.common.errors.exit_status``).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 import eval.commands
-from channel.common.errors import BadInput, RunFailed
+from channel.common.errors import BadInput, exit_status
 
 
 class _Parser(argparse.ArgumentParser):
@@ -49,31 +50,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if argv is None:
         interrupt_on_signals()
-    return finish(_main(argv))
+    return finish(exit_status(_run, argv))
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    try:
-        args = build_parser().parse_args(argv)
-        return int(args.func(args))
-    except BadInput as exc:
-        print(f"cenav: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    except RunFailed as exc:
-        print(f"cenav: run failed: {_one_line(exc)}", file=sys.stderr)
-        return 1
-    except OSError as exc:  # the environment failed (a full disk, a file system gone read-only): one line
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"cenav: run failed: {where}{exc.strerror or _one_line(exc)}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("cenav: interrupted", file=sys.stderr)
-        return 130
-
-
-def _one_line(exc: Exception) -> str:
-    """The message of ``exc`` on one line (a file name or a value may carry a newline)."""
-    return " ".join(str(exc).split("\n")) or type(exc).__name__
+def _run(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
 
 
 if __name__ == "__main__":

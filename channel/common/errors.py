@@ -2,9 +2,13 @@
 
 ``BadInput`` is a user mistake (config, flag, file): the CLI prints its one-line message and exits 2.
 ``RunFailed`` is a run that could not finish (an agent died, a timeout): the CLI exits 1.
+``exit_status`` turns what a command line's ``main`` raised into that exit status and one line on stderr.
 """
 
 from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Sequence
 
 
 class BadInput(ValueError):
@@ -30,3 +34,32 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, partial: object | None = None) -> None:
         super().__init__()
         self.partial = partial
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (a file name or a value may carry a newline)."""
+    return " ".join(str(exc).split("\n")) or type(exc).__name__
+
+
+def exit_status(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None) -> int:
+    """Run ``main(argv)``; return its status, or the exit status of what it raised, said in one line.
+
+    ``BadInput`` is 2 (``cenav: error: ...``), ``RunFailed`` 1 (``cenav: run failed: ...``), an ``OSError``
+    (the environment failed: a full disk, a file system gone read-only) 1 with its file and reason, and
+    ``KeyboardInterrupt`` 130 (``cenav: interrupted``).  Anything else propagates (a bug: a traceback).
+    """
+    try:
+        return int(main(argv))
+    except BadInput as exc:
+        print(f"cenav: error: {one_line(exc)}", file=sys.stderr)
+        return 2
+    except RunFailed as exc:
+        print(f"cenav: run failed: {one_line(exc)}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"cenav: run failed: {where}{exc.strerror or one_line(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("cenav: interrupted", file=sys.stderr)
+        return 130

@@ -6,6 +6,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
+from agents.process.args import existing_file as existing_file  # one definition, shared with the agents
+
 #: Upper bounds of the counts the command line takes.
 MAX_COUNT = 1_000_000  # any count (iterations, training seeds, ...)
 MAX_SEEDS = 100_000  # Monte Carlo seeds of one evaluation
@@ -50,14 +52,6 @@ def seed_int(text: str) -> int:
     if value < 0 or value >= 2**63:
         raise argparse.ArgumentTypeError(f"{text!r} must be in [0, 2^63)")
     return value
-
-
-def existing_file(text: str) -> Path:
-    """A path to an existing file."""
-    path = Path(text)
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"{text}: no such file")
-    return path
 
 
 #: Longest output path, and longest name in it (Linux's PATH_MAX and NAME_MAX).
