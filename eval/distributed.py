@@ -38,12 +38,11 @@ from channel.common.errors import BadInput, Interrupted, RunFailed
 from channel.transport.wire import COORDINATOR, SECRET_ENV, check_run_id, foreign_traffic, parse_secret
 from channel.transport.zenoh_config import check_endpoint, loopback_endpoint
 from eval.methods import make_method
-from eval.mission import agent_mission
+from eval.mission import MissionResult, agent_mission
 from eval.scenario import Scenario, to_toml
 
 if TYPE_CHECKING:
     from channel.transport.zenoh_link import CoordinatorResult
-    from eval.mission import MissionResult
 
 
 @dataclass(frozen=True)
@@ -432,8 +431,6 @@ class _Launch:
         return None if result is None else self._mission(result)
 
     def _mission(self, result: CoordinatorResult) -> MissionResult:
-        from eval.mission import MissionResult
-
         plan = plan_from_records(self.scenario, result.records)
         return MissionResult(self.scenario, self.method, self.seed, result.records, result.deliveries, plan)
 

@@ -140,7 +140,8 @@ class MissionSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         method: Method name (the masters' planner).
         filter_kind: The slaves' estimator for this method.
         seed: Root seed.
-        scenario_digest: Digest of the scenario the coordinator runs (agents compare their own).
+        scenario_digest: Digest of the agents' part of the scenario (``agents.process.startup.mission_digest``);
+            every agent compares it with its own agent-mission file's.
         policy_digest: Digest of the policy file (``ce``), or ``None``.
         steps: Number of cycles N.
         dt_s: Cycle length, seconds.
