@@ -37,6 +37,14 @@ def mean_ci(
         return (math.nan, math.nan)
     if np.all(x == x[0]):
         return (float(x[0]), float(x[0]))
+    low, high = _bootstrap(x, confidence, seed, "BCa")
+    if not (math.isfinite(low) and math.isfinite(high)):  # BCa degenerates on near-constant data
+        low, high = _bootstrap(x, confidence, seed, "percentile")
+    return (low, high)
+
+
+def _bootstrap(x: np.ndarray, confidence: float, seed: int, method: str) -> tuple[float, float]:
+    """``scipy.stats.bootstrap``'s interval of the mean of ``x`` by ``method``, with a fixed generator."""
     from scipy.stats import bootstrap
 
     res = bootstrap(
@@ -44,23 +52,11 @@ def mean_ci(
         np.mean,
         confidence_level=confidence,
         n_resamples=RESAMPLES,
-        method="BCa",
+        method=method,
         random_state=np.random.default_rng(seed),
         vectorized=True,
     )
-    low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    if not (math.isfinite(low) and math.isfinite(high)):  # BCa degenerates on near-constant data
-        res = bootstrap(
-            (x,),
-            np.mean,
-            confidence_level=confidence,
-            n_resamples=RESAMPLES,
-            method="percentile",
-            random_state=np.random.default_rng(seed),
-            vectorized=True,
-        )
-        low, high = float(res.confidence_interval.low), float(res.confidence_interval.high)
-    return (low, high)
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def paired_difference_ci(
