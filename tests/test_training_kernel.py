@@ -199,8 +199,8 @@ def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
     r1, r2 = node_costs_of(SimpleNamespace(steps=n), TorchEncoder(spec), batch, cost, engine=KERNEL)  # type: ignore[arg-type]
     with np.errstate(invalid="ignore", divide="ignore"):
         ref1, ref2 = node_costs(ranges[1:], cos_abs[1:], spec.pairs, cost)
-    for got, ref in ((r1, ref1), (r2, ref2)):
-        got = got.view(n, t).numpy()
+    for got_t, ref in ((r1, ref1), (r2, ref2)):
+        got = got_t.view(n, t).numpy()
         np.testing.assert_array_equal(np.isinf(got), np.isinf(ref))
         np.testing.assert_allclose(got, ref, rtol=1e-14, atol=0.0)  # e^x: the C library's last bit
     assert bool(torch.isinf(r2.view(n, t)[2, 7])) and bool((r2 > 0).any()) and bool((r2 == 0).any())

@@ -34,13 +34,14 @@ def test_torch_encoder_equals_the_numpy_encoder(spec: StateSpec) -> None:
     mx[0, 0], my[0, 0] = sx[0], sy[0]
     mx[1, 0], my[1, 0] = sx[0] + spec.range_edges_m[0], sy[0]
     enc = TorchEncoder(spec)
-    t = [torch.as_tensor(a) for a in (mx, my, h, sx, sy)]
+    tx, ty, th, tsx, tsy = (torch.as_tensor(a) for a in (mx, my, h, sx, sy))
     for step in (0, 7, spec.steps - 1):
         f_np = encode_features(mx, my, h, sx, sy, step, spec)
-        np.testing.assert_array_equal(enc.features(*t, step).numpy(), f_np)
-        np.testing.assert_array_equal(enc.keys(*t, step).numpy().astype(np.int64), state_keys(f_np, spec))
+        np.testing.assert_array_equal(enc.features(tx, ty, th, tsx, tsy, step).numpy(), f_np)
+        keys = enc.keys(tx, ty, th, tsx, tsy, step).numpy().astype(np.int64)
+        np.testing.assert_array_equal(keys, state_keys(f_np, spec))
     r_np, c_np = pair_geometry(mx, my, sx, sy, spec)
-    r_t, c_t = enc.geometry(t[0], t[1], t[3], t[4])
+    r_t, c_t = enc.geometry(tx, ty, tsx, tsy)
     np.testing.assert_allclose(r_t.numpy(), r_np, rtol=1e-15)
     np.testing.assert_allclose(c_t.numpy(), c_np, rtol=1e-12, atol=1e-15)
 
