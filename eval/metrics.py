@@ -1,7 +1,8 @@
 """Per-run error metrics, the bound beside them, and Monte Carlo aggregation.
 
 Errors are Euclidean position errors at nodes 1..N.  A track is *lost* when the run's average error
-exceeds ``LOST_TRACK_FACTOR`` times its average bound.
+exceeds ``LOST_TRACK_FACTOR`` times its average bound.  ``rejected_ranges`` is the number of ranges the
+slave's innovation gate rejected over the run (its last record's count; 0 without a gate).
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from eval.bound import pcrlb_position_std_m
 from eval.scenario import Scenario
 
 LOST_TRACK_FACTOR = 3.0
-RUN_KEYS = ("avg_error_m", "max_error_m", "rms_error_m", "pcrlb_m", "dr_avg_error_m", "dr_max_error_m")
+RUN_KEYS = (
+    "avg_error_m", "max_error_m", "rms_error_m", "pcrlb_m", "dr_avg_error_m", "dr_max_error_m", "rejected_ranges",
+)  # fmt: skip
 
 
 def by_agent(records: Iterable[NodeRecord]) -> dict[str, list[NodeRecord]]:
@@ -78,7 +81,8 @@ def slave_bound_m(
 def run_metrics(
     records: Iterable[NodeRecord], scenario: Scenario, uses_ranges: bool = True
 ) -> dict[str, dict[str, float]]:
-    """Per-slave metrics of one run: errors, DR errors and the bound (no ranges unless ``uses_ranges``)."""
+    """Per-slave metrics of one run: errors, DR errors, the bound (no ranges unless ``uses_ranges``) and
+    the ranges the gate rejected."""
     groups = by_agent(records)
     masters = {m.name: groups.get(m.name, []) for m in scenario.masters}
     out: dict[str, dict[str, float]] = {}
@@ -90,6 +94,7 @@ def run_metrics(
         summary["pcrlb_m"] = (
             slave_bound_m(rows, masters, scenario, uses_ranges) if len(rows) > 1 else float("nan")
         )
+        summary["rejected_ranges"] = float(rows[-1].rejected_ranges) if rows else 0.0
         out[slave.name] = summary
     return out
 

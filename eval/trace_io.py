@@ -16,7 +16,7 @@ from channel.common.messages import DeliveryLogEntry, NodeRecord
 
 TRACE_COLUMNS = (
     "agent", "role", "cycle", "time_s", "true_x_m", "true_y_m", "nav_x_m", "nav_y_m", "dr_x_m", "dr_y_m",
-    "cov_xx_m2", "cov_xy_m2", "cov_yx_m2", "cov_yy_m2", "ranges_from", "action",
+    "cov_xx_m2", "cov_xy_m2", "cov_yx_m2", "cov_yy_m2", "ranges_from", "action", "rejected_ranges",
 )  # fmt: skip
 DELIVERY_COLUMNS = ("sender", "receiver", "cycle", "transmit_time_s", "arrival_time_s", "outcome")
 
@@ -26,7 +26,7 @@ def _trace_row(r: NodeRecord, roles: dict[str, str]) -> list[object]:
     return [
         r.agent, roles.get(r.agent, ""), r.cycle, repr(r.time_s), repr(r.true_m[0]), repr(r.true_m[1]),
         repr(r.nav_m[0]), repr(r.nav_m[1]), repr(r.dr_m[0]), repr(r.dr_m[1]),
-        repr(c[0]), repr(c[1]), repr(c[2]), repr(c[3]), ";".join(r.ranges_from), r.action,
+        repr(c[0]), repr(c[1]), repr(c[2]), repr(c[3]), ";".join(r.ranges_from), r.action, r.rejected_ranges,
     ]  # fmt: skip
 
 
@@ -40,7 +40,7 @@ def write_trace(records: Iterable[NodeRecord], roles: dict[str, str], path: Path
 
 
 def read_trace(path: Path) -> list[NodeRecord]:
-    """Read node records written by ``write_trace``."""
+    """Read node records written by ``write_trace`` (a trace without ``rejected_ranges`` reads it as 0)."""
     with path.open(newline="", encoding="utf-8") as fh:
         return [
             NodeRecord(
@@ -58,6 +58,7 @@ def read_trace(path: Path) -> list[NodeRecord]:
                 ),
                 ranges_from=tuple(s for s in row["ranges_from"].split(";") if s),
                 action=int(row["action"]),
+                rejected_ranges=int(row.get("rejected_ranges") or 0),
             )
             for row in csv.DictReader(fh)
         ]

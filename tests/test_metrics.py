@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+import msgspec
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
@@ -10,7 +13,13 @@ from agents.estimation import information as info
 from agents.models.kinematics import odometry_covariance_m2
 from channel.common.messages import NodeRecord
 from eval.bound import pcrlb_position_std_m
-from eval.metrics import aggregate, error_summary_m, is_lost, position_errors_m
+from eval.methods import make_method
+from eval.metrics import RUN_KEYS, aggregate, error_summary_m, is_lost, position_errors_m, run_metrics
+from eval.mission import run_inproc
+from eval.results import run_file
+from eval.scenario import parse_scenario
+from eval.trace_io import read_trace, write_trace
+from tests.conftest import SMALL_SCENARIO
 
 coord = st.floats(-1e4, 1e4, allow_nan=False)
 
@@ -79,11 +88,38 @@ def test_lost_track_and_aggregate() -> None:
                 "pcrlb_m": 10.0,
                 "dr_avg_error_m": 100.0,
                 "dr_max_error_m": 200.0,
+                "rejected_ranges": a / 5.0,
             }
         }
         for a in (5.0, 15.0, 40.0)
     ]
     agg = aggregate(runs)["s"]
     assert agg["avg_error_m"] == 20.0 and agg["lost_tracks"] == 1 and agg["runs"] == 3
+    assert agg["rejected_ranges"] == 4.0
     assert np.isclose(agg["avg_error_m_std"], np.std([5.0, 15.0, 40.0], ddof=1))
     assert is_lost(runs[2]["s"]) and not is_lost(runs[1]["s"])
+
+
+OUTLIERS = "[noise.range_outliers]\nprobability = 0.2\nexcess_min_m = 100.0\nexcess_max_m = 300.0\n"
+
+
+def test_the_gate_s_rejected_ranges_reach_the_metrics_and_the_trace(tmp_path: Path) -> None:
+    """20 % outliers of +100 to +300 m: the gated EKF (p = 0.999) rejects some and the run's metrics
+    count them (the last record's count); the open gate rejects none.  trace.csv carries the count."""
+    metrics, records = {}, {}
+    for gate in (1.0, 0.999):
+        scenario = parse_scenario(SMALL_SCENARIO + OUTLIERS + f"[filter]\ngate_probability = {gate}\n")
+        result = run_inproc(scenario, make_method("straight", scenario), scenario.seed)
+        records[gate], metrics[gate] = result.records, run_metrics(result.records, scenario)
+    assert {s: m["rejected_ranges"] for s, m in metrics[1.0].items()} == {"s1": 0.0, "s2": 0.0}
+    gated = {s: m["rejected_ranges"] for s, m in metrics[0.999].items()}
+    assert all(n > 0 for n in gated.values()), gated
+    for slave, n in gated.items():
+        counts = [r.rejected_ranges for r in records[0.999] if r.agent == slave]
+        assert counts == sorted(counts) and counts[0] == 0 and counts[-1] == n
+    assert all(r.rejected_ranges == 0 for r in records[0.999] if r.agent.startswith("m"))
+    assert set(metrics[0.999]["s1"]) == set(RUN_KEYS)
+    typed = run_file({"scenario": "small", "seeds": [3], "methods": {"straight": {"slaves": metrics[0.999]}}})
+    assert msgspec.structs.asdict(typed.methods["straight"].slaves["s1"])["rejected_ranges"] == gated["s1"]
+    write_trace(records[0.999], {}, tmp_path / "trace.csv")
+    assert read_trace(tmp_path / "trace.csv") == records[0.999]

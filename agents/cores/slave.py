@@ -36,7 +36,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agents.config import CurrentConfig
-from agents.estimation.filters import FilterState, SlaveFilter, restore_filter, snapshot_filter
+from agents.estimation.filters import (
+    FilterState,
+    SlaveFilter,
+    rejected_range_count,
+    restore_filter,
+    snapshot_filter,
+)
 from agents.models.guidance import GuidedMotion, PlannedMotion
 from agents.models.odometry import OdometryModel
 from agents.models.paths import Trajectory
@@ -358,4 +364,5 @@ class SlaveCore:
             dr_m=(float(self.dr_m[0]), float(self.dr_m[1])),
             covariance_m2=tuple(float(c) for c in cov.reshape(4)),  # type: ignore[arg-type]
             ranges_from=tuple(self.applied_from),
+            rejected_ranges=rejected_range_count(self.filter),
         )

@@ -9,6 +9,10 @@ A slave that may re-run its filter from an earlier node (late ranges) keeps the 
 that predicting and updating after ``restore`` gives bit for bit what the filter gave after the
 ``snapshot``.  The state holds everything ``predict`` and ``update_range`` read or change (a counter of
 rejected ranges included).  A filter without the pair is deep-copied instead (``snapshot_filter``).
+
+A filter that gates its ranges (``GatedRangeEkf``, ``RangeUkf``, ``GaussianSumRangeFilter``) counts the
+ranges it rejected in ``rejected_ranges``; ``rejected_range_count`` reads it, as 0 for a filter without a
+gate, so the attribute stays optional for the filters a scenario names by module path.
 """
 
 from __future__ import annotations
@@ -62,6 +66,20 @@ class RestorableFilter(SlaveFilter, Protocol):
     def restore(self, state: FilterState) -> None:
         """Put the filter back into a state ``snapshot`` returned (which stays usable afterwards)."""
         ...
+
+
+class GatingFilter(SlaveFilter, Protocol):
+    """A filter with an innovation gate, which counts the ranges it did not fuse."""
+
+    @property
+    def rejected_ranges(self) -> int:
+        """Ranges the gate rejected so far."""
+        ...
+
+
+def rejected_range_count(filt: SlaveFilter) -> int:
+    """The ranges ``filt`` rejected so far: its ``rejected_ranges`` (``GatingFilter``), 0 without a gate."""
+    return int(getattr(filt, "rejected_ranges", 0))
 
 
 class _DeepCopy:

@@ -105,6 +105,8 @@ class NodeRecord(msgspec.Struct, frozen=True):
         covariance_m2: Row-major 2x2 covariance of ``nav_m`` (xx, xy, yx, yy), m²; zeros where none.
         ranges_from: Senders whose ranges were applied between node ``cycle - 1`` and this node.
         action: Index of the action a master chose at this node (-1 for slaves and the last node).
+        rejected_ranges: Ranges the slave's innovation gate rejected up to this node (0 for masters and
+            for filters without a gate); last, with a default, so that records without it still decode.
     """
 
     agent: str
@@ -116,6 +118,7 @@ class NodeRecord(msgspec.Struct, frozen=True):
     covariance_m2: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     ranges_from: tuple[str, ...] = ()
     action: int = -1
+    rejected_ranges: int = 0
 
 
 class AgentOutput(msgspec.Struct, frozen=True):
