@@ -39,7 +39,9 @@ from channel.transport.wire import COORDINATOR, SECRET_ENV, check_run_id, foreig
 from channel.transport.zenoh_config import check_endpoint, loopback_endpoint
 from eval.methods import make_method
 from eval.mission import MissionResult, agent_mission
+from eval.results import distributed_file
 from eval.scenario import Scenario, to_toml
+from training.results import write_json
 
 if TYPE_CHECKING:
     from channel.transport.zenoh_link import CoordinatorResult
@@ -467,7 +469,7 @@ class _Launch:
             "mission_s": result.mission_s,
             "coordinator_cpu_s": result.coordinator_cpu_s,
         }
-        atomic_write(self.out_dir / "distributed.json", json.dumps(summary, indent=2) + "\n")
+        write_json(self.out_dir / "distributed.json", distributed_file(summary))
 
 
 def plan_from_records(scenario: Scenario, records: list[Any]) -> np.ndarray:

@@ -177,6 +177,8 @@ class DistributedFile(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
         message: The failure's explanation (empty when it went well).
         processes: Per process, what the coordinator knows of it.
         rejected: Messages rejected (bad signature, sequence or run).
+        foreign_traffic: Rejected messages over every process, per reason
+            (``channel.transport.wire.foreign_traffic``); empty when none came.
         coordinator_sent: Messages the coordinator sent.
         last_cycle: The last cycle completed.
         startup_s: Start-up time, seconds.
@@ -191,6 +193,7 @@ class DistributedFile(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     message: str
     processes: Any
     rejected: Any
+    foreign_traffic: dict[str, int] = msgspec.field(default_factory=dict)
     coordinator_sent: Any
     last_cycle: int | None
     startup_s: Number
