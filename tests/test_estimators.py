@@ -23,7 +23,14 @@ from agents.estimation.gating import LOCKOUT_RANGES, GatedRangeEkf, gate_thresho
 from agents.estimation.gsf import GaussianSumRangeFilter, reflect_across_line_m
 from agents.estimation.particle import RangeParticleFilter, systematic_resample
 from agents.estimation.ukf import RangeUkf
-from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_m2, range_m
+from agents.models.kinematics import (
+    dead_reckoning_increment_m,
+    odometry_covariance_m2,
+    range_jacobian,
+    range_m,
+    ranges_and_unit_vectors,
+    ranges_m,
+)
 from agents.registry import resolve_filter
 from channel.acoustic.factory import make_channel
 from channel.common.errors import BadInput
@@ -421,3 +428,18 @@ def test_a_filter_off_its_track_is_not_locked_out_by_its_gate(kind: str) -> None
         closed.predict(np.zeros(2), np.eye(2) * 100.0)
         closed.update_range(range_m(truth, b), b, 64.0)
     assert np.array_equal(closed.position_m, truth + np.array([150.0, 0.0]))
+
+
+def test_the_batched_ranges_are_the_single_point_range_and_jacobian_bit_for_bit() -> None:
+    """``ranges_m`` / ``ranges_and_unit_vectors`` (what the UKF, PF and GSF use) against ``range_m`` and
+    ``range_jacobian`` point by point, a point on the beacon included (range 0, zero gradient)."""
+    beacon = np.array([123.25, -48.5])
+    points = np.vstack([child_rng(0, "test", "ranges").normal(0.0, 500.0, (200, 2)), beacon])
+    ranges, units = ranges_and_unit_vectors(points, beacon)
+    assert ranges.shape == (201,) and units.shape == (201, 2)
+    assert np.array_equal(ranges, ranges_m(points, beacon))
+    assert np.allclose(ranges, [range_m(p, beacon) for p in points], rtol=1e-15, atol=0.0)  # math.hypot
+    assert np.array_equal(units, np.vstack([range_jacobian(p, beacon) for p in points]))
+    assert ranges[-1] == 0.0 and units[-1].tolist() == [0.0, 0.0]
+    one, unit = ranges_and_unit_vectors(points[0], beacon)
+    assert float(one) == ranges[0] and np.array_equal(unit, units[0])

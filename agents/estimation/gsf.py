@@ -37,6 +37,7 @@ import numpy as np
 
 from agents.config import FilterConfig
 from agents.estimation.gating import GateCounts, RangeGate, normalised_innovation_squared
+from agents.models.kinematics import ranges_and_unit_vectors, ranges_m
 
 MIN_BASELINE_M = 1.0
 PRUNE_WEIGHT = 1e-3
@@ -47,7 +48,7 @@ COVER_DISTANCE2 = 1.0
 
 def reflect_across_line_m(point_m: np.ndarray, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
     """The reflection of ``point_m`` across the line through ``a_m`` and ``b_m`` (distinct), metres."""
-    direction = (b_m - a_m) / float(np.hypot(*(b_m - a_m)))
+    direction = (b_m - a_m) / float(ranges_m(b_m, a_m))
     rel = point_m - a_m
     along = float(rel @ direction) * direction
     return a_m + 2.0 * along - rel  # type: ignore[no-any-return]
@@ -62,9 +63,9 @@ def ekf_range_update(
         ``(x⁺, P⁺, ν, S)``: updated mean (m) and covariance (m²), innovation ν = z − h(x) (m) and its
         variance S = H P Hᵀ + R (m²).
     """
-    delta = x_m - beacon_m
-    predicted = float(np.hypot(*delta))
-    h = (delta / predicted if predicted > 0.0 else np.zeros(2)).reshape(1, 2)
+    predicted_m, unit = ranges_and_unit_vectors(x_m, beacon_m)
+    predicted = float(predicted_m)
+    h = unit.reshape(1, 2)
     s = float((h @ p_m2 @ h.T)[0, 0]) + variance_m2
     gain = (p_m2 @ h.T) / s
     innovation = range_m - predicted
@@ -181,7 +182,7 @@ class GaussianSumRangeFilter:
         shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
         beacon = np.asarray(beacon_m, dtype=float) - shift
         previous, self._last_beacon_m = self._last_beacon_m, beacon
-        if previous is not None and float(np.hypot(*(beacon - previous))) > MIN_BASELINE_M:
+        if previous is not None and float(ranges_m(beacon, previous)) > MIN_BASELINE_M:
             self._split(previous, beacon)
         updates = [ekf_range_update(x, p, range_m, beacon, variance_m2) for x, p in self._components()]
         if not self.gate.admit(min(normalised_innovation_squared(nu, s) for _, _, nu, s in updates)):

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from agents.config import FilterConfig
+from agents.models.kinematics import ranges_m
 
 DEFAULT_PARTICLES = 2000
 DEFAULT_RESAMPLE_FRACTION = 0.5
@@ -151,7 +152,7 @@ class RangeParticleFilter:
         """Weight by the Gaussian range likelihood, then resample if the effective size fell too low."""
         shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
         target = np.asarray(beacon_m, dtype=float) - shift
-        residual = range_m - np.hypot(self._xy[0] - target[0], self._xy[1] - target[1])
+        residual = range_m - ranges_m(self._xy.T, target)
         log_w = np.log(np.maximum(self.weights, 1e-300)) - 0.5 * residual**2 / max(variance_m2, 1e-12)
         weights = np.exp(log_w - log_w.max())
         total = float(weights.sum())

@@ -17,6 +17,7 @@ import numpy as np
 
 from agents.config import FilterConfig
 from agents.estimation.gating import GateCounts, RangeGate, normalised_innovation_squared
+from agents.models.kinematics import ranges_m
 
 SIGMA_ALPHA = 1.0
 SIGMA_BETA = 2.0
@@ -30,7 +31,7 @@ def _move(x: np.ndarray, dt: float, u: np.ndarray) -> np.ndarray:
 
 def _range_to(x: np.ndarray, beacon: np.ndarray) -> np.ndarray:
     """Measurement model h(x) = ‖x − b‖ as a one-element vector, metres."""
-    return np.array([np.hypot(x[0] - beacon[0], x[1] - beacon[1])])
+    return np.atleast_1d(ranges_m(x, beacon))
 
 
 class RangeUkf:
@@ -99,7 +100,7 @@ class RangeUkf:
 
     @staticmethod
     def _sigma_ranges_m(sigmas: np.ndarray, beacon: np.ndarray) -> np.ndarray:
-        return np.hypot(sigmas[:, 0] - beacon[0], sigmas[:, 1] - beacon[1])  # type: ignore[no-any-return]
+        return ranges_m(sigmas, beacon)
 
     def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
         """x ← x + u, P ← P + Q (unscented transform of a linear model)."""

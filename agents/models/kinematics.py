@@ -67,3 +67,44 @@ def range_jacobian(position_m: np.ndarray, beacon_m: np.ndarray) -> np.ndarray:
     delta = np.asarray(position_m, dtype=float) - np.asarray(beacon_m, dtype=float)
     norm = float(np.hypot(delta[0], delta[1]))
     return (delta / norm if norm > 0.0 else np.zeros(2)).reshape(1, 2)
+
+
+def _offsets_m(points_m: Any, beacon_m: Any) -> np.ndarray:
+    """p − b for points along the last axis, metres."""
+    return np.asarray(points_m, dtype=float) - np.asarray(beacon_m, dtype=float)
+
+
+def _norms_m(offsets_m: np.ndarray) -> np.ndarray:
+    """‖d‖ of offsets along the last axis: ``hypot`` of the two components, metres."""
+    return np.hypot(offsets_m[..., 0], offsets_m[..., 1])  # type: ignore[no-any-return]
+
+
+def ranges_m(points_m: Any, beacon_m: Any) -> np.ndarray:
+    """Ranges ‖p − b‖ from points to a beacon, metres: ``hypot`` of the coordinate differences.
+
+    Args:
+        points_m: Points along the last axis, shape (..., 2) (one point: shape (2,)), metres.
+        beacon_m: The beacon, shape (2,), metres.
+
+    Returns:
+        The ranges, shape (...) (a numpy scalar for one point), metres.
+    """
+    return _norms_m(_offsets_m(points_m, beacon_m))
+
+
+def ranges_and_unit_vectors(points_m: Any, beacon_m: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Ranges from points to a beacon and the unit vectors (p − b)/‖p − b‖ (each point's range gradient).
+
+    Args:
+        points_m: Points along the last axis, shape (..., 2) (one point: shape (2,)), metres.
+        beacon_m: The beacon, shape (2,), metres.
+
+    Returns:
+        ``(ranges_m, units)``: ranges of shape (...), metres, and unit vectors of shape (..., 2), zeros
+        where a point coincides with the beacon.
+    """
+    delta = _offsets_m(points_m, beacon_m)
+    rng_m = _norms_m(delta)
+    apart = rng_m > 0.0
+    units = np.where(apart[..., None], delta / np.where(apart, rng_m, 1.0)[..., None], 0.0)
+    return rng_m, units
