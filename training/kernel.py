@@ -38,6 +38,7 @@ Also here:
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 from collections.abc import Callable
@@ -278,19 +279,27 @@ class KernelOutputs(NamedTuple):
     r2: Any
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
 def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCost, out: KernelOutputs) -> None:
-    """Roll out T = B·L trajectories of N nodes (see the module docstring); named arguments, none positional."""
-    start, speed, rates, dt = problem.start, problem.speed, problem.rates, problem.dt
-    slave_x, slave_y, pair_i, pair_j = problem.slave_x, problem.slave_y, problem.pair_i, problem.pair_j
-    range_edges, cos_thresholds, heading_bins = problem.range_edges, problem.cos_thresholds, problem.heading_bins
-    weights, phases, floor_m = problem.weights, problem.phases, problem.floor_m
-    hash_keys, hash_rows, rows_per_run = policy.hash_keys, policy.hash_rows, policy.rows_per_run
-    cdf, greedy, uniforms, samples = policy.cdf, policy.greedy, policy.uniforms, policy.samples
-    cost_params, sine = cost.params, cost.sine
-    info_initial, info_process, info_weights = cost.info_initial, cost.info_process, cost.info_weights
-    ranges_out, cos_out, states_out, actions_out = out.ranges, out.cosines, out.states, out.actions
-    track_out, r1_out, r2_out = out.track, out.r1, out.r2
+    """Roll out T = B·L trajectories of N nodes (see the module docstring), from four named tuples.
+
+    The compiled loop receives their fields in field order (``_rollout_tabular``; its parameter names are
+    checked against the fields at import), so no array can be swapped by position; numba types a named
+    tuple of 17 fields in ~90 µs per call, plain arguments in ~1 µs each, hence the splat here.
+    """
+    _rollout_tabular(*problem, *policy, *cost, *out)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def _rollout_tabular(
+    start: Any, speed: Any, rates: Any, dt: float, slave_x: Any, slave_y: Any, pair_i: Any, pair_j: Any,
+    range_edges: Any, cos_thresholds: Any, heading_bins: float, weights: Any, phases: Any, floor_m: float,
+    hash_keys: Any, hash_rows: Any, rows_per_run: int, cdf: Any, greedy: Any, uniforms: Any, samples: int,
+    params: Any, sine: bool, info_initial: Any, info_process: Any, info_weights: Any,
+    ranges: Any, cosines: Any, states: Any, actions: Any, track: Any, r1: Any, r2: Any,
+) -> None:  # fmt: skip
+    """``rollout_tabular``'s loop; the parameters are the fields of its named tuples, in order."""
+    cost_params = params
+    ranges_out, cos_out, states_out, actions_out, track_out, r1_out, r2_out = ranges, cosines, states, actions, track, r1, r2
     n, t_all, m = actions_out.shape
     s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
     sampled = uniforms.shape[0] > 0
@@ -550,6 +559,10 @@ def empty_merge() -> tuple[np.ndarray, ...]:
     """Arguments of a ``merge_keys`` that changes nothing (to start the thread pool, e.g. in a benchmark)."""
     return np.zeros((1, 1)), np.zeros((1, 1), dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
 
+
+_FIELDS = KernelProblem._fields + KernelPolicy._fields + KernelCost._fields + KernelOutputs._fields
+if tuple(inspect.signature(_rollout_tabular.py_func).parameters) != _FIELDS:  # the splat's order is the fields'
+    raise RuntimeError("training.kernel: _rollout_tabular's parameters must be the named tuples' fields, in order")
 
 # The compiled functions with a plain callable type for the (typed) callers: a numba dispatcher's own
 # signature is its Python function's, which mypy would check against numpy views and scalars.
