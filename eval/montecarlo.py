@@ -249,14 +249,15 @@ def markdown_table(metrics: Mapping[str, Any], fmt: Callable[[Mapping[str, Any],
     lines = [
         f"Scenario `{metrics['scenario']}`, {len(metrics['seeds'])} noise seeds (mean ± std over seeds).",
         "",
-        "| method | slave | avg error (m) | max error (m) | RMS error (m) | PCRLB (m) | lost tracks |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| method | slave | avg error (m) | max error (m) | RMS error (m) | PCRLB (m) | lost tracks | rejected ranges |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for method, data in metrics["methods"].items():
         for slave, e in data["slaves"].items():
             lines.append(
                 f"| {method} | {slave} | {fmt(e, 'avg_error_m')} | {fmt(e, 'max_error_m')} | "
-                f"{fmt(e, 'rms_error_m')} | {e['pcrlb_m']:.1f} | {e['lost_tracks']}/{e['runs']} |"
+                f"{fmt(e, 'rms_error_m')} | {e['pcrlb_m']:.1f} | {e['lost_tracks']}/{e['runs']} | "
+                f"{e['rejected_ranges']:.1f} |"
             )
     return "\n".join(lines) + "\n" + comparison_table(metrics)
 
