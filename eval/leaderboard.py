@@ -35,19 +35,10 @@ from channel.common.atomic import atomic_open, atomic_write, atomic_write_with
 from channel.common.errors import BadInput
 from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool
 from eval.metrics import is_lost
-from eval.scenario import Scenario, load_scenario, parse_override_values, with_overrides
+from eval.scenario import EMBEDDED, Scenario, load_scenario, parse_override_values, with_overrides
 from eval.stats import mean_ci, paired_difference_ci, verdict
 
-SUITE = (
-    "paper",
-    "one-master",
-    "three-masters",
-    "straight-slaves",
-    "lawnmower",
-    "waypoints",
-    "six-slaves",
-    "wide-start",
-)
+SUITE = EMBEDDED  # every embedded scenario
 DEFAULT_ENTRIES = (
     "dr",
     "straight",
