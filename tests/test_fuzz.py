@@ -381,9 +381,6 @@ def test_hostile_inputs_in_a_fresh_process_are_one_line_exit_2(tmp_path: Path, a
     assert peak < PEAK_MEMORY_BYTES
 
 
-@pytest.mark.xfail(
-    strict=True, reason="eval/commands/train.py --threads must take args.thread_count (<= 1024)"
-)
 def test_a_huge_thread_count_is_one_line_exit_2(tmp_path: Path) -> None:
     small = tmp_path / "small.toml"
     small.write_text(SMALL_SCENARIO, encoding="utf-8")

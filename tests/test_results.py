@@ -134,11 +134,6 @@ def test_training_summary_matches_its_schema(trained: Path) -> None:
     assert strict_loads(encoded)["cost"]["r_max_m"] is None  # the paper's r_max = inf is null, not Infinity
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="training/session.py still writes training.json with json.dumps (Infinity for r_max_m = inf); "
-    "it is to write training.results.training_file(summary) with write_json",
-)
 def test_cenav_train_writes_strict_json(trained: Path) -> None:
     _check_file(trained.parent / "training.json", TrainingFile)
 

@@ -73,8 +73,10 @@ def test_resume_refuses_another_config(tmp_path: Path) -> None:
     Session(training_job(_scenario(), [4]), tmp_path).run(progress=False)
     with pytest.raises(BadInput, match="another scenario, seed or config"):
         Session(training_job(_scenario(), [5]), tmp_path, resume=True)
-    with pytest.raises(BadInput, match="no checkpoint"):
-        Session(training_job(_scenario(), [4]), tmp_path / "none", resume=True)
+    fresh = Session(training_job(_scenario(), [4]), tmp_path / "none", resume=True)  # nothing to resume yet
+    assert fresh.fresh_start and fresh.trainer.iteration == 0
+    fresh.run(progress=False)
+    _assert_same_outcome(tmp_path, tmp_path / "none")  # a fresh start ends like the uninterrupted run
 
 
 def test_train_cli_writes_its_files(tmp_path: Path) -> None:
@@ -90,8 +92,10 @@ def test_train_cli_writes_its_files(tmp_path: Path) -> None:
     assert not list(out.glob("*.tmp"))
     run = run_cli("run", str(scenario), "--policy", str(out / "policy.pt"), "--out", str(tmp_path / "mission"))
     assert run.returncode == 0, run.stderr
-    bad = run_cli("train", str(scenario), "--out", str(tmp_path / "fresh"), "--resume")
-    assert bad.returncode == 2 and "no checkpoint" in bad.stderr and "Traceback" not in bad.stderr
+    fresh = run_cli("train", str(scenario), "--out", str(tmp_path / "fresh"), "--seed", "2", "--resume", "--no-progress")
+    assert fresh.returncode == 0 and "no checkpoint in" in fresh.stdout and "training from the start" in fresh.stdout
+    assert _rows(tmp_path / "fresh" / "training.csv")[-1]["eta"] == _rows(out / "training.csv")[-1]["eta"]
+    assert "variant phase-window" in result.stdout  # the default variant is what cenav reproduce trains
 
 
 def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path: Path) -> None:
@@ -209,3 +213,30 @@ def test_the_job_chooses_the_engine_once_and_the_session_carries_it(tmp_path: Pa
     refused = run_cli("train", "paper", "--out", str(tmp_path / "gpu"), "--engine", "kernel", "--device", "cuda")
     assert refused.returncode == 2 and "Traceback" not in refused.stderr
     assert "CPU only" in refused.stderr or "no CUDA device" in refused.stderr
+
+
+def test_converged_never_describes_an_infeasible_policy() -> None:
+    from types import SimpleNamespace
+
+    from eval.commands.train import outcome_line
+
+    scenario = parse_scenario(SMALL_SCENARIO)
+    run = {"greedy_angle_cost": 12.5, "greedy_distance_cost": 0.0, "visited_states": 40, "feasible": True}
+    done = SimpleNamespace(converged=True, iterations=30, last_eta=20.0)
+    assert "converged (stop rule)" in outcome_line(scenario, 1, "table2", done, run)
+    assert "(feasible)" in outcome_line(scenario, 1, "table2", done, run)
+    bad = {**run, "greedy_distance_cost": 1.6e20, "feasible": False}
+    line = outcome_line(scenario, 1, "table2", done, bad)
+    assert "converged" not in line and "INFEASIBLE" in line and "(infeasible)" in line
+    capped = SimpleNamespace(converged=False, iterations=2000, last_eta=20.0)
+    assert "iteration cap with an INFEASIBLE" in outcome_line(scenario, 1, "table2", capped, bad)
+
+
+def test_train_reports_an_infeasible_policy_plainly(tmp_path: Path) -> None:
+    scenario = tmp_path / "far.toml"  # a master starts 5 km away: two iterations cannot close the range
+    scenario.write_text(SMALL_SCENARIO.replace("[-150.0, -100.0]", "[-150.0, -5000.0]"), encoding="utf-8")
+    result = run_cli("train", str(scenario), "--out", str(tmp_path / "o"), "--max-iterations", "2", "--no-progress")
+    assert result.returncode == 0, result.stderr
+    assert "INFEASIBLE" in result.stdout and "warning: the greedy policy is infeasible" in result.stderr
+    summary = msgspec.json.decode((tmp_path / "o" / "training.json").read_bytes())
+    assert summary["runs"][0]["feasible"] is False

@@ -48,6 +48,7 @@ class TrainingRun(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
         final_eta: The last η (the elite's largest trajectory cost); null if infinite.
         greedy_angle_cost: Σ R¹ of the greedy policy's trajectory.
         greedy_distance_cost: Σ R² of the greedy policy's trajectory.
+        feasible: Whether the greedy policy keeps every range in the window (distance cost 0).
         visited_states: Rows of the tabular policy (0 for factored).
         directory: Where its ``training.csv`` and ``policy.npz`` are.
     """
@@ -58,6 +59,7 @@ class TrainingRun(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     final_eta: Number
     greedy_angle_cost: Number
     greedy_distance_cost: Number
+    feasible: bool
     visited_states: int
     directory: str
 

@@ -4,13 +4,15 @@ Layout of ``out_dir`` for B runs: ``policy.pt`` (the checkpoint of all runs), an
 and ``policy.npz``: directly in ``out_dir`` when B = 1 (``cenav train``), else in ``out_dir/seed_<S>/``.
 The checkpoint is written every ``checkpoint_every`` iterations and at the end; the CSV is appended every
 iteration and cut back to the checkpoint on ``resume``, so a resumed run ends exactly like an
-uninterrupted one (only the ``seconds`` column differs).
+uninterrupted one (only the ``seconds`` column differs).  A session asked to resume where no checkpoint
+was written yet (a run killed before its first one) starts afresh, which gives the same result.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
-import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -19,11 +21,13 @@ from typing import Any
 from tqdm import tqdm
 
 from agents.planning.policy import PolicyTable, write_policy_npz
-from channel.common.errors import BadInput
+from channel.common.atomic import atomic_open
+from channel.common.errors import BadInput, RunFailed
 from training.ce import HISTORY_COLUMNS, CETrainer
 from training.checkpoint import load_checkpoint, save_checkpoint
 from training.engine import Engine
 from training.job import TrainingJob
+from training.results import training_file, write_json
 
 
 def run_dir(out_dir: Path, job: TrainingJob, run: int) -> Path:
@@ -52,9 +56,10 @@ class Session:
         self.checkpoint = out_dir / "policy.pt"
         self.seconds = 0.0
         self.summary: dict[str, Any] = {}
-        if resume:
+        self.fresh_start = resume and not self.checkpoint.is_file()
+        if resume and not self.fresh_start:
             self._resume()
-        else:
+        else:  # a run killed before its first checkpoint has nothing to continue: it starts afresh
             self._start_csvs()
 
     @property
@@ -70,7 +75,7 @@ class Session:
         for b in range(self.trainer.runs):
             path = self._csv(b)
             path.parent.mkdir(parents=True, exist_ok=True)
-            with path.open("w", newline="", encoding="utf-8") as fh:
+            with atomic_open(path, "w", encoding="utf-8", newline="") as fh:
                 csv.writer(fh).writerow(HISTORY_COLUMNS)
                 for row in self.trainer.history[b]:
                     csv.writer(fh).writerow([_fmt(row[c]) for c in HISTORY_COLUMNS])
@@ -78,8 +83,7 @@ class Session:
     def _append(self, rows: Sequence[dict[str, float] | None]) -> None:
         for b, row in enumerate(rows):
             if row is not None:
-                with self._csv(b).open("a", newline="", encoding="utf-8") as fh:
-                    csv.writer(fh).writerow([_fmt(row[c]) for c in HISTORY_COLUMNS])
+                _append_row(self._csv(b), [_fmt(row[c]) for c in HISTORY_COLUMNS])
 
     def _resume(self) -> None:
         payload = load_checkpoint(self.checkpoint, self.trainer.device)
@@ -142,14 +146,31 @@ class Session:
                     "final_eta": st.last_eta,
                     "greedy_angle_cost": float(r1[b, 0]),
                     "greedy_distance_cost": float(r2[b, 0]),
+                    "feasible": bool(r2[b, 0] == 0.0),
                     "visited_states": len(export.keys) if isinstance(export, PolicyTable) else 0,
                     "directory": str(run_dir(self.out_dir, self.job, b)),
                 }
             )
         summary = {"runs": runs, "seconds": self.seconds, "iterations": self.trainer.iteration, **_config(self.job)}
-        (self.out_dir / "training.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        write_json(self.out_dir / "training.json", training_file(summary))
         self.greedy_plans = batch.actions[:, :, 0].cpu().numpy()
         return summary
+
+
+def _append_row(path: Path, cells: list[str]) -> None:
+    """Append one CSV row to ``path``; a failed write (a full disk) cuts the file back to its last whole row.
+
+    Raises:
+        RunFailed: the row could not be written (the file is left as it was).
+    """
+    size = path.stat().st_size
+    try:
+        with path.open("a", newline="", encoding="utf-8") as fh:
+            csv.writer(fh).writerow(cells)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            os.truncate(path, size)
+        raise RunFailed(f"{path}: cannot write ({exc.strerror or exc.__class__.__name__})") from None
 
 
 def _fmt(value: float) -> str:

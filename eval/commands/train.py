@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
-from eval.commands.args import out_dir, positive_int, seed_int
+from eval.commands.args import out_dir, positive_int, seed_int, thread_count
 from training.config import ENGINE_NAMES
 
 
@@ -16,7 +17,11 @@ def register(sub: Any) -> None:
     p.add_argument("scenario", help="embedded scenario name (paper) or scenario TOML file")
     p.add_argument("--out", type=out_dir, required=True, help="output directory (policy.pt, policy.npz, training.csv)")
     p.add_argument("--seed", type=seed_int, help="training seed (default: the scenario's seed)")
-    p.add_argument("--resume", action="store_true", help="continue from DIR/policy.pt")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from DIR/policy.pt (where no checkpoint was written yet, start afresh)",
+    )
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="torch device (default cpu)")
     p.add_argument(
         "--engine",
@@ -25,10 +30,11 @@ def register(sub: Any) -> None:
         help="training engine: kernel (compiled CPU loops), torch (tensor operations, any device) or auto "
         "(default: the kernel on the CPU, torch on a GPU)",
     )
-    p.add_argument("--threads", type=positive_int, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--threads", type=thread_count, help="torch CPU threads (default: torch's choice)")
     p.add_argument(
         "--variant",
-        help="apply a named set of overrides first: phase-window (what cenav reproduce trains) or table2 (none)",
+        help="training variant: phase-window (default: what cenav reproduce trains, the stronger method) or "
+        "table2 (the paper's Table 2 reading, no overrides)",
     )
     p.add_argument("--max-iterations", type=positive_int, help="override training.max_iterations")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -40,15 +46,13 @@ def run(args: argparse.Namespace) -> int:
     import msgspec
     import torch
 
+    from eval.reproduce import DEFAULT_VARIANT, apply_variant, variant_by_name
     from eval.scenario import load_scenario
     from training.job import training_job
     from training.session import Session
 
-    scenario = load_scenario(args.scenario)
-    if args.variant:
-        from eval.reproduce import apply_variant, variant_by_name
-
-        scenario = apply_variant(scenario, variant_by_name(args.variant))
+    variant = variant_by_name(args.variant or DEFAULT_VARIANT)  # a bad name fails before any work
+    scenario = apply_variant(load_scenario(args.scenario), variant)
     if args.max_iterations:
         scenario = msgspec.structs.replace(
             scenario, training=msgspec.structs.replace(scenario.training, max_iterations=args.max_iterations)
@@ -59,14 +63,36 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
     session = Session(training_job(scenario, [seed], args.device, args.engine), out, resume=args.resume)
+    if session.fresh_start:
+        print(f"no checkpoint in {out} yet: training from the start")
     trainer = session.run(progress=not args.no_progress)
-    st = trainer.status[0]
-    summary = session.summary["runs"][0]
-    how = "converged (stop rule)" if st.converged else "stopped at the iteration cap"
-    print(
-        f"{scenario.name}, seed {seed}: {how} after {st.iterations} iterations, eta {st.last_eta:.6g}; "
-        f"greedy policy: angle cost {summary['greedy_angle_cost']:.6g}, "
-        f"distance cost {summary['greedy_distance_cost']:.6g}, {summary['visited_states']} visited states"
-    )
+    print(outcome_line(scenario, seed, variant.name, trainer.status[0], session.summary["runs"][0]))
+    if not session.summary["runs"][0]["feasible"]:
+        c = scenario.cost
+        print(
+            f"cenav: warning: the greedy policy is infeasible: some master-slave range leaves "
+            f"[{c.r_min_m:g}, {c.r_fit_m:g}] m (distance cost {session.summary['runs'][0]['greedy_distance_cost']:.4g}); "
+            "try more iterations (--max-iterations), another --seed, or more masters",
+            file=sys.stderr,
+        )
     print(f"wrote {out / 'policy.pt'}, {out / 'policy.npz'}, {out / 'training.csv'}, {out / 'training.json'}")
     return 0
+
+
+def outcome_line(scenario: Any, seed: int, variant: str, status: Any, run: dict[str, Any]) -> str:
+    """The one-line outcome of a training: how it stopped, whether the greedy policy is feasible, its costs.
+
+    "converged" is said only of a feasible policy (distance cost 0: every range in [r_min, r_fit]).
+    """
+    feasible = bool(run["feasible"])
+    if status.converged:
+        how = "converged (stop rule)" if feasible else "stop rule met but the greedy policy is INFEASIBLE"
+    else:
+        how = "stopped at the iteration cap" + ("" if feasible else " with an INFEASIBLE greedy policy")
+    first = "angle cost" if scenario.cost.kind == "paper" else "predicted covariance trace (m²)"
+    return (
+        f"{scenario.name}, seed {seed}, variant {variant}: {how} after {status.iterations} iterations, "
+        f"eta {status.last_eta:.6g}; greedy policy: {first} {run['greedy_angle_cost']:.6g}, "
+        f"distance cost {run['greedy_distance_cost']:.6g} ({'feasible' if feasible else 'infeasible'}), "
+        f"{run['visited_states']} visited states"
+    )
