@@ -27,7 +27,10 @@ def _set(scenario: Scenario, **values: object) -> Scenario:
 
 
 def _digest(result: MissionResult) -> str:
-    return hashlib.sha256(msgspec.msgpack.encode([result.records, result.deliveries])).hexdigest()[:16]
+    """The trace's digest as records were encoded before they carried ``rejected_ranges`` (0 here)."""
+    records = [{k: v for k, v in msgspec.structs.asdict(r).items() if k != "rejected_ranges"} for r in result.records]
+    assert all(r.rejected_ranges == 0 for r in result.records)
+    return hashlib.sha256(msgspec.msgpack.encode([records, result.deliveries])).hexdigest()[:16]
 
 
 # -- config ---------------------------------------------------------------------------------------------

@@ -16,6 +16,7 @@ import pytest
 
 from agents.planning.policy import load_policy
 from channel.common.errors import BadInput
+from eval.reproduce import DEFAULT_VARIANT, apply_variant, variant_by_name
 from eval.scenario import Scenario, parse_scenario
 from tests.conftest import REPO, SMALL_SCENARIO, run_cli
 from training.job import training_job
@@ -114,7 +115,7 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path: Path) -> Non
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     resumed = run_cli("train", str(scenario), "--out", str(out), "--resume", "--no-progress")
     assert resumed.returncode == 0, resumed.stderr
-    sc = parse_scenario(scenario.read_text())
+    sc = apply_variant(parse_scenario(scenario.read_text()), variant_by_name(DEFAULT_VARIANT))  # as cenav train
     Session(training_job(sc, [sc.seed]), tmp_path / "whole").run(progress=False)
     _assert_same_outcome(tmp_path / "whole", out)
 
