@@ -506,7 +506,7 @@ def run_coordinator(
     link = ZenohLink(endpoint, settings.agents, settings.reply_timeout_s, settings.options.lease_s)
     coordinator: Coordinator | None = None
     status: Literal["ok", "failed"] = "ok"
-    message, timing = "", [0.0, 0.0, 0.0]
+    message, timing, stop_wait_s = "", [0.0, 0.0, 0.0], 2.0
     try:
         emit("listening", {"endpoints": list(settings.options.listen), "pid": os.getpid()})
         link.join(spec, settings.startup_timeout_s, lambda name, ack: emit("joined", {"name": name, "pid": ack.pid}))
@@ -520,14 +520,19 @@ def run_coordinator(
             timing[1], timing[2] = time.monotonic() - wall0, time.process_time() - cpu0
     except RunFailed as exc:
         status, message = "failed", str(exc)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # a bounded shutdown has begun: leave the agents little time, keep the result
         status, message = "failed", "interrupted (the coordinator was asked to stop)"
+        stop_wait_s = 0.5
     except Exception as exc:  # a bug in a channel model or core must still leave a partial result
         traceback.print_exc()
         status, message = "failed", f"the coordinator failed: {type(exc).__name__}: {exc}"
-    finally:
-        link.stop(message or "mission complete")
-        endpoint.close()
+    finally:  # a stop signal that lands during the clean-up must not lose the result
+        try:
+            link.stop(message or "mission complete", stop_wait_s)
+        except KeyboardInterrupt:
+            status, message = "failed", message or "interrupted (the coordinator was asked to stop)"
+        with contextlib.suppress(KeyboardInterrupt):
+            endpoint.close()
     return _result(status, message, coordinator, link, channel, timing)
 
 

@@ -95,10 +95,10 @@ def _write(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
     from eval.trace_io import write_deliveries, write_trace
 
     out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "result.msgpack", encoded)  # first: what a launcher reads, even if time runs out
     roles = {m.name: "master" for m in scenario.masters} | {s.name: "slave" for s in scenario.slaves}
     write_trace(result.records, roles, out / "trace.csv")
     write_deliveries(result.deliveries, out / "deliveries.csv")
-    atomic_write(out / "result.msgpack", encoded)
 
 
 def _write_metrics(result: Any, scenario: Any, spec: Any, seed: int, out: Path) -> None:
