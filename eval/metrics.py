@@ -7,6 +7,7 @@ slave's innovation gate rejected over the run (its last record's count; 0 withou
 
 from __future__ import annotations
 
+import hashlib
 from collections import defaultdict
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
@@ -67,15 +68,38 @@ def slave_bound_m(
         for r in rows[1:]
     ]
     n = scenario.noise
-    std = pcrlb_position_std_m(
-        true,
-        beacons,
-        initial_std_m=scenario.filter.initial_std_m,
-        distance_std_m=n.slave_distance_std_m,
-        heading_std_rad=n.slave_heading_std_rad,
-        range_std_m=n.range_std_m,
-    )
-    return float(np.sqrt(np.mean(std**2))) if std.size else float("nan")
+    params = (scenario.filter.initial_std_m, n.slave_distance_std_m, n.slave_heading_std_rad, n.range_std_m)
+    key = _bound_key(true, beacons, params)
+    if key not in _BOUNDS:
+        std = pcrlb_position_std_m(
+            true,
+            beacons,
+            initial_std_m=params[0],
+            distance_std_m=params[1],
+            heading_std_rad=params[2],
+            range_std_m=params[3],
+        )
+        if len(_BOUNDS) >= _BOUND_CACHE:
+            _BOUNDS.pop(next(iter(_BOUNDS)))
+        _BOUNDS[key] = float(np.sqrt(np.mean(std**2))) if std.size else float("nan")
+    return _BOUNDS[key]
+
+
+_BOUND_CACHE = 256
+_BOUNDS: dict[bytes, float] = {}
+"""Bounds already computed in this process, by the digest of their inputs: a deterministic plan repeats
+the same trajectories and ranges on every seed, and the bound depends on nothing else."""
+
+
+def _bound_key(true_m: np.ndarray, beacons: Sequence[Sequence[np.ndarray]], params: tuple[float, ...]) -> bytes:
+    """A digest of everything the bound reads: the true track, the beacons of each node and the noise."""
+    h = hashlib.blake2b(true_m.tobytes(), digest_size=20)
+    h.update(np.asarray(params, dtype=float).tobytes())
+    for node in beacons:
+        h.update(len(node).to_bytes(2, "little"))
+        for b in node:
+            h.update(np.asarray(b, dtype=float).tobytes())
+    return h.digest()
 
 
 def run_metrics(

@@ -82,6 +82,11 @@ class RangeGate:
         """Put the state of ``counts()`` back (a filter's restore)."""
         self.accepted, self.rejected, self.in_a_row, self.reopened = counts
 
+    @property
+    def is_open(self) -> bool:
+        """Whether every range passes (p = 1): a filter need not compute the innovation to ask."""
+        return self.threshold == math.inf
+
     def passes(self, nis: float) -> bool:
         """Whether a range of normalised innovation squared ``nis`` passes the test (no counting)."""
         return nis <= self.threshold
@@ -182,5 +187,6 @@ class GatedRangeEkf:
         """Fuse the range if its NIS passes the gate (see the module docstring), else count it."""
         shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
         beacon = np.asarray(beacon_m, dtype=float) - shift
-        if self.gate.admit(self.range_nis(range_m, beacon, variance_m2)):
+        nis = 0.0 if self.gate.is_open else self.range_nis(range_m, beacon, variance_m2)
+        if self.gate.admit(nis):
             self._ekf.update_range(range_m, beacon_m, variance_m2, offset_m)
