@@ -81,8 +81,8 @@ def _acoustic_loss_not(model: str) -> Callable[[Scenario], bool]:
     return lambda s: s.channel.kind == "acoustic" and s.channel.loss.model != model
 
 
-def _one_master_paper_cost(s: Scenario) -> bool:
-    return len(s.masters) == 1 and s.cost.kind == "paper"
+def _one_master(s: Scenario) -> bool:
+    return len(s.masters) == 1
 
 
 RULES: tuple[Inert, ...] = (
@@ -116,7 +116,7 @@ RULES: tuple[Inert, ...] = (
     Inert(("cost.k", "cost.angle_quality"), lambda s: s.cost.kind == "information",
           "with cost.kind = 'information' (the information cost replaces the angle cost)",
           "set cost.kind = 'paper' or remove the key"),
-    Inert(("cost.k", "cost.angle_quality", "mdp.angle_edges_deg"), _one_master_paper_cost,
+    Inert(("cost.k", "cost.angle_quality", "mdp.angle_edges_deg"), _one_master,
           "with one master (no pair of masters: no angle cost and no angle in the state)",
           "add a master or remove the key"),
     Inert(("cost.exponent_clip",), lambda s: s.cost.linear_penalty and not math.isfinite(s.cost.r_max_m),

@@ -44,7 +44,7 @@ DEFAULT_ENTRIES = (
     "straight",
     "zigzag",
     "random",
-    "ce",
+    "ce@cost.kind=paper",
     "ce@cost.kind=information",
     "fim@planner.horizon=1",
     "fim@planner.horizon=3",

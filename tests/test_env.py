@@ -116,7 +116,8 @@ def _ce_return(scenario: Scenario, policy_path: Path) -> tuple[float, float, flo
 
 
 def test_trained_ce_policy_return_equals_its_training_cost(tmp_path: Path) -> None:
-    sc = apply_variant(parse_scenario(SMALL_SCENARIO), variant_by_name("phase-window"))  # with the phase feature
+    paper_cost = SMALL_SCENARIO + '\n[cost]\nkind = "paper"\n'  # the angle and distance costs of eqs. (16)-(18)
+    sc = apply_variant(parse_scenario(paper_cost), variant_by_name("phase-window"))  # with the phase feature
     sc = msgspec.structs.replace(sc, training=msgspec.structs.replace(sc.training, samples=60, elite=6, max_iterations=20))
     Session(training_job(sc, [5]), tmp_path).run(progress=False)
     run = json.loads((tmp_path / "training.json").read_text())["runs"][0]

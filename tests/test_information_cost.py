@@ -147,7 +147,7 @@ def test_linear_penalty_is_c_times_metres_outside_the_window() -> None:
     linear = distance_penalty(ranges, CostConfig(kind="information", c1=50.0, c2=20.0))
     np.testing.assert_array_equal(linear[:5], [50.0 * 60.0, 0.0, 0.0, 0.0, 20.0 * 120.0])
     assert np.isnan(linear[5])
-    paper = distance_penalty(ranges, CostConfig(c1=50.0, c2=20.0))  # auto: eq. (17) for the paper kind
+    paper = distance_penalty(ranges, CostConfig(kind="paper", c1=50.0, c2=20.0))  # auto: eq. (17) for the paper kind
     np.testing.assert_allclose(paper[[0, 4]], [50.0 * np.expm1(50.0), 20.0 * np.expm1(50.0)], rtol=1e-15)
     forced = distance_penalty(ranges, CostConfig(kind="information", penalty="exponential"))
     np.testing.assert_allclose(forced[0], 50.0 * np.expm1(50.0), rtol=1e-15)

@@ -108,5 +108,5 @@ def test_reference_stop_rule_is_the_trainers() -> None:
 
 def test_reference_states_the_counting_update_only() -> None:
     with pytest.raises(ValueError, match="counting"):
-        reference.check_supported(CostConfig(), TrainingConfig(update="gradient"))
+        reference.check_supported(CostConfig(kind="paper"), TrainingConfig(update="gradient"))
     reference.check_supported(CostConfig(kind="information"), TrainingConfig())  # both costs are stated

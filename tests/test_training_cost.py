@@ -14,7 +14,7 @@ from agents.planning.policy import StateSpec, pair_geometry
 from training.config import CostConfig
 from training.cost import angle_cost, angle_quality, distance_cost, distance_penalty, node_costs
 
-COST = CostConfig()
+COST = CostConfig(kind="paper")
 PAIR = ((0, 1),)
 
 
@@ -79,7 +79,7 @@ def test_distance_branches_by_hand() -> None:
 
 
 def test_beyond_a_finite_r_max_costs_the_clipped_maximum() -> None:
-    cost = CostConfig(r_max_m=800.0)
+    cost = CostConfig(kind="paper", r_max_m=800.0)
     assert distance_penalty(np.array([800.0]), cost)[0] == pytest.approx(50.0 * (math.exp(50.0) - 1.0))
     assert distance_penalty(np.array([750.0]), cost)[0] == pytest.approx(50.0 * (math.exp(50.0) - 1.0))
     assert distance_penalty(np.array([801.0]), cost)[0] == pytest.approx(50.0 * (math.exp(50.0) - 1.0))

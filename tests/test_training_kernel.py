@@ -176,9 +176,9 @@ def test_engine_is_chosen_and_checked_once() -> None:
 @pytest.mark.parametrize(
     "cost",
     [
-        CostConfig(),
-        CostConfig(c1=20.0, c2=70.0, r_max_m=1500.0, exponent_clip=30.0),
-        CostConfig(angle_quality="sine", k=3.0),
+        CostConfig(kind="paper"),
+        CostConfig(kind="paper", c1=20.0, c2=70.0, r_max_m=1500.0, exponent_clip=30.0),
+        CostConfig(kind="paper", angle_quality="sine", k=3.0),
     ],
 )
 def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
@@ -366,8 +366,8 @@ def test_one_master_with_a_broken_range_costs_inf_in_both_engines() -> None:
         ranges, torch.zeros((3, 1, 0, 2), dtype=torch.float64),
     )  # fmt: skip
     problem = SimpleNamespace(steps=2)
-    kern = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), KERNEL)  # type: ignore[arg-type]
-    ref = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(), TORCH_CPU)  # type: ignore[arg-type]
+    kern = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(kind="paper"), KERNEL)  # type: ignore[arg-type]
+    ref = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(kind="paper"), TORCH_CPU)  # type: ignore[arg-type]
     assert torch.equal(kern[0], ref[0]) and kern[0].view(-1).tolist() == [float("inf"), 0.0]
 
 

@@ -113,7 +113,7 @@ def test_sampled_rollout_replays_on_the_single_agent_step(paper: Scenario) -> No
     pol = _trained_like_policy(spec, runs=2, seed=1)
     u = torch.rand((problem.steps, 2, 5, 2), generator=torch.Generator().manual_seed(2), dtype=torch.float64)
     batch = rollout(tp, enc, pol, runs=2, samples=5, uniforms=u, engine=KERNEL)
-    r1, r2 = trajectory_costs(tp, enc, batch, CostConfig(), KERNEL)
+    r1, r2 = trajectory_costs(tp, enc, batch, CostConfig(kind="paper"), KERNEL)
     for run in range(2):
         for sample in range(5):
             plan = batch.actions[:, run, sample].numpy()

@@ -41,7 +41,9 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
             is the slaves' predicted position variance Σ_slaves trace(J_k⁻¹), m², J the information of
             the posterior Cramér–Rao recursion carried along the rollout with the scenario's odometry
             and range noise (``training.cost_information``).  It works for any number of masters, one
-            included.
+            included.  The default is ``"information"``: it trains the better policy on 6 of the 8
+            scenarios of the embedded suite (docs/leaderboard.md); the embedded ``paper`` scenario sets
+            ``"paper"``, so that ``cenav reproduce`` stays a reproduction.
         penalty: The shape of R² outside [r_min, r_fit]: ``"exponential"`` is eq. (17); ``"linear"``
             (not in the paper) is C¹·(r_min − r) below and C²·(r − r_fit) above, a cost per metre outside
             the window; ``"auto"`` is eq. (17) for ``kind = "paper"`` and linear for ``"information"``.
@@ -55,7 +57,7 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     c2: NonNegative = 50.0
     exponent_clip: Positive = 50.0
     angle_quality: Literal["paper", "sine"] = "paper"
-    kind: Literal["paper", "information"] = "paper"
+    kind: Literal["paper", "information"] = "information"
     penalty: Literal["auto", "exponential", "linear"] = "auto"
 
     @property
