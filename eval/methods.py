@@ -17,8 +17,8 @@ from eval.scenario import Scenario
 
 __all__ = ["BUILTIN", "DEFAULT_EVAL", "Method", "make_method", "parse_methods"]
 
-BUILTIN = ("dr", "straight", "zigzag", "random", "ce")
-DEFAULT_EVAL = ("dr", "straight", "zigzag", "random")
+BUILTIN = ("dr", "straight", "zigzag", "random", "ce", "fim")
+DEFAULT_EVAL = ("dr", "straight", "zigzag", "random", "fim")  # fim: the best planner of the leaderboard, no training
 
 
 def make_method(name: str, scenario: Scenario, policy: Path | None = None) -> Method:

@@ -18,7 +18,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--methods",
-        help="comma-separated methods (default: dr,straight,zigzag,random, plus ce with --policy)",
+        help="comma-separated methods (default: dr,straight,zigzag,random,fim, plus ce with --policy)",
     )
     p.add_argument(
         "--seeds", type=seed_count, default=30, help="number of Monte Carlo noise seeds (default 30)"
