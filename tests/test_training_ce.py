@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from agents.planning.planners import planning_problem
+from agents.planning.planners import SensingModel, planning_problem, sensing_model
 from agents.planning.policy import StateSpec, policy_rollout, state_spec
 from channel.common.errors import BadInput
 from eval.scenario import Scenario, parse_scenario
@@ -22,15 +22,20 @@ from training.policy import TabularPolicy
 
 
 def _small(**training: object) -> Scenario:
-    sc = parse_scenario(SMALL_SCENARIO)
+    sc = parse_scenario(SMALL_SCENARIO + '\n[cost]\nkind = "paper"\n')  # the paper's CE, eqs. (16)-(27)
     options = {"samples": 40, "elite": 6, "max_iterations": 25, **training}
     cfg = msgspec.structs.replace(sc.training, **options)
     return msgspec.structs.replace(sc, training=cfg)
 
 
+def _sensing(sc: Scenario) -> SensingModel:
+    """What the information cost reads (the trainer's planning problem carries it, as training_problem's)."""
+    return sensing_model(sc.noise, sc.filter, sc.channel, (sc.cost.r_min_m, sc.cost.r_fit_m))
+
+
 def _trainer(sc: Scenario, seeds: list[int], time_bins: int = 1) -> CETrainer:
     mdp = msgspec.structs.replace(sc.mdp, time_bins=time_bins)
-    problem = planning_problem(sc.mission, sc.masters, sc.slaves, mdp)
+    problem = planning_problem(sc.mission, sc.masters, sc.slaves, mdp, _sensing(sc))
     spec = state_spec(mdp, len(sc.masters), len(sc.slaves), sc.mission.steps)
     return CETrainer(problem, spec, sc.cost, sc.training, seeds)
 
@@ -192,7 +197,7 @@ def test_the_engines_train_alike() -> None:
     """The compiled CPU loop and the torch operations: the same visited states and η, up to cos/sin's last bit."""
     sc = _small()
     mdp = msgspec.structs.replace(sc.mdp, time_bins=4)
-    problem = planning_problem(sc.mission, sc.masters, sc.slaves, mdp)
+    problem = planning_problem(sc.mission, sc.masters, sc.slaves, mdp, _sensing(sc))
     spec = state_spec(mdp, len(sc.masters), len(sc.slaves), sc.mission.steps)
     kernel, plain = (CETrainer(problem, spec, sc.cost, sc.training, [5, 6], engine=e) for e in (KERNEL, TORCH_CPU))
     kernel.train(max_iterations=5)
