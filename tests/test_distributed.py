@@ -533,8 +533,14 @@ def _start_long_cenav_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path, 
     scenario.write_text(to_toml(with_override(load_scenario("paper"), "mission.steps", 5000)))
     out, endpoint, run_id = tmp_path / "out", loopback_endpoint(), f"cli-{tmp_path.name}"[-60:]
     progress = Progress(endpoint, run_id)
+    # As at a terminal, Ctrl-C must reach the launcher: a shell that starts this suite in the background
+    # (no job control) makes its children ignore SIGINT, and Python then keeps it ignored.
+    as_at_a_terminal = (
+        "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "sys.argv = ['cenav', *sys.argv[1:]]; runpy.run_module('eval.cli', run_name='__main__')"
+    )
     launcher = subprocess.Popen(
-        [sys.executable, "-m", "eval.cli", "run", str(scenario), "--mode", "distributed", "--out", str(out),
+        [sys.executable, "-c", as_at_a_terminal, "run", str(scenario), "--mode", "distributed", "--out", str(out),
          "--listen", endpoint, "--run-id", run_id],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
