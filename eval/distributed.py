@@ -285,9 +285,10 @@ class _Launch:
 
     def _read_events(self, proc: subprocess.Popen[bytes]) -> None:
         assert proc.stdout is not None
-        for line in proc.stdout:
-            with contextlib.suppress(ValueError):
-                self.events.put(json.loads(line))
+        with contextlib.suppress(ValueError, OSError):  # the launcher closed the pipe while stopping: the end
+            for line in proc.stdout:
+                with contextlib.suppress(ValueError):
+                    self.events.put(json.loads(line))
         self.events.put({"event": "eof"})
 
     def _signal(self, name: str, sig: signal.Signals) -> None:
