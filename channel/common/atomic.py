@@ -66,12 +66,22 @@ def atomic_open(path: Path, mode: str = "w", **open_kwargs: Any) -> Iterator[IO[
     except OSError as exc:
         raise RunFailed(_describe(path, exc)) from None
     tmp = Path(tmp_name)
-    try:
+    with _replacing(tmp, path):
         with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, 0o644)
+
+
+@contextlib.contextmanager
+def _replacing(tmp: Path, path: Path) -> Iterator[None]:
+    """Run the block that fills ``tmp``; then ``tmp`` replaces ``path`` (and the directory is synced).
+
+    Any failure removes ``tmp``; an ``OSError`` becomes one ``RunFailed`` line naming ``path``.
+    """
+    try:
+        yield
         os.replace(tmp, path)
     except OSError as exc:
         tmp.unlink(missing_ok=True)
@@ -100,19 +110,11 @@ def atomic_write_with(path: Path, write: Callable[[Path], None]) -> None:
     """
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp{path.suffix}")
-    try:
+    with _replacing(tmp, path):
         path.parent.mkdir(parents=True, exist_ok=True)
         write(tmp)
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise RunFailed(_describe(path, exc)) from None
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
 
 
 # --- zip files with a digest ---------------------------------------------------------------------------
