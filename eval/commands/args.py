@@ -106,3 +106,21 @@ def run_id_arg(text: str) -> str:
         return check_run_id(text)
     except BadInput as exc:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("--run-id ")) from None
+
+
+def add_study_options(parser: argparse.ArgumentParser, seeds: int, seeds_help: str, out_help: str) -> None:
+    """The options of every Monte Carlo study (``eval``, ``sweep``, ``leaderboard``): ``--seeds`` (default
+    ``seeds``), ``--jobs``, ``--executor``, ``--out`` and ``--no-progress``."""
+    from eval.executor import LOCAL_EXECUTOR, executor_arg
+
+    parser.add_argument("--seeds", type=seed_count, default=seeds, help=f"{seeds_help} (default {seeds})")
+    parser.add_argument("--jobs", type=thread_count, help="local worker processes (default: one per core)")
+    parser.add_argument(
+        "--executor",
+        type=executor_arg,
+        default=LOCAL_EXECUTOR,
+        metavar="local|dask://HOST:PORT",
+        help="where the seeds run: this machine's cores (default) or a Dask scheduler (extra cenav[cluster])",
+    )
+    parser.add_argument("--out", type=out_dir, required=True, help=out_help)
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")

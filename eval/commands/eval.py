@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from eval.commands.args import existing_file, out_dir, seed_count, thread_count
-from eval.executor import LOCAL, executor_arg
+from eval.commands.args import add_study_options, existing_file
 
 
 def register(sub: Any) -> None:
@@ -21,23 +20,11 @@ def register(sub: Any) -> None:
         help="comma-separated methods (default: dr,straight,zigzag,random,fim, plus ce with --policy)",
     )
     p.add_argument(
-        "--seeds", type=seed_count, default=30, help="number of Monte Carlo noise seeds (default 30)"
-    )
-    p.add_argument("--jobs", type=thread_count, help="local worker processes (default: one per core)")
-    p.add_argument(
-        "--executor",
-        type=executor_arg,
-        default=executor_arg(LOCAL),
-        metavar="local|dask://HOST:PORT",
-        help="where the seeds run: this machine's cores (default) or a Dask scheduler",
-    )
-    p.add_argument(
         "--filters",
         help="comma-separated slave filters (ekf,ukf,pf,gsf): every method runs once per filter on the same "
         "noise draws, rows METHOD[FILTER] (default: the scenario's filter.kind)",
     )
-    p.add_argument("--out", type=out_dir, required=True, help="output directory")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_study_options(p, 30, "number of Monte Carlo noise seeds", "output directory")
     p.set_defaults(func=run)
 
 

@@ -5,12 +5,11 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from eval.commands.args import out_dir, positive_int, seed_count, thread_count
+from eval.commands.args import add_study_options, positive_int
 
 
 def register(sub: Any) -> None:
     """Add the ``leaderboard`` command."""
-    from eval.executor import LOCAL_EXECUTOR, executor_arg
     from eval.leaderboard import DEFAULT_ENTRIES, SUITE
 
     p = sub.add_parser(
@@ -26,19 +25,10 @@ def register(sub: Any) -> None:
         help="comma-separated entries METHOD[@KEY=VALUE...], e.g. fim@planner.horizon=3 "
         f"(default: {','.join(DEFAULT_ENTRIES)})",
     )
-    p.add_argument("--seeds", type=seed_count, default=100, help="Monte Carlo noise seeds (default 100)")
     p.add_argument(
         "--train-seeds", type=positive_int, default=3, help="training seeds of each ce entry (default 3)"
     )
-    p.add_argument("--jobs", type=thread_count, help="local worker processes (default: one per core)")
-    p.add_argument(
-        "--executor",
-        type=executor_arg,
-        default=LOCAL_EXECUTOR,
-        help="where missions run: local (default) or dask://HOST:PORT (a Dask scheduler; extra cenav[cluster])",
-    )
-    p.add_argument("--out", type=out_dir, required=True, help="output directory (reused: resumes)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_study_options(p, 100, "Monte Carlo noise seeds", "output directory (reused: resumes)")
     p.set_defaults(func=run)
 
 
