@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import re
 import time
 from collections.abc import Mapping, Sequence
@@ -37,6 +36,7 @@ from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool
 from eval.metrics import is_lost
 from eval.scenario import EMBEDDED, Scenario, load_scenario, parse_override_values, with_overrides
 from eval.stats import mean_ci, paired_difference_ci, verdict
+from training.results import encode_json, write_json
 
 SUITE = EMBEDDED  # every embedded scenario
 DEFAULT_ENTRIES = (
@@ -149,19 +149,9 @@ class Cell:
         )
 
 
-def _write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as strict JSON (non-finite values as null), atomically."""
-    atomic_write(path, json.dumps(_finite(data), indent=1, allow_nan=False) + "\n")
-
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
+def _as_read(value: Any) -> Any:
+    """``value`` as it reads back from its JSON file (``training.results.encode_json``: non-finite as null)."""
+    return json.loads(encode_json(value))
 
 
 def _read_json(path: Path) -> Any:
@@ -187,14 +177,14 @@ def train_entry(scenario: Scenario, entry: Entry, train_seeds: Sequence[int], ou
     trained = apply_variant(entry.apply(scenario), variant_by_name(DEFAULT_VARIANT))
     key = {"scenario": to_dict(trained), "seeds": list(train_seeds)}
     done = _read_json(out / "leaderboard_training.json")
-    if done is not None and done.get("key") == _finite(key) and Path(done["policy"]).is_file():
+    if done is not None and done.get("key") == _as_read(key) and Path(done["policy"]).is_file():
         return Path(done["policy"]), float(done["seconds"])
     start = time.perf_counter()
     summary = train_variant(trained, train_seeds, out, "cpu", progress, f"train {scenario.name} {entry.label}")
     seconds = time.perf_counter() - start
     run = summary["runs"][choose_run(summary["runs"])]
     policy = Path(run["directory"]) / "policy.npz"
-    _write_json(out / "leaderboard_training.json", {"key": key, "policy": str(policy), "seconds": seconds})
+    write_json(out / "leaderboard_training.json", {"key": key, "policy": str(policy), "seconds": seconds})
     return policy, seconds
 
 
@@ -250,7 +240,7 @@ def cell_for(
 
     scenario = load_scenario(name)
     cache = out / "cells" / _SLUG.sub("_", scenario.name) / f"{entry.slug}.json"
-    key = _finite({"scenario": to_dict(entry.apply(scenario)), "seeds": list(seeds), "train": list(train_seeds)})
+    key = _as_read({"scenario": to_dict(entry.apply(scenario)), "seeds": list(seeds), "train": list(train_seeds)})
     cached = _read_json(cache)
     if cached is not None and cached.get("key") == key:
         data = dict(cached["cell"])
@@ -262,7 +252,7 @@ def cell_for(
             scenario, entry, train_seeds, out / "training" / _SLUG.sub("_", scenario.name) / entry.slug, progress
         )
     cell = evaluate_cell(scenario, entry, seeds, policy, training_s, progress, pool)
-    _write_json(cache, {"key": key, "cell": cell.to_dict()})
+    write_json(cache, {"key": key, "cell": cell.to_dict()})
     return cell
 
 
