@@ -15,17 +15,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-def load() -> str:
-    """The 1-minute load average."""
-    return f"{os.getloadavg()[0]:.1f}"
+from fleet import load, mission_ms
 
 
 def command_walls(methods: list[str], seeds: int, repeat: int, policy: str | None) -> list[float]:
@@ -45,19 +43,10 @@ def command_walls(methods: list[str], seeds: int, repeat: int, policy: str | Non
 def mission_times_ms(name: str, missions: int, policy: str | None) -> tuple[float, float]:
     """Median wall and CPU milliseconds of one in-process paper mission of method ``name``."""
     from eval.methods import make_method
-    from eval.mission import run_inproc
     from eval.scenario import load_scenario
 
     scenario = load_scenario("paper")
-    method = make_method(name, scenario, Path(policy) if policy else None)
-    run_inproc(scenario, method, 0)  # imports and caches outside the timing
-    walls, cpus = [], []
-    for seed in range(missions):
-        t0, c0 = time.perf_counter(), time.process_time()
-        run_inproc(scenario, method, seed)
-        walls.append(time.perf_counter() - t0)
-        cpus.append(time.process_time() - c0)
-    return 1e3 * statistics.median(walls), 1e3 * statistics.median(cpus)
+    return mission_ms(scenario, make_method(name, scenario, Path(policy) if policy else None), missions)
 
 
 def main() -> None:

@@ -30,14 +30,9 @@ from typing import Any
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from fleet import fleet_scenario, peak_rss_mb, rss_mb
+from fleet import fleet_scenario, load, mission_ms, peak_rss_mb, rss_mb
 
 VARIANT = "phase-window"
-
-
-def load() -> str:
-    """The 1-minute load average."""
-    return f"{os.getloadavg()[0]:.1f}"
 
 
 def ints(text: str) -> list[int]:
@@ -106,22 +101,13 @@ def training_table(masters: list[int], slaves: list[int], warmup: int, iteration
 def eval_slaves(slaves: list[int], missions: int) -> None:
     """In-process missions per second against the number of slaves (2 masters, ``straight``)."""
     from eval.methods import make_method
-    from eval.mission import run_inproc
 
     print(f"in-process missions, 2 masters, method straight (EKF, ideal channel), {missions} missions each")
     print("| slaves | ms / mission (median wall) | CPU ms / mission | missions/s | CPU ms / slave / mission | load |")
     print("| --- | --- | --- | --- | --- | --- |")
     for s in slaves:
         scenario = fleet_scenario(2, s)
-        method = make_method("straight", scenario)
-        run_inproc(scenario, method, 0)
-        walls, cpus = [], []
-        for seed in range(missions):
-            t0, c0 = time.perf_counter(), time.process_time()
-            run_inproc(scenario, method, seed)
-            walls.append(time.perf_counter() - t0)
-            cpus.append(time.process_time() - c0)
-        ms, cpu_ms = 1e3 * statistics.median(walls), 1e3 * statistics.median(cpus)
+        ms, cpu_ms = mission_ms(scenario, make_method("straight", scenario), missions)
         print(f"| {s} | {ms:.1f} | {cpu_ms:.1f} | {1e3 / ms:.2f} | {cpu_ms / s:.2f} | {load()} |", flush=True)
 
 

@@ -1,5 +1,8 @@
 """Scenarios of any fleet size for the scale benchmarks, built from the paper scenario.
 
+Also the helpers the benchmarks share: ``load`` (the machine's load average) and ``mission_ms`` (median
+wall and CPU time of one in-process mission).
+
 ``fleet_scenario(masters, slaves)`` keeps every paper setting (noise, channel, filter, MDP, training) and
 places ``masters`` masters on the paper's start line y = −100 m, spread over x ∈ [−150, 150] m, heading
 north, and ``slaves`` slaves with the paper's sinusoid path: the paper's three first, the others on a
@@ -9,6 +12,8 @@ north, and ``slaves`` slaves with the paper's sinusoid path: the paper's three f
 from __future__ import annotations
 
 import os
+import statistics
+import time
 from pathlib import Path
 from typing import Any
 
@@ -63,3 +68,23 @@ def rss_mb(pid: int | None = None) -> float:
 def peak_rss_mb(pid: int | None = None) -> float:
     """Peak resident memory of process ``pid`` (this one by default) so far, MiB."""
     return _status_kb(pid or os.getpid(), "VmHWM") / 1024.0
+
+
+def load() -> str:
+    """The 1-minute load average."""
+    return f"{os.getloadavg()[0]:.1f}"
+
+
+def mission_ms(scenario: Scenario, method: Any, missions: int) -> tuple[float, float]:
+    """Median wall and CPU milliseconds of one in-process mission of ``method`` over seeds 0..missions−1
+    (a first mission outside the timing does the imports and caches)."""
+    from eval.mission import run_inproc
+
+    run_inproc(scenario, method, 0)
+    walls, cpus = [], []
+    for seed in range(missions):
+        t0, c0 = time.perf_counter(), time.process_time()
+        run_inproc(scenario, method, seed)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return 1e3 * statistics.median(walls), 1e3 * statistics.median(cpus)
