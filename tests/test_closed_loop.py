@@ -47,6 +47,8 @@ def _digest(result: MissionResult) -> str:
         ("environment.current.east_mps", 50.0, "environment.current.east_mps"),
         ("environment.current.period_s", 0.0, "environment.current.period_s"),
         ("planner.state_from", "reports", "planner.state_from"),
+        ("channel.loss.report_probability", 1.5, "channel.loss.report_probability"),
+        ("channel.loss.report_probability", 0.2, "channel.loss.report_probability"),  # the ideal channel
     ],
 )
 def test_a_bad_closed_loop_value_names_its_field(
@@ -222,6 +224,34 @@ def test_a_report_arrives_with_the_channels_delay_or_is_lost_by_its_loss_model(
     write_deliveries(result.deliveries, tmp_path / "deliveries.csv")
     text = (tmp_path / "deliveries.csv").read_text()
     assert text.count("slave2,master1,") == 29 and "slave1,slave3," in text
+
+
+def test_report_loss_drops_reports_at_its_rate_and_leaves_the_pings_draws_unchanged(paper: Scenario) -> None:
+    from channel.common.seeding import child_rng
+
+    base = _set(_acoustic(paper, loss=0.2), mission__steps=40, reports__enabled=True)
+    lossy = _set(base, channel__loss__report_probability=0.4)
+    before, after = (run_inproc(s, make_method("straight", s), 7) for s in (base, lossy))
+    masters = {"master1", "master2"}
+    pings = [[d for d in r.deliveries if d.sender in masters] for r in (before, after)]
+    assert pings[0] == pings[1] and before.records == after.records  # pings and slaves untouched
+    reports = [[d for d in r.deliveries if d.sender not in masters] for r in (before, after)]
+    link = [[(d.sender, d.receiver, d.cycle, d.transmit_time_s, d.arrival_time_s) for d in r] for r in reports]
+    assert link[0] == link[1]  # the same receptions ...
+    dropped = 0
+    for old, new in zip(*reports, strict=True):
+        v = _report_draws(child_rng, 7, old.sender, old.receiver)[old.cycle]
+        lost = old.outcome == "delivered" and v < 0.4  # ... each dropped by its own draw on top
+        assert new.outcome == ("loss" if lost else old.outcome)
+        dropped += lost
+    delivered = sum(d.outcome == "delivered" for d in reports[0])
+    assert delivered > 300 and 0.33 < dropped / delivered < 0.47  # 3·4 links × 39 reports, 0.8 kept
+
+
+def _report_draws(child_rng: object, seed: int, sender: str, receiver: str) -> dict[int, float]:
+    """The report-loss uniform of every report cycle 1..39 on one link (one draw per report, in order)."""
+    rng = child_rng(seed, "channel", "report-loss", sender, receiver)  # type: ignore[operator]
+    return {k: float(rng.random()) for k in range(1, 40)}
 
 
 def test_reports_are_sealed_on_the_wire_like_every_message() -> None:

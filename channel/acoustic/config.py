@@ -45,6 +45,10 @@ class LossConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         width_m: ``range`` model: how gradually delivery falls off around ``half_range_m``, metres.
         fading: ``snr`` model: ``"none"`` (white Gaussian noise only) or ``"rayleigh"`` (one Rayleigh fade
             per packet).
+        report_probability: Loss probability of a slave's report on top of the loss model (whatever the
+            model, ``"none"`` included), in [0, 1]; pings are not affected.  One uniform draw per link and
+            report from ``child_rng(seed, "channel", "report-loss", sender, receiver)``, so the loss
+            model's draws are unchanged and a higher value loses a superset of the reports.
     """
 
     model: Literal["none", "bernoulli", "range", "snr"] = "none"
@@ -52,6 +56,7 @@ class LossConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     half_range_m: Positive = 3000.0
     width_m: Positive = 300.0
     fading: Literal["none", "rayleigh"] = "none"
+    report_probability: Probability = 0.0
 
 
 class ModemConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
@@ -228,12 +233,17 @@ def check_channel(
 
     Raises:
         BadInput: naming the field: overlapping or misplaced TDMA slots, a slot shorter than a packet,
-            a clock offset for an unknown agent.
+            a clock offset for an unknown agent, a report loss on the ideal channel.
     """
     for key in ("clock_offsets_s", "clock_drift_ppm"):
         for name in getattr(config, key):
             if name not in agent_names:
                 raise BadInput(f"channel.{key}.{name}: no agent of that name")
+    if config.kind == "ideal" and config.loss.report_probability > 0.0:
+        raise BadInput(
+            f"channel.loss.report_probability: {config.loss.report_probability:g}, but the ideal channel "
+            "loses nothing (set channel.kind = 'acoustic')"
+        )
     if config.kind != "acoustic" or not config.tdma.enabled:
         return
     tdma, count = config.tdma, len(master_names)

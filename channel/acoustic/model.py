@@ -9,7 +9,9 @@ arrival of the packet to its end; at the end the outcome is decided, in this ord
 2. ``collision``: another packet's reception overlapped it at the same receiver (if ``collisions``;
    every arriving packet interferes, whether or not it would have been decoded);
 3. ``loss``: the loss model (one uniform draw per link and ping from ``child_rng(seed, "channel",
-   "loss", sender, receiver)``, so raising a loss probability loses a superset of the pings);
+   "loss", sender, receiver)``, so raising a loss probability loses a superset of the pings), and for a
+   slave's report also ``loss.report_probability`` (one more uniform per link and report from
+   ``child_rng(seed, "channel", "report-loss", sender, receiver)``: lost if it is below the probability);
 
 and a decoded packet is handed to the receiver ``processing_delay_s`` later.  The modem measures the
 time of flight from the transmit stamp to the first arrival of the packet, on its own clock: a clock
@@ -38,7 +40,7 @@ from channel.acoustic.physics import (
     snr_db,
     transmission_loss_db,
 )
-from channel.common.messages import Delivery, DeliveryLogEntry, KinematicState, Transmission
+from channel.common.messages import Delivery, DeliveryLogEntry, KinematicState, Report, Transmission
 from channel.common.seeding import child_rng
 
 
@@ -52,7 +54,8 @@ class Reception:
         start_s: First arrival of the packet at the receiver, seconds.
         end_s: Last arrival (start + packet duration), seconds.
         path_m: Distance the sound travelled (c · travel time), metres.
-        model_lost: Whether the loss model drops it (drawn at transmit time).
+        model_lost: Whether the loss model (or, for a report, the report loss) drops it (drawn at
+            transmit time).
     """
 
     tx: Transmission
@@ -94,6 +97,7 @@ class AcousticChannel:
         self._env: simpy.Environment | None = None
         self._deliver: DeliverFn | None = None
         self._loss_rngs: dict[tuple[str, str], Any] = {}
+        self._report_loss_rngs: dict[tuple[str, str], Any] = {}
         self._receptions: dict[str, list[Reception]] = {}
         self._transmitting: dict[str, list[tuple[float, float]]] = {}
 
@@ -128,6 +132,8 @@ class AcousticChannel:
         path_m = c * tau_s
         u = float(self._loss_rng(tx.ping.sender, receiver).random())
         lost = u >= success_probability(self.config, path_m)
+        if isinstance(tx.ping, Report) and self.config.loss.report_probability > 0.0:
+            lost = self._report_lost(tx.ping.sender, receiver) or lost  # drawn for every report and link
         start_s = t_s + tau_s
         return Reception(tx, receiver, start_s, start_s + self.duration_s, path_m, lost)
 
@@ -136,6 +142,13 @@ class AcousticChannel:
         if key not in self._loss_rngs:
             self._loss_rngs[key] = child_rng(self.seed, "channel", "loss", sender, receiver)
         return self._loss_rngs[key]
+
+    def _report_lost(self, sender: str, receiver: str) -> bool:
+        """One draw of the report loss on the link ``sender`` → ``receiver``."""
+        key = (sender, receiver)
+        if key not in self._report_loss_rngs:
+            self._report_loss_rngs[key] = child_rng(self.seed, "channel", "report-loss", sender, receiver)
+        return float(self._report_loss_rngs[key].random()) < self.config.loss.report_probability
 
     def _receive(self, rec: Reception) -> Generator[Any, Any, None]:
         env = self._env
