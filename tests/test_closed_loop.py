@@ -304,8 +304,77 @@ def test_closed_loop_masters_replan_from_the_reports_that_reach_them(paper: Scen
     }
     assert actions["o"][:1] == actions["c"][:1]
     assert actions["o"] != actions["c"]  # ... and the reports change the decisions
-    with pytest.raises(BadInput, match=r"planner\.state_from: 'reports' replans every cycle with fim"):
-        make_method("straight", closed)
+    for fixed in ("straight", "zigzag", "random", "dr"):
+        with pytest.raises(BadInput, match=rf"^planner\.state_from: .* method '{fixed}' plans nothing"):
+            make_method(fixed, closed)
+
+
+def _random_factored_policy(scenario: Scenario, path: Path) -> Path:
+    """A factored policy with random logits: every state has its own greedy action (no unvisited state)."""
+    from agents.planning.policy import FactoredPolicy, feature_offsets, state_spec, write_policy_npz
+
+    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
+    weights = np.random.default_rng(0).normal(0.0, 1.0, (sum(spec.radices), len(scenario.masters), 7))
+    actions = np.asarray(scenario.mdp.actions_rps)
+    write_policy_npz(FactoredPolicy(spec, actions, feature_offsets(spec), weights, np.zeros((2, 7))), path)
+    return path
+
+
+def _master_actions(result: MissionResult) -> np.ndarray:
+    """The actions the masters took at nodes 0..N-1 (the trace's action column), shape (N, M)."""
+    columns = [[r.action for r in result.records if r.agent == m][:-1] for m in ("master1", "master2")]
+    return np.array(columns).T
+
+
+@pytest.mark.parametrize("method", ["ce", "ce-sampled"])
+def test_closed_loop_ce_with_exact_reports_takes_the_open_loop_ce_actions(
+    paper: Scenario, tmp_path: Path, method: str
+) -> None:
+    exact = _set(
+        paper,
+        mission__steps=40,
+        reports__enabled=True,
+        noise__slave_distance_std_m=0.0,
+        noise__slave_heading_std_rad=0.0,
+        noise__range_std_m=0.01,  # the estimates stay within 3 cm of the plan: no state bin changes
+    )
+    policy = _random_factored_policy(exact, tmp_path / "policy.npz")
+    open_loop = run_inproc(exact, make_method(method, exact, policy), 3)
+    closed = _set(exact, planner__state_from="reports")
+    result = run_inproc(closed, make_method(method, closed, policy), 3)
+    assert len(set(open_loop.plan[:, 0].tolist())) >= 3  # a plan that turns, not the zero action
+    np.testing.assert_array_equal(_master_actions(result), open_loop.plan)
+    np.testing.assert_array_equal(result.plan, open_loop.plan)  # the reference plan is the open-loop one
+    noisy = _set(paper, mission__steps=40, reports__enabled=True, planner__state_from="reports")
+    drifted = run_inproc(noisy, make_method(method, noisy, policy), 3)
+    assert not np.array_equal(_master_actions(drifted), drifted.plan)  # noisy reports move the state
+
+
+def test_closed_loop_ce_computes_the_table2_state_from_the_believed_positions() -> None:
+    from agents.models.odometry import OdometryModel
+    from agents.planning.belief import PolicyFromBelief, SlaveBelief
+    from agents.planning.policy import FactoredPolicy, StateSpec, feature_offsets
+
+    spec = StateSpec(masters=2, slaves=1, steps=10)  # features: 2 headings, 2 ranges, 1 angle
+    offsets = feature_offsets(spec)
+    weights = np.zeros((sum(spec.radices), 2, 7))
+    weights[offsets[2] + 1, 0, 0] = weights[offsets[2] + 2, 0, 6] = 5.0  # master1 by its range bin
+    weights[offsets[4] + 2, 1, 1] = weights[offsets[4] + 0, 1, 5] = 5.0  # master2 by the angle bin
+    policy = FactoredPolicy(spec, np.linspace(-0.08, 0.08, 7), offsets, weights, np.zeros((2, 7)))
+    planned = np.zeros((1, 11, 2))  # the slave's plan: at rest at the origin
+    belief = SlaveBelief(("s",), planned, OdometryModel(15.0, 0.5), initial_std_m=1.0)
+    planner = PolicyFromBelief(policy)
+    x, y, heading = np.array([-150.0, 150.0]), np.array([-100.0, -100.0]), np.full(2, math.pi / 2)
+
+    def decide(step: int) -> list[int]:
+        joint = planner.decide_from_belief(planned, step, x, y, heading, belief.offsets_m(), belief.information(step))
+        return joint.tolist()
+
+    # planned: ranges 180 m (bin 1 of [0,100) [100,700) [700,∞)), angle 67° between the masters (bin 2)
+    assert decide(4) == [0, 1]
+    # a report puts the slave at (0, 800): ranges 912 m (bin 2), angle 19° (bin 0)
+    assert belief.report("s", 3, (0.0, 800.0), (4.0, 0.0, 0.0, 4.0))
+    assert decide(4) == [6, 5]
 
 
 def test_in_a_mission_each_masters_belief_is_anchored_on_the_newest_report_that_reached_it(

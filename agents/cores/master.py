@@ -7,8 +7,9 @@ is the truth), unless it dead-reckons, whose odometry measures motion through th
 
 Closed loop (``planner.state_from = "reports"``): instead of executing its column of a fixed plan, the
 master keeps a belief of every slave (``agents.planning.belief``), updated by every report that reaches
-it, and at every node runs the ``fim`` planner from that belief and its own navigation position; it
-executes its own column of the joint action it decides (``Replanner``).
+it, and at every node runs its planner (``fim``, or a trained CE policy whose state is computed from the
+believed positions) from that belief and its own navigation position; it executes its own column of the
+joint action it decides (``Replanner``).
 """
 
 from __future__ import annotations
@@ -72,7 +73,11 @@ class MasterNavigation:
 
 
 class BeliefPlanner(Protocol):
-    """A planner that decides one joint action from a belief of the slaves (``fim``)."""
+    """A planner that decides one joint action from a belief of the slaves (``fim``, a trained policy)."""
+
+    def prepare(self, problem: Any) -> Any:
+        """The mission data every decision of ``problem`` shares."""
+        ...
 
     def decide_from_belief(
         self,
@@ -97,8 +102,8 @@ class Replanner:
     current drifts every vehicle alike).
 
     Attributes:
-        planner: The planner (``fim``).
-        mission: The planner's mission data (``FimPlanner.prepare``).
+        planner: The planner (``fim``, or ``agents.planning.belief.PolicyFromBelief``).
+        mission: The planner's mission data (its ``prepare``).
         belief: The belief of every slave.
         index: This master's column of the joint action.
         speeds_mps: Every master's speed, shape (M,).

@@ -30,13 +30,15 @@ from agents.config import (
 )
 from agents.cores.core import AgentCore
 from agents.cores.factory import build_master, build_slave, compute_plan
-from agents.cores.master import Replanner
+from agents.cores.master import BeliefPlanner, Replanner
 from agents.models.odometry import OdometryModel
-from agents.planning.belief import SlaveBelief
+from agents.planning.belief import PolicyFromBelief, SlaveBelief
 from agents.planning.planners import Planner, PlanningProblem, planning_problem, sensing_model
+from agents.planning.policy import PolicyPlanner
 from agents.registry import resolve_planner
 from channel.acoustic.config import ChannelConfig
 from channel.common.errors import BadInput
+from channel.common.seeding import child_rng
 
 
 class AgentMission(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -94,6 +96,10 @@ class Method:
         return self.filter_kind != "dr"
 
 
+CLOSED_LOOP_METHODS = ("fim", "ce", "ce-sampled")
+"""The methods that can plan from the masters' belief of the slaves (``planner.state_from = "reports"``)."""
+
+
 def make_method(name: str, mission: AgentMission, policy: Path | None = None) -> Method:
     """Build the method ``name`` for ``mission`` (``policy`` is the checkpoint ``ce`` needs).
 
@@ -101,16 +107,17 @@ def make_method(name: str, mission: AgentMission, policy: Path | None = None) ->
     ``mission.baselines``; ``ce`` / ``ce-sampled`` run a trained policy greedily / by sampling; any other
     name is a registered planner (or ``module:attr``) run with the mission's filter.
 
-    With ``planner.state_from = "reports"`` only ``fim`` may run: its masters replan every cycle from their
-    belief of the slaves (``closed_loop_replanner``).
+    With ``planner.state_from = "reports"`` only the methods that plan from the slaves' positions may run
+    (``fim``, ``ce``, ``ce-sampled``): their masters replan every cycle from their belief of the slaves
+    (``closed_loop_replanner``); the fixed baselines plan nothing from the slaves.
 
     Raises:
         BadInput: an unknown planner, ``ce`` without a policy, or a method that cannot plan from reports.
     """
-    if mission.planner.state_from == "reports" and name != "fim":
+    if mission.planner.state_from == "reports" and name not in CLOSED_LOOP_METHODS:
         raise BadInput(
-            f"planner.state_from: 'reports' replans every cycle with fim; method {name!r} plans once "
-            "(set planner.state_from = 'planned', or run --method fim)"
+            f"planner.state_from: 'reports' replans every cycle with fim or a trained policy (ce, "
+            f"ce-sampled); method {name!r} plans nothing from the slaves (set planner.state_from = 'planned')"
         )
     if name == "dr":
         return Method(name, resolve_planner("straight")(), "dr")
@@ -144,9 +151,18 @@ def mission_problem(mission: AgentMission) -> PlanningProblem:
 
 
 def build_core(
-    mission: AgentMission, name: str, *, filter_kind: str, seed: int, plan: np.ndarray | None
+    mission: AgentMission,
+    name: str,
+    *,
+    filter_kind: str,
+    seed: int,
+    plan: np.ndarray | None,
+    method: Method | None = None,
 ) -> AgentCore:
     """Build the one core ``name`` (a master needs the joint ``plan``; a slave ignores it).
+
+    With ``planner.state_from = "reports"`` a master replans from its belief with ``method``'s planner
+    (``closed_loop_replanner``; ``None``: ``fim`` with the scenario's options).
 
     Raises:
         BadInput: ``name`` is not an agent of ``mission``, or a master was given no plan.
@@ -184,16 +200,28 @@ def build_core(
         actions_rps=np.asarray(mission.mdp.actions_rps),
         seed=seed,
         current=mission.environment.current,
-        replanner=closed_loop_replanner(mission, index) if closed else None,
+        replanner=closed_loop_replanner(mission, index, method, seed) if closed else None,
     )
 
 
-def closed_loop_replanner(mission: AgentMission, index: int) -> Replanner:
-    """Master ``index``'s online ``fim`` planning from its belief of the slaves (``planner.state_from =
-    "reports"``): the planner with the scenario's options, its mission data, a belief started at launch."""
-    options = mission.planner
-    planner = resolve_planner("fim")(options.horizon, options.criterion, options.penalty, options.max_leaves)
+def closed_loop_replanner(
+    mission: AgentMission, index: int, method: Method | None = None, seed: int = 0
+) -> Replanner:
+    """Master ``index``'s online planning from its belief of the slaves (``planner.state_from =
+    "reports"``): the belief started at launch, and ``method``'s planner from that belief.
+
+    ``fim`` (or ``method = None``) runs ``FimPlanner.decide_from_belief`` with the scenario's options; a
+    trained policy (``ce``, ``ce-sampled``) runs ``PolicyFromBelief`` (the sampled one draws from the run's
+    planner generator, ``child_rng(seed, "planner")``, the same in every master).
+    """
     problem = mission_problem(mission)
+    planner: BeliefPlanner
+    if method is not None and isinstance(method.planner, PolicyPlanner):
+        rng = child_rng(seed, "planner") if method.planner.sampled else None
+        planner = PolicyFromBelief(method.planner.policy, rng)
+    else:
+        o = mission.planner
+        planner = resolve_planner("fim")(o.horizon, o.criterion, o.penalty, o.max_leaves)
     odometry = OdometryModel(mission.noise.slave_distance_std_m, mission.noise.slave_heading_std_rad)
     belief = SlaveBelief(problem.slave_names, problem.slave_nodes_m, odometry, mission.filter.initial_std_m)
     return Replanner(
@@ -215,6 +243,6 @@ def build_mission_cores(
 ) -> dict[str, AgentCore]:
     """Every core of the mission, keyed by name, masters first."""
     return {
-        name: build_core(mission, name, filter_kind=method.filter_kind, seed=seed, plan=plan)
+        name: build_core(mission, name, filter_kind=method.filter_kind, seed=seed, plan=plan, method=method)
         for name in mission.agent_names
     }

@@ -12,6 +12,9 @@ P_0 = σ₀²·I, the known launch).  At any node k ≥ r the belief is
 A report older than the anchor (out of order, or the same node twice) changes nothing.  The belief never
 sees the slaves' ranges between reports, so Σ_k is what the master can claim without them (``fim`` adds
 the information of the ranges it plans on top of J_k = Σ_k⁻¹).  See ``docs/closed_loop.md``.
+
+``PolicyFromBelief`` is the trained CE policy planning from the belief: its Table 2 state at node k is
+computed from the believed positions μ_k and the masters' poses (closed-loop ``ce``).
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ import numpy as np
 
 from agents.estimation import information as info
 from agents.models.odometry import OdometryModel
+from agents.planning.planners import PlanningProblem
+from agents.planning.policy import Policy, check_policy_fits, choose_actions, encode_features
 
 
 @dataclass
@@ -100,3 +105,42 @@ class SlaveBelief:
     def information(self, cycle: int) -> info.Sym2:
         """J_k = Σ_k⁻¹ of every slave, components (S,), m⁻²."""
         return info.inverse(info.sym2(self.covariance_m2(cycle)))
+
+
+class PolicyFromBelief:
+    """A trained policy run from believed slave positions (closed-loop ``ce``).
+
+    At node k the state (Table 2) is computed from the masters' poses and every slave's μ_k = p_k +
+    (m_r − p_r) (``SlaveBelief.mean_m``); the joint action is the policy's greedy one, or drawn from it
+    with ``rng``.  The information J_k plays no part (the policy's state has none).
+
+    Args:
+        policy: The trained policy (``agents.planning.policy.load_policy``).
+        rng: Draw each joint action from the policy with this generator; ``None``: greedy.
+    """
+
+    def __init__(self, policy: Policy, rng: np.random.Generator | None = None) -> None:
+        self.policy, self.rng = policy, rng
+
+    def prepare(self, problem: PlanningProblem) -> np.ndarray:
+        """The planned slave nodes p_k, shape (S, N+1, 2); raise ``BadInput`` if the policy does not fit."""
+        check_policy_fits(self.policy, problem)
+        return np.asarray(problem.slave_nodes_m, dtype=float)
+
+    def decide_from_belief(
+        self,
+        mission: np.ndarray,
+        step: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
+        offsets_m: np.ndarray,
+        information: info.Sym2,
+    ) -> np.ndarray:
+        """The joint action (M,) at node ``step`` from the masters' poses (M,) and the slaves' offsets
+        m_r − p_r (S, 2) (``information`` is unused)."""
+        believed_m = mission[:, step] + offsets_m  # μ_k, (S, 2)
+        features = encode_features(
+            x_m, y_m, heading_rad, believed_m[:, 0], believed_m[:, 1], step, self.policy.spec
+        )
+        return np.asarray(choose_actions(self.policy, features, self.rng)[0], dtype=np.int64)
