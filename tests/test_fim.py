@@ -56,25 +56,33 @@ def _brute_decision(
     criterion: str,
     penalty: float,
     delivery: Delivery,
+    hold: int = 1,
+    tail: int = 0,
 ) -> tuple[tuple[int, ...], list[np.ndarray]]:
-    """Every joint sequence by itertools.product, scored with np.linalg; the first action (lowest on ties)."""
+    """Every joint sequence by itertools.product, scored with np.linalg; the first action (lowest on ties).
+
+    Each joint action of a sequence is held ``hold`` cycles, then every master holds its course ``tail``
+    cycles, all cut at the mission's end; the J returned is the one after the first cycle.
+    """
     sensing = problem.sensing
     assert sensing is not None
     m, actions = len(problem.master_names), range(len(problem.actions_rps))
-    depth = min(horizon, problem.steps - step)
+    remaining = problem.steps - step
+    depth = min(horizon, -(-remaining // hold))
     best: tuple[float, tuple[int, ...]] | None = None
     after: dict[tuple[int, ...], list[np.ndarray]] = {}
     for seq in itertools.product(itertools.product(actions, repeat=m), repeat=depth):
         pose = poses.copy()
         js = [j.copy() for j in information]
         total = 0.0
-        for h, joint in enumerate(seq):
+        rates = [problem.actions_rps[list(joint)] for joint in seq for _ in range(hold)]
+        rates = (rates + [np.zeros(m)] * tail)[:remaining]
+        for h, rate in enumerate(rates):
             k = step + h
             for i in range(m):
                 x, y, psi = advance_pose(
-                    pose[i, 0], pose[i, 1], pose[i, 2], problem.master_speeds_mps[i],
-                    problem.actions_rps[joint[i]], problem.dt_s,
-                )  # fmt: skip
+                    pose[i, 0], pose[i, 1], pose[i, 2], problem.master_speeds_mps[i], rate[i], problem.dt_s
+                )
                 pose[i] = (x, y, psi)
             for s, nodes in enumerate(problem.slave_nodes_m):
                 d = nodes[k + 1] - nodes[k]
@@ -93,7 +101,7 @@ def _brute_decision(
                 inv = np.linalg.inv(j)
                 total += float(np.trace(inv)) if criterion == "trace" else -math.log(np.linalg.det(j))
             if h == 0:
-                after.setdefault(joint, list(js))
+                after.setdefault(seq[0], list(js))
         if (
             best is None
             or total < best[0] - 1e-9 * abs(best[0])
@@ -159,6 +167,46 @@ def test_a_decision_equals_the_exhaustive_search(
         joint, j = _fim_decision(planner, problem, step, poses, js)
         assert joint == expected
         assert np.allclose(j, np.stack(after), rtol=1e-10)
+
+
+@pytest.mark.parametrize(
+    ("masters", "horizon", "hold", "tail"),
+    [(1, 3, 2, 0), (1, 2, 3, 2), (2, 2, 2, 1), (2, 1, 1, 3), (1, 2, 1, 2)],
+)
+@pytest.mark.parametrize("bounded", [False, True])
+def test_held_actions_and_a_tail_equal_the_exhaustive_search(
+    masters: int, horizon: int, hold: int, tail: int, bounded: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each level held ``hold`` cycles and a course-holding tail: the same optimum as the brute force at
+    every node, the mission's end cutting the hold and the tail (steps 0, 3, 5 and 7 of 8)."""
+    if bounded:
+        monkeypatch.setattr("agents.planning.fim.BOUND_ABOVE_LEAVES", 0)
+        monkeypatch.setattr("agents.planning.fim.LEAF_CHUNK", 2 * 3**masters)
+    problem = _problem(masters, 2, steps=8)
+    planner = FimPlanner(horizon=horizon, penalty=10.0, hold_cycles=hold, tail_cycles=tail)
+    poses, js = _start(problem)
+    for step in (0, 3, 5, 7):
+        expected, after = _brute_decision(problem, step, poses, js, horizon, "trace", 10.0, None, hold, tail)
+        joint, j = _fim_decision(planner, problem, step, poses, js)
+        assert joint == expected
+        assert np.allclose(j, np.stack(after), rtol=1e-10)
+
+
+def test_holding_and_a_tail_change_the_plan_only_when_asked() -> None:
+    problem = _problem(1, 3, steps=12)
+    plain = FimPlanner(horizon=2).plan(problem, np.random.default_rng(0))
+    assert np.array_equal(
+        plain, FimPlanner(horizon=2, hold_cycles=1, tail_cycles=0).plan(problem, np.random.default_rng(0))
+    )
+    assert not np.array_equal(
+        plain, FimPlanner(horizon=2, hold_cycles=4, tail_cycles=4).plan(problem, np.random.default_rng(0))
+    )
+    assert FimPlanner(horizon=3, hold_cycles=5, tail_cycles=10).level_cycles(100) == [5, 5, 15]
+    assert FimPlanner(horizon=3, hold_cycles=5, tail_cycles=10).level_cycles(12) == [5, 5, 2]
+    assert FimPlanner(horizon=3, hold_cycles=5, tail_cycles=10).level_cycles(4) == [4]
+    for bad in ({"hold_cycles": 0}, {"tail_cycles": -1}):
+        with pytest.raises(BadInput, match=r"planner\.(hold|tail)_cycles"):
+            FimPlanner(**bad)  # type: ignore[arg-type]
 
 
 def test_the_whole_plan_replans_every_cycle_and_carries_j_forward() -> None:
@@ -235,7 +283,7 @@ def test_the_window_penalty_counts_metres_and_steers_back_into_the_window() -> N
             "actions_rps": np.array([-0.08, 0.0, 0.08]),
         }
     )
-    levels = _Mission.of(problem).levels(0, 1, np.array([1200.0]), np.array([0.0]), np.array([0.0]))
+    levels = _Mission.of(problem).levels(0, [1], 1, np.array([1200.0]), np.array([0.0]), np.array([0.0]))
     mid_rad = 0.4 * np.array([-1.0, 0.0, 1.0])  # mid-cycle heading of each turn rate
     ranges = np.hypot(1200.0 + 30.0 * np.cos(mid_rad), 30.0 * np.sin(mid_rad) - 0.5)
     assert np.allclose(levels.penalty[0][0], ranges - 700.0)  # metres beyond r_fit
@@ -319,9 +367,16 @@ def test_the_branch_and_bound_scores_few_of_the_paper_leaves(monkeypatch: pytest
     scored: list[int] = []
     children = fim_module._children
 
-    def counting(pred: info.Sym2, terms: info.Sym2, seqs: np.ndarray, actions: int) -> info.Sym2:
-        out = children(pred, terms, seqs, actions)
-        scored.append(out.a.shape[1])
+    def counting(
+        mission: _Mission,
+        cycle: int,
+        parents: info.Sym2,
+        terms: list[info.Sym2],
+        seqs: np.ndarray,
+        actions: int,
+    ) -> list[info.Sym2]:
+        out = children(mission, cycle, parents, terms, seqs, actions)
+        scored.append(out[-1].a.shape[1])
         return out
 
     monkeypatch.setattr(fim_module, "_children", counting)

@@ -79,17 +79,19 @@ def delivery_probability(channel: ChannelConfig, master_count: int) -> DeliveryF
 
 @dataclass(frozen=True)
 class _Levels:
-    """Each master's own action sequences of depth 1..H from the current poses.
+    """Each master's own action sequences of depth 1..H from the current poses, cycle by cycle.
 
-    ``terms[l]``: the range information of every (master, slave, own sequence of depth l+1), components of
-    shape (M, S, A^(l+1)), m⁻²; ``penalty[l]``: the metres outside the range window summed over the slaves,
+    Level l spans ``cycles[l]`` cycles (the held action's cycles; the last level also the tail's cycles in
+    which every master holds its course).  ``terms[l][c]``: the range information at cycle c of level l of
+    every (master, slave, own sequence of depth l+1), components of shape (M, S, A^(l+1)), m⁻²;
+    ``penalty[l]``: the metres outside the range window summed over the slaves and the level's cycles,
     shape (M, A^(l+1)).  Sequence indices are prefix-major (index = prefix·A + last action).
-    ``ceiling`` (components (M, S, A^(H−1)), only for H > 1) bounds, in the Loewner order, the range
-    information of the A sequences that extend each own prefix of depth H−1; ``least_penalty`` (M, A^(H−1))
-    is their least penalty.
+    ``ceiling[c]`` (components (M, S, A^(H−1)), only for H > 1) bounds, in the Loewner order, the range
+    information at cycle c of the last level of the A sequences that extend each own prefix of depth H−1;
+    ``least_penalty`` (M, A^(H−1)) is their least penalty.
     """
 
-    terms: list[info.Sym2]
+    terms: list[list[info.Sym2]]
     penalty: list[np.ndarray]
     ceiling: list[info.Sym2]
     least_penalty: list[np.ndarray]
@@ -105,6 +107,11 @@ class FimPlanner:
             the criterion (m² per metre for ``"trace"``).
         max_leaves: Largest tree searched exhaustively; deeper levels of a larger tree keep only the
             cheapest parents that fit (a beam).
+        hold_cycles: Cycles each looked-ahead action is held (a level of the tree spans this many cycles,
+            so the look-ahead reaches H·hold cycles with the same (Aᴹ)ᴴ leaves); the first cycle of the
+            best sequence is executed and the plan is redone every cycle.
+        tail_cycles: Cycles after the tree's last level in which every master holds its course (turn rate
+            0), scored like the others: the leaf's value of the geometry it leaves behind.
     """
 
     def __init__(
@@ -113,6 +120,8 @@ class FimPlanner:
         criterion: Criterion = "trace",
         penalty: float = 10.0,
         max_leaves: int = 250_000,
+        hold_cycles: int = 1,
+        tail_cycles: int = 0,
     ) -> None:
         if int(horizon) < 1:
             raise BadInput(f"planner.horizon: {horizon} (must be at least 1)")
@@ -122,8 +131,13 @@ class FimPlanner:
             raise BadInput(f"planner.penalty: {penalty} (must be non-negative)")
         if int(max_leaves) < 1:
             raise BadInput(f"planner.max_leaves: {max_leaves} (must be at least 1)")
+        if int(hold_cycles) < 1:
+            raise BadInput(f"planner.hold_cycles: {hold_cycles} (must be at least 1)")
+        if int(tail_cycles) < 0:
+            raise BadInput(f"planner.tail_cycles: {tail_cycles} (must be non-negative)")
         self.horizon, self.criterion = int(horizon), criterion
         self.penalty, self.max_leaves = float(penalty), int(max_leaves)
+        self.hold_cycles, self.tail_cycles = int(hold_cycles), int(tail_cycles)
         self._last: tuple[bytes, np.ndarray] | None = None
 
     # -- mission --------------------------------------------------------------------------------------
@@ -197,8 +211,9 @@ class FimPlanner:
             x_m, y_m, heading_rad: The masters' planned poses at node k, shape (M,).
             information: Every slave's J_k, components of shape (S,).
         """
-        depth = min(self.horizon, mission.steps - step)
-        levels = mission.levels(step, depth, x_m, y_m, heading_rad)
+        cycles = self.level_cycles(mission.steps - step)
+        depth = len(cycles)
+        levels = mission.levels(step, cycles, self.hold_cycles, x_m, y_m, heading_rad)
         m, a = mission.masters, mission.actions
         width = a**m  # joint actions per node
         digits = np.array(np.unravel_index(np.arange(width), (a,) * m), dtype=np.int64).T  # (Aᴹ, M)
@@ -207,23 +222,39 @@ class FimPlanner:
         roots = np.zeros(1, dtype=np.int64)
         j = info.Sym2(*(c[:, None] for c in information))  # nodes on the last axis: (S, n)
         first = j
+        cycle = step  # the node the current level starts from
         for level in range(depth):
             if level:
                 keep = self._beam(cost, width)
                 seqs, cost, roots = seqs[keep], cost[keep], roots[keep]
                 j = info.Sym2(*(c[:, keep] for c in j))
-            pred = mission.predicted(step + level, j)
             if level and level + 1 == depth:  # the leaves: bounded, scored by chunks, J never stored
-                best = self._best_leaf_root(pred, levels, level, seqs, cost, roots)
+                best = self._best_leaf_root(mission, cycle, j, levels, level, seqs, cost, roots)
                 return digits[best], info.Sym2(*(c[:, best] for c in first))
-            j = _children(pred, levels.terms[level], seqs, a)
-            cost = (self._score(j, levels.penalty[level], seqs, a) + cost[None, :]).reshape(-1)
+            js = _children(mission, cycle, j, levels.terms[level], seqs, a)
+            cost = (self._score(js, levels.penalty[level], seqs, a) + cost[None, :]).reshape(-1)
             seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
             roots = np.arange(width) if level == 0 else np.tile(roots, width)
             if level == 0:
-                first = j
+                first = js[0]
+            j = js[-1]
+            cycle += len(levels.terms[level])
         best = int(roots[cost == cost.min()].min())  # ties: the lowest first joint action
         return digits[best], info.Sym2(*(c[:, best] for c in first))
+
+    def level_cycles(self, remaining: int) -> list[int]:
+        """Cycles of each level of the tree with ``remaining`` cycles left in the mission (the last level
+        also holds the tail's cycles): H levels of ``hold_cycles``, then the tail, cut at the mission's end."""
+        cycles: list[int] = []
+        left = remaining
+        for _ in range(self.horizon):
+            if left <= 0:
+                break
+            cycles.append(min(self.hold_cycles, left))
+            left -= cycles[-1]
+        if cycles and left > 0:
+            cycles[-1] += min(self.tail_cycles, left)
+        return cycles
 
     def _beam(self, cost: np.ndarray, width: int) -> np.ndarray:
         """Indices (ascending) of the parents kept for the next level: all, or the cheapest that fit."""
@@ -234,42 +265,51 @@ class FimPlanner:
 
     def _best_leaf_root(
         self,
-        pred: info.Sym2,
+        mission: _Mission,
+        cycle: int,
+        parents: info.Sym2,
         levels: _Levels,
         level: int,
         seqs: np.ndarray,
         cost: np.ndarray,
         roots: np.ndarray,
     ) -> int:
-        """The first joint action of the cheapest leaf below parents ``pred`` (S, n) of cost ``cost`` (n,).
+        """The first joint action of the cheapest leaf below ``parents`` (J at node ``cycle``, (S, n)) of
+        cost ``cost`` (n,).
 
-        Exact branch and bound: a parent's children all cost at least ``cost`` + criterion(pred + Σ_i U_i)
-        + Σ_i least penalty (J ≤ pred + Σ_i U_i and both criteria fall as J grows), so parents are scored
-        cheapest bound first, in chunks, until the next bound exceeds the best leaf found.
+        Exact branch and bound: at every cycle c of the last level a parent's children hold J ≤ B_c, with
+        B_0 = pred + Σ_i U_i,0 and B_c = (Q + B_{c−1}⁻¹)⁻¹ + Σ_i U_i,c (the prediction is monotone in the
+        Loewner order), so they all cost at least ``cost`` + Σ_c criterion(B_c) + Σ_i least penalty (both
+        criteria fall as J grows).  Parents are scored cheapest bound first, in chunks, until the next
+        bound exceeds the best leaf found.
         """
         n, m = seqs.shape
         a = _actions(levels)
         width = a**m
         chunk = max(1, LEAF_CHUNK // width)
+        terms = levels.terms[level]
         if n * width <= BOUND_ABOVE_LEAVES:  # a small tree: score every leaf at once
-            j = _children(pred, levels.terms[level], seqs, a)
-            leaf = self._score(j, levels.penalty[level], seqs, a) + cost[None, :]
+            js = _children(mission, cycle, parents, terms, seqs, a)
+            leaf = self._score(js, levels.penalty[level], seqs, a) + cost[None, :]
             return int(roots[(leaf == leaf.min()).any(axis=0)].min())
-        ceiling = pred
         floor = cost.copy()
         for i in range(m):
-            ceiling = ceiling + info.Sym2(*(c[i][:, seqs[:, i]] for c in levels.ceiling[0]))
             floor += self.penalty * levels.least_penalty[0][i][seqs[:, i]]
-        floor += self._criterion(ceiling).sum(axis=0)
+        ceiling = parents
+        for c, bound in enumerate(levels.ceiling):
+            ceiling = mission.predicted(cycle + c, ceiling)
+            for i in range(m):
+                ceiling = ceiling + info.Sym2(*(part[i][:, seqs[:, i]] for part in bound))
+            floor += self._criterion(ceiling).sum(axis=0)
         order = np.argsort(floor, kind="stable")
         best_cost, best_root = np.inf, -1
         for lo in range(0, n, chunk):
             idx = order[lo : lo + chunk]
             if floor[idx[0]] > best_cost + 1e-9 * abs(best_cost):
                 break  # every parent left is bounded above the best leaf
-            part = info.Sym2(*(c[:, idx] for c in pred))
-            j = _children(part, levels.terms[level], seqs[idx], a)
-            leaf = self._score(j, levels.penalty[level], seqs[idx], a) + cost[None, idx]
+            part = info.Sym2(*(c[:, idx] for c in parents))
+            js = _children(mission, cycle, part, terms, seqs[idx], a)
+            leaf = self._score(js, levels.penalty[level], seqs[idx], a) + cost[None, idx]
             low = float(leaf.min())
             if low <= best_cost:
                 root = int(roots[idx][(leaf == low).any(axis=0)].min())
@@ -281,36 +321,55 @@ class FimPlanner:
         """trace J⁻¹ or −log det J of every matrix of the batch."""
         return info.trace_of_inverse_m2(j) if self.criterion == "trace" else info.negative_log_determinant(j)
 
-    def _score(self, j: info.Sym2, penalty_m: np.ndarray, seqs: np.ndarray, actions: int) -> np.ndarray:
-        """Cost of every child (Aᴹ, n): the criterion summed over slaves plus the weighted window excess."""
+    def _score(
+        self, js: list[info.Sym2], penalty_m: np.ndarray, seqs: np.ndarray, actions: int
+    ) -> np.ndarray:
+        """Cost of every child (Aᴹ, n): the criterion summed over slaves and the level's cycles (J of each
+        cycle in ``js``) plus the weighted window excess."""
         n, m = seqs.shape
-        total = self._criterion(j).sum(axis=0).reshape((actions,) * m + (n,))
+        summed = self._criterion(js[0]).sum(axis=0)
+        for j in js[1:]:
+            summed = summed + self._criterion(j).sum(axis=0)
+        total = summed.reshape((actions,) * m + (n,))
         if self.penalty > 0.0:
             for i in range(m):
                 total = total + self.penalty * _own(penalty_m[i][None, :], seqs[:, i], m, i, actions)[0]
         return total.reshape(actions**m, n)
 
 
-def _children(pred: info.Sym2, terms: info.Sym2, seqs: np.ndarray, actions: int) -> info.Sym2:
-    """J of every child (S, Aᴹ·n): the parents' prediction (S, n) plus each master's own range terms.
+def _children(
+    mission: _Mission, cycle: int, parents: info.Sym2, terms: list[info.Sym2], seqs: np.ndarray, actions: int
+) -> list[info.Sym2]:
+    """J of every child (S, Aᴹ·n) at each cycle of a level: the parents' J at node ``cycle`` (S, n)
+    predicted through each cycle, plus each master's own range terms of that cycle.
 
     Child d·n + p is parent p followed by joint action d (the parent index runs fastest, so every
     broadcast runs along the long node axis).
 
     Args:
-        pred: (Q + J⁻¹)⁻¹ of the parents, components (S, n).
-        terms: Every master's range information at this depth, components (M, S, A^(l+1)).
+        mission: The mission data (the slaves' process covariances).
+        cycle: The node the parents' J belongs to.
+        parents: J of the parents, components (S, n).
+        terms: Every master's range information at each cycle of the level, components (M, S, A^(l+1)).
         seqs: The parents' own sequence index per master, (n, M).
         actions: A.
     """
     n, m = seqs.shape
-    out = []
-    for comp_pred, comp_terms in zip(pred, terms, strict=True):
-        total = comp_pred.reshape((-1,) + (1,) * m + (n,))
-        for i in range(m):
-            total = total + _own(comp_terms[i], seqs[:, i], m, i, actions)
-        out.append(total.reshape(-1, actions**m * n))
-    return info.Sym2(*out)
+    out: list[info.Sym2] = []
+    j = mission.predicted(cycle, parents)
+    for c, cycle_terms in enumerate(terms):
+        if c:
+            j = mission.predicted(cycle + c, j)
+        grid = (-1,) + ((1,) if c == 0 else (actions,)) * m + (n,)  # parents, then children
+        parts = []
+        for comp_pred, comp_terms in zip(j, cycle_terms, strict=True):
+            total = comp_pred.reshape(grid)
+            for i in range(m):
+                total = total + _own(comp_terms[i], seqs[:, i], m, i, actions)
+            parts.append(total.reshape(-1, actions**m * n))
+        j = info.Sym2(*parts)
+        out.append(j)
+    return out
 
 
 def _own(values: np.ndarray, prefix: np.ndarray, masters: int, master: int, actions: int) -> np.ndarray:
@@ -376,41 +435,66 @@ class _Mission:
         return info.predict(information, q)
 
     def levels(
-        self, step: int, depth: int, x_m: np.ndarray, y_m: np.ndarray, heading_rad: np.ndarray
+        self,
+        step: int,
+        cycles: list[int],
+        hold_cycles: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
     ) -> _Levels:
-        """Each master's own sequences of depth 1..``depth`` from its pose at node ``step``."""
-        terms: list[info.Sym2] = []
+        """Each master's own sequences of depth 1..len(``cycles``) from its pose at node ``step``.
+
+        Level l spans ``cycles[l]`` cycles: its action is held for the first ``hold_cycles`` of them, the
+        course for the rest (the tail, on the last level).
+        """
+        terms: list[list[info.Sym2]] = []
         penalty: list[np.ndarray] = []
         ceiling: list[info.Sym2] = []
         least_penalty: list[np.ndarray] = []
-        m = self.masters
+        m, a, depth = self.masters, len(self.turn_rates_rps), len(cycles)
         x, y, h = x_m[:, None], y_m[:, None], heading_rad[:, None]  # (M, 1): one own sequence of depth 0
         speed = self.speeds_mps[:, None, None]
         lo, hi = self.window_m
-        for level in range(depth):
-            x, y, h = advance_pose(
-                x[:, :, None],
-                y[:, :, None],
-                h[:, :, None],
-                speed,
-                self.turn_rates_rps[None, None, :],
-                self.dt_s,
-            )
-            x, y, h = x.reshape(m, -1), y.reshape(m, -1), h.reshape(m, -1)  # (M, A^(l+1)), prefix-major
-            slaves = self.slave_nodes_m[:, step + level + 1][None, :, None, :]  # (1, S, 1, 2)
-            master_m = np.stack([x, y], axis=-1)[:, None, :, :]  # (M, 1, A^(l+1), 2)
-            dx = master_m[..., 0] - slaves[..., 0]
-            dy = master_m[..., 1] - slaves[..., 1]
-            ranges = np.sqrt(dx * dx + dy * dy)  # (M, S, A^(l+1))
-            p = 1.0 if self.delivery is None else self.delivery(ranges)
-            terms.append(info.range_information(slaves, master_m, self.range_std_m, p))
-            excess = np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)
-            penalty.append(excess.sum(axis=1))
-            if level and level + 1 == depth:  # the bounds of the leaves' branch and bound
-                var_m2 = _variance_m2(self.range_std_m)
-                weight = np.broadcast_to(np.asarray(p, dtype=float), ranges.shape) / var_m2
-                ceiling.append(_rank_one_ceiling(dx, dy, ranges, weight, len(self.turn_rates_rps)))
-                least_penalty.append(penalty[-1].reshape(m, -1, len(self.turn_rates_rps)).min(axis=-1))
+        node = step
+        for level, count in enumerate(cycles):
+            leaves = level and level + 1 == depth  # the bounds of the leaves' branch and bound
+            level_terms: list[info.Sym2] = []
+            level_penalty = np.zeros(0)
+            for c in range(count):
+                if c == 0:  # every own sequence branches into its A extensions
+                    x, y, h = advance_pose(
+                        x[:, :, None],
+                        y[:, :, None],
+                        h[:, :, None],
+                        speed,
+                        self.turn_rates_rps[None, None, :],
+                        self.dt_s,
+                    )
+                    x, y, h = x.reshape(m, -1), y.reshape(m, -1), h.reshape(m, -1)  # (M, A^(l+1))
+                else:  # the level's action held, then (the tail) the course
+                    rate = self.turn_rates_rps if c < hold_cycles else np.zeros(a)
+                    x, y, h = advance_pose(
+                        x, y, h, self.speeds_mps[:, None], np.tile(rate, x.shape[1] // a)[None, :], self.dt_s
+                    )
+                node += 1
+                slaves = self.slave_nodes_m[:, node][None, :, None, :]  # (1, S, 1, 2)
+                master_m = np.stack([x, y], axis=-1)[:, None, :, :]  # (M, 1, A^(l+1), 2)
+                dx = master_m[..., 0] - slaves[..., 0]
+                dy = master_m[..., 1] - slaves[..., 1]
+                ranges = np.sqrt(dx * dx + dy * dy)  # (M, S, A^(l+1))
+                p = 1.0 if self.delivery is None else self.delivery(ranges)
+                level_terms.append(info.range_information(slaves, master_m, self.range_std_m, p))
+                excess = (np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)).sum(axis=1)
+                level_penalty = excess if c == 0 else level_penalty + excess
+                if leaves:
+                    var_m2 = _variance_m2(self.range_std_m)
+                    weight = np.broadcast_to(np.asarray(p, dtype=float), ranges.shape) / var_m2
+                    ceiling.append(_rank_one_ceiling(dx, dy, ranges, weight, a))
+            terms.append(level_terms)
+            penalty.append(level_penalty)
+            if leaves:
+                least_penalty.append(level_penalty.reshape(m, -1, a).min(axis=-1))
         return _Levels(terms, penalty, ceiling, least_penalty)
 
 
