@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from fractions import Fraction
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -11,7 +14,13 @@ from agents.config import FilterConfig
 from agents.cores.factory import make_filter
 from agents.estimation.filters import DeadReckoningFilter, RangeEkf
 from agents.estimation.gating import GatedRangeEkf
-from agents.models.kinematics import odometry_covariance_m2, range_m
+from agents.models.kinematics import (
+    dot2_fused,
+    fused_multiply_add,
+    odometry_covariance_m2,
+    range_jacobian,
+    range_m,
+)
 from agents.registry import resolve_filter
 from channel.common.errors import BadInput
 
@@ -94,3 +103,128 @@ def test_the_default_ekf_is_the_plain_ekf_bit_for_bit() -> None:
         assert np.array_equal(built.position_m, plain.position_m)
         assert np.array_equal(built.covariance_m2, plain.covariance_m2)
     assert built.rejected_ranges == 0 and built.gate.accepted == 120
+
+
+# --- the scalar EKF against filterpy, its oracle ----------------------------------------------------------
+
+FUSED_PROBE = ([[-1.0, 1.0 + 2.0**-30]], [[1.0 + 2.0**-29], [1.0 + 2.0**-30]])
+"""A 1×2 · 2×1 product whose exact value 2⁻⁶⁰ survives only if the second product is fused (one FMA)."""
+
+
+def numpy_dot_is_fused() -> bool:
+    """Whether numpy's BLAS rounds a 2-term dot product as ``dot2_fused`` does (OpenBLAS on x86-64 with FMA).
+
+    Where it does not, filterpy's bits differ from the scalar EKF's in the last place, and the oracle tests
+    compare to 1e-12 instead of bit for bit.
+    """
+    row, col = (np.array(a) for a in FUSED_PROBE)
+    return float(np.dot(row, col)[0, 0]) == 2.0**-60
+
+
+def same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bit for bit equal (signed zeros told apart), or to 1e-12 where numpy's BLAS does not fuse."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if numpy_dot_is_fused():
+        return a.shape == b.shape and a.tobytes() == b.tobytes()
+    return bool(np.allclose(a, b, rtol=1e-12, atol=0.0))
+
+
+def filterpy_ekf(start: np.ndarray, p0: np.ndarray):  # type: ignore[no-untyped-def]
+    """filterpy's ``ExtendedKalmanFilter`` set up as ``RangeEkf`` was before it moved to scalars."""
+    from filterpy.kalman import ExtendedKalmanFilter
+
+    ekf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
+    ekf.x, ekf.P = start.reshape(2, 1).copy(), p0.copy()
+    ekf.F, ekf.B = np.eye(2), np.eye(2)
+    return ekf
+
+
+def filterpy_range_update(ekf, z: float, beacon: np.ndarray, variance: float, offset: np.ndarray | None) -> None:  # type: ignore[no-untyped-def]
+    b = beacon - (np.zeros(2) if offset is None else offset)
+    ekf.update(
+        np.array([[z]]),
+        HJacobian=lambda x: range_jacobian(x.reshape(2), b),
+        Hx=lambda x: np.array([[range_m(x.reshape(2), b)]]),
+        R=np.array([[variance]]),
+    )
+
+
+def random_covariance(rng: np.random.Generator) -> np.ndarray:
+    a = rng.normal(size=(2, 2)) * 10.0 ** rng.uniform(-1.5, 2.0)
+    return a @ a.T + np.eye(2) * 10.0 ** rng.uniform(-3.0, 0.0)
+
+
+def test_the_numpy_dot_probe_tells_the_fused_and_the_plain_rounding_apart() -> None:
+    (a0, a1), (b0, b1) = FUSED_PROBE[0][0], (FUSED_PROBE[1][0][0], FUSED_PROBE[1][1][0])
+    assert dot2_fused(a0, b0, a1, b1) == 2.0**-60
+    assert a0 * b0 + a1 * b1 == 0.0  # the plain rounding loses it
+
+
+def test_fused_multiply_add_rounds_once() -> None:
+    """Against exact rationals: random operands over 60 decades, and the zero, tiny and huge products."""
+    rng = np.random.default_rng(21)
+    values = (rng.normal(size=(20_000, 3)) * 10.0 ** rng.uniform(-30, 30, size=(20_000, 3))).tolist()
+    values += [[0.0, 5.0, -0.0], [-0.0, 1.0, -0.0], [1e-200, 1e-150, 3e-320], [1e-170, -1e-160, 1e-300],
+               [1e160, 1e145, -1e304], [3.0, 1e-300, 0.0], [2.0, 3.0, float("inf")]]  # fmt: skip
+    for a, b, c in values:
+        exact = a * b + c if a * b == 0.0 or not np.isfinite(c) else float(Fraction(a) * Fraction(b) + Fraction(c))
+        got = fused_multiply_add(a, b, c)
+        assert got == exact and math.copysign(1.0, got) == math.copysign(1.0, exact), (a, b, c)
+
+
+def test_the_odometry_covariance_is_the_matrix_product_it_replaced() -> None:
+    """``odometry_covariance_m2`` on scalars against ``J @ diag(σ_d², σ_ψ²) @ J.T`` in numpy."""
+    rng = np.random.default_rng(22)
+    cases = [(rng.uniform(0, 80), rng.uniform(-4, 4), rng.uniform(0.01, 20), rng.uniform(1e-4, 0.6)) for _ in range(3000)]
+    cases += [(0.0, 0.0, 1.0, 0.1), (12.0, 0.0, 1.0, 0.1), (12.0, -0.0, 1.0, 0.1), (5.0, math.pi, 2.0, 0.0)]
+    for d, psi, sd, spsi in cases:
+        c, s = math.cos(psi), math.sin(psi)
+        jac = np.array([[c, -d * s], [s, d * c]])
+        assert same_bits(odometry_covariance_m2(d, psi, sd, spsi), jac @ np.diag([sd**2, spsi**2]) @ jac.T)
+
+
+def test_the_scalar_ekf_is_filterpys_bit_for_bit_on_random_steps() -> None:
+    """2,000 random (x, P, range, beacon, R, offset) updates and predictions from filterpy's states."""
+    rng = np.random.default_rng(23)
+    for case in range(2000):
+        x, p = rng.normal(size=2) * 10.0 ** rng.uniform(0.0, 3.5), random_covariance(rng)
+        beacon = x + rng.normal(size=2) * 10.0 ** rng.uniform(-1.0, 3.5)
+        z, variance = float(np.hypot(*(x - beacon)) + rng.normal(0.0, 20.0)), float(rng.uniform(0.01, 100.0))
+        offset = rng.normal(0.0, 5.0, 2) if case % 4 == 0 else None
+        ours, oracle = RangeEkf(x, p), filterpy_ekf(x, p)
+        ours.update_range(z, beacon, variance, offset_m=offset)
+        filterpy_range_update(oracle, z, beacon, variance, offset)
+        assert same_bits(ours.position_m, oracle.x.reshape(2)), case
+        assert same_bits(ours.covariance_m2, oracle.P), case
+        u, q = rng.normal(size=2) * 30.0, random_covariance(rng)
+        ours.predict(u, q)
+        oracle.Q = q
+        oracle.predict(u=u.reshape(2, 1))
+        assert same_bits(ours.position_m, oracle.x.reshape(2)) and same_bits(ours.covariance_m2, oracle.P), case
+
+
+def test_the_scalar_ekf_follows_filterpy_through_a_mission() -> None:
+    """100 cycles of odometry and two ranges a cycle, a beacon on the estimate among them (H = 0): the
+    same bits at every step, and a snapshot restored replays them."""
+    rng = np.random.default_rng(24)
+    start, p0 = np.array([-300.0, 0.0]), np.eye(2)
+    ours, oracle = RangeEkf(start, p0), filterpy_ekf(start, p0)
+    beacons = [np.array([-150.0, -100.0]), np.array([150.0, -100.0])]
+    trail = []
+    for k in range(100):
+        d, psi = 15.0 + rng.normal(0.0, 1.5), 0.3 * math.sin(k / 9.0) + rng.normal(0.0, 0.05)
+        u, q = np.array([d * math.cos(psi), d * math.sin(psi)]), odometry_covariance_m2(d, psi, 1.5, 0.05)
+        ours.predict(u, q)
+        oracle.Q = q
+        oracle.predict(u=u.reshape(2, 1))
+        for b in [*beacons, ours.position_m.copy()] if k == 50 else beacons:
+            z = float(np.hypot(*(ours.position_m - b)) + rng.normal(0.0, 8.0))
+            ours.update_range(z, b, 64.0)
+            filterpy_range_update(oracle, z, b, 64.0, None)
+        assert same_bits(ours.position_m, oracle.x.reshape(2)) and same_bits(ours.covariance_m2, oracle.P), k
+        trail.append(np.concatenate([ours.position_m, ours.covariance_m2.ravel()]))
+        if k == 60:
+            state = ours.snapshot()
+    replay = RangeEkf(start, p0)
+    replay.restore(state)
+    assert same_bits(np.concatenate([replay.position_m, replay.covariance_m2.ravel()]), trail[60])

@@ -1,8 +1,14 @@
-"""Slave position estimators: the on-board EKF (filterpy, Joseph form) and pure dead reckoning.
+"""Slave position estimators: the on-board EKF (filterpy's Joseph form, on scalars) and pure dead reckoning.
 
 State is the slave's position (x, y) in metres; its heading is measured directly.  Prediction adds the
 dead-reckoning increment with the linearised odometry covariance Q; each range to a master updates
 the estimate with R = σ_r².
+
+The EKF (``RangeEkf``) is filterpy's ``ExtendedKalmanFilter`` with its Joseph-form update, computed on
+Python floats: the same operations in the same order, each 2-term dot product rounded as numpy's BLAS
+rounds it on an x86-64 CPU with FMA (``dot2_fused``).  There it gives filterpy's bits (filterpy is the
+oracle of ``tests/test_filters.py``); on any other machine it gives these same bits, so the trace no longer
+depends on the BLAS that numpy loaded.
 
 A slave that may re-run its filter from an earlier node (late ranges) keeps the filter's state there:
 ``snapshot()`` returns it (copies, never views of live arrays) and ``restore(state)`` puts it back, so
@@ -18,11 +24,12 @@ gate, so the attribute stays optional for the filters a scenario names by module
 from __future__ import annotations
 
 import copy
+import math
 from typing import Any, Protocol
 
 import numpy as np
 
-from agents.models.kinematics import range_jacobian, range_m
+from agents.models.kinematics import dot2_fused
 
 
 class SlaveFilter(Protocol):
@@ -140,56 +147,118 @@ class DeadReckoningFilter:
         self._x, self._p = x.copy(), p.copy()
 
 
+Pair = tuple[float, float]
+Matrix2 = tuple[float, float, float, float]
+"""A 2×2 matrix on scalars, row by row: (m₀₀, m₀₁, m₁₀, m₁₁)."""
+EkfState = tuple[Pair, Matrix2]
+"""The EKF's snapshot: (x, P) on scalars."""
+
+
+def _floats(values: Any) -> list[float]:
+    """The entries of an array or sequence, row by row, as Python floats."""
+    array = values if isinstance(values, np.ndarray) else np.asarray(values, dtype=float)
+    return array.astype(float, copy=False).ravel().tolist()  # type: ignore[no-any-return]
+
+
+def ekf_predict(x: Pair, p: Matrix2, u: Pair, q: Matrix2) -> tuple[Pair, Matrix2]:
+    """filterpy's ``ExtendedKalmanFilter.predict`` with F = B = I on scalars: x ← F·x + B·u, P ← F·P·Fᵀ + Q.
+
+    The identity's zero products are kept (``x₀ + 0·x₁``), so signed zeros come out as filterpy's do.
+    """
+    x0, x1 = x
+    u0, u1 = u
+    p00, p01, p10, p11 = p
+    f00, f01 = p00 + 0.0 * p10, p01 + 0.0 * p11  # F·P
+    f10, f11 = p10 + 0.0 * p00, p11 + 0.0 * p01
+    return (
+        (x0 + 0.0 * x1) + (u0 + 0.0 * u1),
+        (x1 + 0.0 * x0) + (u1 + 0.0 * u0),
+    ), (
+        (f00 + f01 * 0.0) + q[0],  # (F·P)·Fᵀ + Q
+        (f01 + 0.0 * f00) + q[1],
+        (f10 + f11 * 0.0) + q[2],
+        (f11 + 0.0 * f10) + q[3],
+    )
+
+
+def ekf_range_update(x: Pair, p: Matrix2, z_m: float, beacon: Pair, variance_m2: float) -> tuple[Pair, Matrix2]:
+    """filterpy's ``ExtendedKalmanFilter.update`` (Joseph form) for one range, on scalars, bit for bit.
+
+    With h(x) = ‖x − b‖ and H = (x − b)ᵀ/‖x − b‖ (``range_jacobian``; zeros where x = b):
+
+        S = H·(P·Hᵀ) + R,  K = P·Hᵀ·S⁻¹,  x ← x + K·(z − h(x)),  P ← (I − K·H)·P·(I − K·H)ᵀ + K·R·Kᵀ.
+
+    Each 2-term dot product is rounded as numpy's ``dot`` rounds it (``dot2_fused``: ``gemv`` for P·Hᵀ,
+    ``ddot`` and ``gemm`` for the rest); the outer products and S⁻¹ = 1/S are single roundings.
+    """
+    x0, x1 = x
+    p00, p01, p10, p11 = p
+    d0, d1 = x0 - beacon[0], x1 - beacon[1]
+    norm = float(np.hypot(d0, d1))  # range_jacobian's norm (libm's hypot, not math.hypot)
+    h0, h1 = (d0 / norm, d1 / norm) if norm > 0.0 else (0.0, 0.0)
+    a0, a1 = dot2_fused(p01, h1, p00, h0), dot2_fused(p11, h1, p10, h0)  # P·Hᵀ (gemv: the second product first)
+    s_inv = 1.0 / (dot2_fused(h0, a0, h1, a1) + variance_m2)
+    k0, k1 = a0 * s_inv, a1 * s_inv
+    y = z_m - math.hypot(d0, d1)  # h(x): range_m, the channel's distance
+    i00, i01, i10, i11 = 1.0 - k0 * h0, 0.0 - k0 * h1, 0.0 - k1 * h0, 1.0 - k1 * h1
+    c00, c01 = dot2_fused(i00, p00, i01, p10), dot2_fused(i00, p01, i01, p11)  # (I − K·H)·P
+    c10, c11 = dot2_fused(i10, p00, i11, p10), dot2_fused(i10, p01, i11, p11)
+    r0, r1 = k0 * variance_m2, k1 * variance_m2
+    return (x0 + k0 * y, x1 + k1 * y), (
+        dot2_fused(c00, i00, c01, i01) + r0 * k0,
+        dot2_fused(c00, i10, c01, i11) + r0 * k1,
+        dot2_fused(c10, i00, c11, i01) + r1 * k0,
+        dot2_fused(c10, i10, c11, i11) + r1 * k1,
+    )
+
+
 class RangeEkf:
-    """EKF on (x, y) with range updates, on filterpy's ``ExtendedKalmanFilter`` (Joseph-form update)."""
+    """EKF on (x, y) with range updates: filterpy's ``ExtendedKalmanFilter`` (Joseph form) on scalars.
+
+    The state is held as Python floats and every step is the arithmetic of filterpy's ``predict`` and
+    ``update`` (``ekf_predict``, ``ekf_range_update``), rounded as numpy rounds it, without filterpy's
+    per-call checks, its ``scipy.linalg.inv`` of the 1×1 innovation covariance and its copies: the same
+    bits at a fifth of the cost.  ``tests/test_filters.py`` holds filterpy as the oracle.
+    """
 
     def __init__(self, start_m: np.ndarray, initial_covariance_m2: np.ndarray) -> None:
-        from filterpy.kalman import ExtendedKalmanFilter  # imported here: it pulls in scipy (~0.6 s)
+        x0, x1 = _floats(start_m)
+        p00, p01, p10, p11 = _floats(initial_covariance_m2)
+        self._x: Pair = (x0, x1)
+        self._p: Matrix2 = (p00, p01, p10, p11)
 
-        self._ekf = ExtendedKalmanFilter(dim_x=2, dim_z=1)
-        self._ekf.x = np.asarray(start_m, dtype=float).reshape(2, 1).copy()
-        self._ekf.P = np.asarray(initial_covariance_m2, dtype=float).copy()
-        self._ekf.F = np.eye(2)
-        self._ekf.B = np.eye(2)
+    def snapshot(self) -> EkfState:
+        """(x, P) as tuples of floats (immutable: no copy needed)."""
+        return self._x, self._p
 
-    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of (x, P): filterpy's other attributes are outputs of the last step, or set before use."""
-        return self._ekf.x.copy(), self._ekf.P.copy()
-
-    def restore(self, state: tuple[np.ndarray, np.ndarray]) -> None:
-        """Set (x, P) to copies of a snapshot's."""
-        x, p = state
-        self._ekf.x, self._ekf.P = x.copy(), p.copy()
+    def restore(self, state: EkfState) -> None:
+        """Set (x, P) to a snapshot's."""
+        self._x, self._p = state
 
     @property
     def position_m(self) -> np.ndarray:
-        """Filtered position, metres."""
-        return self._ekf.x.reshape(2)
+        """Filtered position, shape (2,), metres (a new array)."""
+        return np.array(self._x)
 
     @property
     def covariance_m2(self) -> np.ndarray:
-        """Filter covariance, m²."""
-        return np.asarray(self._ekf.P)
+        """Filter covariance, shape (2, 2), m² (a new array)."""
+        p00, p01, p10, p11 = self._p
+        return np.array([[p00, p01], [p10, p11]])
 
     def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
         """x ← x + u, P ← P + Q."""
-        self._ekf.Q = process_covariance_m2
-        self._ekf.predict(u=np.asarray(increment_m, dtype=float).reshape(2, 1))
+        u0, u1 = _floats(increment_m)
+        q00, q01, q10, q11 = _floats(process_covariance_m2)
+        self._x, self._p = ekf_predict(self._x, self._p, (u0, u1), (q00, q01, q10, q11))
 
     def update_range(
         self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
     ) -> None:
         """Joseph-form EKF update with h(x) = ‖x + offset − beacon‖."""
-        shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
-        beacon = np.asarray(beacon_m, dtype=float) - shift
-        self._ekf.update(
-            np.array([[range_m]]),
-            HJacobian=lambda x: range_jacobian(x.reshape(2), beacon),
-            Hx=lambda x: np.array([[range_m_of(x, beacon)]]),
-            R=np.array([[variance_m2]]),
-        )
+        b0, b1 = _floats(beacon_m)
+        if offset_m is not None:
+            s0, s1 = _floats(offset_m)
+            b0, b1 = b0 - s0, b1 - s1
+        self._x, self._p = ekf_range_update(self._x, self._p, float(range_m), (b0, b1), float(variance_m2))
 
-
-def range_m_of(state: np.ndarray, beacon_m: np.ndarray) -> float:
-    """Range from a filter state column to the beacon, metres."""
-    return range_m(state.reshape(2), beacon_m)

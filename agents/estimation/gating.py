@@ -26,7 +26,7 @@ from statistics import NormalDist
 import numpy as np
 
 from agents.config import FilterConfig
-from agents.estimation.filters import RangeEkf
+from agents.estimation.filters import EkfState, RangeEkf
 from agents.models.kinematics import range_jacobian, range_m
 from channel.common.errors import BadInput
 
@@ -163,11 +163,11 @@ class GatedRangeEkf:
         """Ranges the gate rejected so far."""
         return self.gate.rejected
 
-    def snapshot(self) -> tuple[tuple[np.ndarray, np.ndarray], GateCounts]:
-        """Copies of the EKF's (x, P) and the gate's counts."""
+    def snapshot(self) -> tuple[EkfState, GateCounts]:
+        """The EKF's (x, P) and the gate's counts."""
         return self._ekf.snapshot(), self.gate.counts()
 
-    def restore(self, state: tuple[tuple[np.ndarray, np.ndarray], GateCounts]) -> None:
+    def restore(self, state: tuple[EkfState, GateCounts]) -> None:
         """Put (x, P) and the gate's counts back."""
         ekf_state, counts = state
         self._ekf.restore(ekf_state)
@@ -185,8 +185,10 @@ class GatedRangeEkf:
         self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
     ) -> None:
         """Fuse the range if its NIS passes the gate (see the module docstring), else count it."""
-        shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
-        beacon = np.asarray(beacon_m, dtype=float) - shift
-        nis = 0.0 if self.gate.is_open else self.range_nis(range_m, beacon, variance_m2)
+        if self.gate.is_open:
+            nis = 0.0  # every range passes: no innovation to compute
+        else:
+            shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
+            nis = self.range_nis(range_m, np.asarray(beacon_m, dtype=float) - shift, variance_m2)
         if self.gate.admit(nis):
             self._ekf.update_range(range_m, beacon_m, variance_m2, offset_m)

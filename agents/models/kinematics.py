@@ -7,6 +7,7 @@ step and the batched rollout share these equations instead of re-deriving them.
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -45,16 +46,78 @@ def dead_reckoning_increment_m(distance_m: Any, heading_rad: Any, xp: Any = np) 
     return distance_m * xp.cos(heading_rad), distance_m * xp.sin(heading_rad)
 
 
+_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit halves
+_EXACT_PRODUCT_RANGE = (1e-280, 1e300)  # |a·b| where Dekker's two-product is exact (no underflow, no overflow)
+
+
+def fused_multiply_add(a: float, b: float, c: float) -> float:
+    """a·b + c rounded once, as a fused multiply-add (FMA) instruction computes it.
+
+    The exact product is Dekker's two-product p + e (Veltkamp's split, no FMA needed) and ``math.fsum``
+    rounds p + e + c correctly.  A zero, tiny (< 1e-280) or huge product falls back to exact rationals.
+    Python 3.11 has no ``math.fma``; this is what lets the filter's 2×2 algebra reproduce the rounding of
+    the fused BLAS kernels on scalars (see ``dot2_fused``).
+    """
+    p = a * b
+    if not _EXACT_PRODUCT_RANGE[0] < abs(p) < _EXACT_PRODUCT_RANGE[1]:
+        return _fma_exact(a, b, c, p)
+    t = _SPLIT * a
+    a_hi = t - (t - a)
+    a_lo = a - a_hi
+    t = _SPLIT * b
+    b_hi = t - (t - b)
+    b_lo = b - b_hi
+    return math.fsum((p, ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo, c))
+
+
+def _fma_exact(a: float, b: float, c: float, product: float) -> float:
+    """``fused_multiply_add`` where the two-product is not exact: a zero, tiny, huge or non-finite product."""
+    if product == 0.0 or not (math.isfinite(product) and math.isfinite(c)):
+        return product + c  # a zero product is exact (signed zero rules of a + b); inf and NaN propagate
+    return float(Fraction(a) * Fraction(b) + Fraction(c))
+
+
+def dot2_fused(a0: float, b0: float, a1: float, b1: float) -> float:
+    """a0·b0 + a1·b1 as the fused double BLAS kernels round it: the first product, then one FMA.
+
+    This is what numpy's ``dot`` and ``@`` of 2×2 and 2×1 float64 arrays give with OpenBLAS on an x86-64
+    CPU with FMA (``gemm``: fma(a1, b1, a0·b0)); pass the pairs in the other order for ``gemv``, which
+    rounds the second product first.
+    """
+    return fused_multiply_add(a1, b1, a0 * b0)
+
+
+def odometry_covariance_terms_m2(
+    distance_m: float, heading_rad: float, distance_std_m: float, heading_std_rad: float
+) -> tuple[float, float, float, float]:
+    """Q = J·diag(σ_d², σ_ψ²)·Jᵀ (see ``odometry_covariance_m2``) as (Q₀₀, Q₀₁, Q₁₀, Q₁₁), m².
+
+    Computed on scalars as ``(J @ D) @ J.T`` rounds: the products by D's zeros keep its signed zeros,
+    and each entry of the second product is one ``dot2_fused``.
+    """
+    c, s = math.cos(heading_rad), math.sin(heading_rad)
+    j00, j01, j10, j11 = c, -distance_m * s, s, distance_m * c
+    var_d, var_psi = distance_std_m**2, heading_std_rad**2
+    jd00, jd01 = j00 * var_d + j01 * 0.0, j01 * var_psi + j00 * 0.0
+    jd10, jd11 = j10 * var_d + j11 * 0.0, j11 * var_psi + j10 * 0.0
+    return (
+        dot2_fused(jd00, j00, jd01, j01),
+        dot2_fused(jd00, j10, jd01, j11),
+        dot2_fused(jd10, j00, jd11, j01),
+        dot2_fused(jd10, j10, jd11, j11),
+    )
+
+
 def odometry_covariance_m2(
     distance_m: float, heading_rad: float, distance_std_m: float, heading_std_rad: float
 ) -> np.ndarray:
     """Covariance of the dead-reckoning increment, linearised about the measured distance and heading, m².
 
-    Q = J·diag(σ_d², σ_ψ²)·Jᵀ with J = ∂(d cos ψ, d sin ψ)/∂(d, ψ).
+    Q = J·diag(σ_d², σ_ψ²)·Jᵀ with J = ∂(d cos ψ, d sin ψ)/∂(d, ψ), shape (2, 2)
+    (``odometry_covariance_terms_m2``).
     """
-    c, s = math.cos(heading_rad), math.sin(heading_rad)
-    jac = np.array([[c, -distance_m * s], [s, distance_m * c]])
-    return jac @ np.array([[distance_std_m**2, 0.0], [0.0, heading_std_rad**2]]) @ jac.T
+    q00, q01, q10, q11 = odometry_covariance_terms_m2(distance_m, heading_rad, distance_std_m, heading_std_rad)
+    return np.array([[q00, q01], [q10, q11]])
 
 
 def range_m(position_m: np.ndarray, beacon_m: np.ndarray) -> float:
