@@ -32,6 +32,7 @@ channel).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -49,6 +50,7 @@ from agents.models.paths import Trajectory
 from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Report, Transmission
 
 TIME_EPS_S = 1e-9
+_NOTHING = AgentOutput()  # a delivery's answer: a slave emits nothing when it takes a ping (frozen, shared)
 
 
 @dataclass(frozen=True)
@@ -111,8 +113,7 @@ class ReportSchedule:
         return 1 <= cycle < steps and cycle % self.period_cycles == 0
 
 
-@dataclass(frozen=True)
-class RangeMeasurement:
+class RangeMeasurement(NamedTuple):
     """One range as the filter uses it.
 
     Attributes:
@@ -194,6 +195,11 @@ class SlaveCore:
         self.name, self.trajectory, self.dt_s = name, trajectory, dt_s
         self.filter, self.sensors, self.noise = filt, sensors, noise
         self.odometry = OdometryModel(sensors.distance_std_m, sensors.heading_std_rad)
+        self._odometry_noise: list[list[float]] = np.asarray(noise.odometry, dtype=float).tolist()
+        self._range_noise_m: dict[str, list[float]] = {
+            m: np.asarray(v, dtype=float).tolist() for m, v in noise.ranges_m.items()
+        }
+        self._range_var_m2 = sensors.range_std_m**2
         self.clock_s = 0.0
         self.cycle = 0
         self.track = trajectory.sample_nodes(len(noise.odometry), dt_s)
@@ -221,10 +227,11 @@ class SlaveCore:
         records = (self._record(),) if cycle > 0 else ()
         if cycle > 0:
             self.applied_from = []
-            is_late = [self.measurement_time_s(d) <= self.clock_s + TIME_EPS_S for d in self.pending]
-            late = [d for d, flag in zip(self.pending, is_late, strict=True) if flag]
-            self.pending = [d for d, flag in zip(self.pending, is_late, strict=True) if not flag]
-            self._fuse_late([self._measurement(d, self.measurement_time_s(d)) for d in late])
+            if self.pending:
+                is_late = [self.measurement_time_s(d) <= self.clock_s + TIME_EPS_S for d in self.pending]
+                late = [d for d, flag in zip(self.pending, is_late, strict=True) if flag]
+                self.pending = [d for d, flag in zip(self.pending, is_late, strict=True) if not flag]
+                self._fuse_late([self._measurement(d, self.measurement_time_s(d)) for d in late])
             self._close_cycle(self.clock_s, time_s, cycle)
         self.clock_s, self.cycle = time_s, cycle
         steps = len(self.noise.odometry)
@@ -264,7 +271,7 @@ class SlaveCore:
             self._fuse_now(self._measurement(delivery, self.clock_s))
         else:
             self._fuse_late([self._measurement(delivery, self.measurement_time_s(delivery))])
-        return AgentOutput()
+        return _NOTHING
 
     def finish(self) -> AgentOutput:
         """Close the last node's record."""
@@ -277,7 +284,7 @@ class SlaveCore:
 
     def measured_range_m(self, delivery: Delivery) -> float:
         """The range this slave measures from a delivery, metres (c·time of flight + noise)."""
-        noise_m = float(self.noise.ranges_m[delivery.ping.sender][delivery.ping.cycle])
+        noise_m = self._range_noise_m[delivery.ping.sender][delivery.ping.cycle]
         return self.sensors.sound_speed_mps * delivery.time_of_flight_s + noise_m
 
     def measurement_time_s(self, delivery: Delivery) -> float:
@@ -294,10 +301,6 @@ class SlaveCore:
         ping = delivery.ping
         beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
         return RangeMeasurement(time_s, ping.sender, ping.cycle, self.measured_range_m(delivery), beacon)
-
-    @property
-    def _range_var_m2(self) -> float:
-        return self.sensors.range_std_m**2
 
     def _fuse_now(self, m: RangeMeasurement) -> None:
         """A range taken at the current node: fuse it into the current estimate."""
@@ -332,9 +335,12 @@ class SlaveCore:
     def _close_cycle(self, t0_s: float, t1_s: float, cycle: int) -> None:
         """Dead reckon cycle ``cycle`` and run the filter through it with the ranges taken inside it."""
         increment, q = self._dead_reckon(t0_s, t1_s, self.cycle, cycle)
+        keep = self.sensors.keeps_history
+        if not self.pending and not keep:
+            self.filter.predict(increment, q)  # run_cycle without ranges: one prediction with u and Q
+            return
         due = [d for d in self.pending if self.measurement_time_s(d) <= t1_s + TIME_EPS_S]
         self.pending = [d for d in self.pending if self.measurement_time_s(d) > t1_s + TIME_EPS_S]
-        keep = self.sensors.keeps_history
         step = CycleStep(t0_s, t1_s, increment, q, snapshot_filter(self.filter) if keep else None)
         step.ranges.extend(self._measurement(d, self.measurement_time_s(d)) for d in due)
         run_cycle(self.filter, step, self._range_var_m2)
@@ -346,7 +352,7 @@ class SlaveCore:
         """Model-A odometry of cycle ``cycle`` (node ``node0`` at ``t0_s`` to node ``cycle`` at ``t1_s``):
         update the DR track, return the increment and its covariance."""
         chord = self.motion.water_chord_m(t0_s, t1_s, node0, cycle)
-        d_hat, psi_hat = self.odometry.measure(chord, self.noise.odometry[cycle - 1])
+        d_hat, psi_hat = self.odometry.measure(chord, self._odometry_noise[cycle - 1])
         inc = self.odometry.increment_m(d_hat, psi_hat)
         q = self.odometry.covariance_m2(d_hat, psi_hat)
         self.dr_m = self.dr_m + inc
@@ -362,7 +368,7 @@ class SlaveCore:
             true_m=(float(p[0]), float(p[1])),
             nav_m=(float(x[0]), float(x[1])),
             dr_m=(float(self.dr_m[0]), float(self.dr_m[1])),
-            covariance_m2=tuple(float(c) for c in cov.reshape(4)),  # type: ignore[arg-type]
+            covariance_m2=tuple(np.asarray(cov, dtype=float).reshape(4).tolist()),  # type: ignore[arg-type]
             ranges_from=tuple(self.applied_from),
             rejected_ranges=rejected_range_count(self.filter),
         )

@@ -46,20 +46,20 @@ def dead_reckoning_increment_m(distance_m: Any, heading_rad: Any, xp: Any = np) 
     return distance_m * xp.cos(heading_rad), distance_m * xp.sin(heading_rad)
 
 
-_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two 26-bit halves
-_EXACT_PRODUCT_RANGE = (1e-280, 1e300)  # |a·b| where Dekker's two-product is exact (no underflow, no overflow)
+_SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two halves of at most 26 bits
+_TINY, _HUGE = 1e-280, 1e300  # |a·b| between them: the halves' products are exact (no underflow, no overflow)
 
 
 def fused_multiply_add(a: float, b: float, c: float) -> float:
     """a·b + c rounded once, as a fused multiply-add (FMA) instruction computes it.
 
-    The exact product is Dekker's two-product p + e (Veltkamp's split, no FMA needed) and ``math.fsum``
-    rounds p + e + c correctly.  A zero, tiny (< 1e-280) or huge product falls back to exact rationals.
-    Python 3.11 has no ``math.fma``; this is what lets the filter's 2×2 algebra reproduce the rounding of
-    the fused BLAS kernels on scalars (see ``dot2_fused``).
+    Veltkamp's split a = a_hi + a_lo (and b's) makes the four partial products exact (Dekker), and
+    ``math.fsum`` rounds their sum with c correctly.  A zero, tiny (< 1e-280) or huge (> 1e300) product
+    falls back to exact rationals.  Python 3.11 has no ``math.fma``; this is what lets the filter's 2×2
+    algebra reproduce the rounding of the fused BLAS kernels on scalars (see ``dot2_fused``).
     """
     p = a * b
-    if not _EXACT_PRODUCT_RANGE[0] < abs(p) < _EXACT_PRODUCT_RANGE[1]:
+    if not (_TINY < p < _HUGE or -_HUGE < p < -_TINY):
         return _fma_exact(a, b, c, p)
     t = _SPLIT * a
     a_hi = t - (t - a)
@@ -67,24 +67,34 @@ def fused_multiply_add(a: float, b: float, c: float) -> float:
     t = _SPLIT * b
     b_hi = t - (t - b)
     b_lo = b - b_hi
-    return math.fsum((p, ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo, c))
+    return math.fsum((a_hi * b_hi, a_hi * b_lo, a_lo * b_hi, a_lo * b_lo, c))
 
 
 def _fma_exact(a: float, b: float, c: float, product: float) -> float:
-    """``fused_multiply_add`` where the two-product is not exact: a zero, tiny, huge or non-finite product."""
+    """``fused_multiply_add`` where the split is not exact: a zero, tiny, huge or non-finite product."""
     if product == 0.0 or not (math.isfinite(product) and math.isfinite(c)):
         return product + c  # a zero product is exact (signed zero rules of a + b); inf and NaN propagate
     return float(Fraction(a) * Fraction(b) + Fraction(c))
 
 
 def dot2_fused(a0: float, b0: float, a1: float, b1: float) -> float:
-    """a0·b0 + a1·b1 as the fused double BLAS kernels round it: the first product, then one FMA.
+    """a0·b0 + a1·b1 as the fused double BLAS kernels round it: fma(a1, b1, a0·b0).
 
     This is what numpy's ``dot`` and ``@`` of 2×2 and 2×1 float64 arrays give with OpenBLAS on an x86-64
-    CPU with FMA (``gemm``: fma(a1, b1, a0·b0)); pass the pairs in the other order for ``gemv``, which
-    rounds the second product first.
+    CPU with FMA (``gemm``, ``ddot``); pass the pairs in the other order for ``gemv``, which rounds the
+    second product first.  ``fused_multiply_add`` written out (the filter calls it 11 times a range).
     """
-    return fused_multiply_add(a1, b1, a0 * b0)
+    c = a0 * b0
+    p = a1 * b1
+    if not (_TINY < p < _HUGE or -_HUGE < p < -_TINY):
+        return _fma_exact(a1, b1, c, p)
+    t = _SPLIT * a1
+    a_hi = t - (t - a1)
+    a_lo = a1 - a_hi
+    t = _SPLIT * b1
+    b_hi = t - (t - b1)
+    b_lo = b1 - b_hi
+    return math.fsum((a_hi * b_hi, a_hi * b_lo, a_lo * b_hi, a_lo * b_lo, c))
 
 
 def odometry_covariance_terms_m2(

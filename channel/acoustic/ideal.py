@@ -50,23 +50,27 @@ class IdealChannel:
         self._env, self._deliver = env, deliver
 
     def transmit(self, tx: Transmission, states: Mapping[str, KinematicState]) -> None:
-        """Deliver ``tx`` to every other node at its transmit time, in name order."""
-        assert self._env is not None, "bind() the channel first"
-        t_s = tx.ping.transmit_time_s
+        """Deliver ``tx`` to every other node at its transmit time, in name order.
+
+        One kernel event hands the ping to every receiver in turn: they all arrive at the same time with
+        the same priority, and nothing scheduled meanwhile could come between them (a later event at that
+        time runs after all of them), so the order is the one an event per receiver gives.
+        """
+        env, deliver = self._env, self._deliver
+        assert env is not None and deliver is not None, "bind() the channel first"
+        ping = tx.ping
+        t_s = ping.transmit_time_s
+        deliveries: list[tuple[str, Delivery]] = []
         for receiver in sorted(states):
-            if receiver == tx.ping.sender:
+            if receiver == ping.sender:
                 continue
             rx_m = extrapolate_position_m(states[receiver], t_s)
             tof_s = travel_time_s(distance_m(tx.true_position_m, rx_m), self.sound_speed_mps)
-            delivery = Delivery(ping=tx.ping, arrival_time_s=t_s, time_of_flight_s=tof_s)
-            self._schedule(receiver, delivery)
+            deliveries.append((receiver, Delivery(ping=ping, arrival_time_s=t_s, time_of_flight_s=tof_s)))
+            self.log.append(DeliveryLogEntry(ping.sender, receiver, ping.cycle, t_s, t_s, "delivered"))
 
-    def _schedule(self, receiver: str, delivery: Delivery) -> None:
-        assert self._env is not None and self._deliver is not None
-        ping = delivery.ping
-        self.log.append(
-            DeliveryLogEntry(ping.sender, receiver, ping.cycle, ping.transmit_time_s, delivery.arrival_time_s, "delivered")
-        )
-        deliver = self._deliver
-        event = self._env.timeout(max(0.0, delivery.arrival_time_s - self._env.now))
-        event.callbacks.append(lambda _ev: deliver(receiver, delivery))
+        def hand_over(_event: simpy.events.Event) -> None:
+            for receiver, delivery in deliveries:
+                deliver(receiver, delivery)
+
+        env.timeout(max(0.0, t_s - env.now)).callbacks.append(hand_over)  # type: ignore[union-attr]
