@@ -2,16 +2,25 @@
 
 The scenario → cores wiring is ``agents.cores.mission`` (the one every distributed AUV process uses
 too); this module adds the channel and the coordinator and returns the trace.
+
+A planner that draws nothing from its generator plans the same for every seed (its only other input is
+the planning problem), so the process keeps that plan and hands out copies (``plan_for``): a trained
+policy's greedy rollout, the zigzag or the information planner run once per Monte Carlo worker instead of
+once per seed.  Whether the planner drew is read off the generator itself (its state and its spawned
+children before and after), so no planner has to declare it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
+from agents.cores.factory import compute_plan
 from agents.cores.inproc import InProcessLink
-from agents.cores.mission import AgentMission, Method, build_mission_cores, mission_plan
+from agents.cores.mission import AgentMission, Method, build_mission_cores, mission_problem
+from agents.planning.planners import Planner, PlanningProblem
 from channel.acoustic.factory import make_channel
 from channel.common.messages import DeliveryLogEntry, NodeRecord
 from channel.coordinator import Coordinator
@@ -59,10 +68,47 @@ def agent_mission(scenario: Scenario) -> AgentMission:
     )
 
 
+class _DrawWatch:
+    """A planner seen through: whether its last ``plan`` drew from (or spawned off) its generator."""
+
+    def __init__(self, planner: Planner) -> None:
+        self.planner = planner
+        self.drew = True
+
+    def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
+        """The planner's plan; records whether the generator moved."""
+        before = (rng.bit_generator.state, rng.bit_generator.seed_seq.n_children_spawned)  # type: ignore[attr-defined]
+        plan = self.planner.plan(problem, rng)
+        after = (rng.bit_generator.state, rng.bit_generator.seed_seq.n_children_spawned)  # type: ignore[attr-defined]
+        self.drew = after != before
+        return plan
+
+
+_PLAN_CACHE = 64
+_PLANS: dict[tuple[int, bytes], tuple[Planner, np.ndarray]] = {}
+"""Seed-free plans by (planner, mission): the planner is kept with its plan, so its id is not reused."""
+
+
+def plan_for(mission: AgentMission, method: Method, seed: int) -> np.ndarray:
+    """The joint plan (N, M) of ``method`` for root ``seed`` (``mission_plan``), computed once per process
+    for a planner that draws nothing from its generator (see the module docstring)."""
+    key = (id(method.planner), msgspec.msgpack.encode(mission))
+    cached = _PLANS.get(key)
+    if cached is not None:
+        return cached[1].copy()
+    watch = _DrawWatch(method.planner)
+    plan = compute_plan(watch, mission_problem(mission), seed)
+    if not watch.drew:
+        if len(_PLANS) >= _PLAN_CACHE:
+            _PLANS.pop(next(iter(_PLANS)))
+        _PLANS[key] = (method.planner, plan.copy())
+    return plan
+
+
 def run_inproc(scenario: Scenario, method: Method, seed: int) -> MissionResult:
     """Run one mission of ``scenario`` with ``method`` and root ``seed`` in this process."""
     mission = agent_mission(scenario)
-    plan = mission_plan(mission, method, seed)
+    plan = plan_for(mission, method, seed)
     cores = build_mission_cores(mission, method, seed, plan)
     coordinator = Coordinator(
         InProcessLink(cores),

@@ -162,3 +162,39 @@ def test_a_bad_agent_mission_file_is_one_line_exit_2(tmp_path) -> None:  # type:
         and "not an agent-mission file" in done.stderr
         and str(bad) in done.stderr
     )
+
+
+class CountingPlanner:
+    """Zigzag-like plans from the problem alone (``draw = False``) or from the generator (``draw = True``)."""
+
+    def __init__(self, draw: bool) -> None:
+        self.draw, self.calls = draw, 0
+
+    def plan(self, problem, rng: np.random.Generator) -> np.ndarray:  # type: ignore[no-untyped-def]
+        self.calls += 1
+        shape = (problem.steps, len(problem.master_names))
+        if self.draw:
+            return rng.integers(0, len(problem.actions_rps), size=shape)
+        return np.arange(shape[0] * shape[1]).reshape(shape) % len(problem.actions_rps)
+
+
+def test_a_plan_that_draws_nothing_is_computed_once_per_process_and_handed_out_as_copies(paper) -> None:  # type: ignore[no-untyped-def]
+    from agents.cores.mission import Method, mission_plan
+    from eval.mission import agent_mission, plan_for
+
+    mission = agent_mission(paper)
+    fixed, drawn = CountingPlanner(draw=False), CountingPlanner(draw=True)
+    fixed_method, drawn_method = Method("fixed", fixed, "ekf"), Method("drawn", drawn, "ekf")
+    plans = [plan_for(mission, fixed_method, seed) for seed in (1, 2, 3)]
+    assert fixed.calls == 1 and all(np.array_equal(p, mission_plan(mission, fixed_method, 9)) for p in plans)
+    plans[0][:] = 0  # a caller's copy: the kept plan stays as computed
+    assert np.array_equal(plan_for(mission, fixed_method, 4), plans[1])
+    seeds = (1, 2, 3)
+    drawn_plans = [plan_for(mission, drawn_method, seed) for seed in seeds]
+    assert drawn.calls == 3 and not np.array_equal(drawn_plans[0], drawn_plans[1])
+    assert all(np.array_equal(p, mission_plan(mission, drawn_method, s)) for p, s in zip(drawn_plans, seeds, strict=True))
+    # the trace of a mission is the one planned afresh: random plans (drawn) and the kept zigzag plan
+    for name in ("zigzag", "random"):
+        method = make_method(name, paper)
+        first, again = run_inproc(paper, method, 5), run_inproc(paper, method, 5)
+        assert first.records == again.records and np.array_equal(first.plan, mission_plan(mission, method, 5))
