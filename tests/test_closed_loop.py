@@ -28,7 +28,9 @@ def _set(scenario: Scenario, **values: object) -> Scenario:
 
 def _digest(result: MissionResult) -> str:
     """The trace's digest as records were encoded before they carried ``rejected_ranges`` (0 here)."""
-    records = [{k: v for k, v in msgspec.structs.asdict(r).items() if k != "rejected_ranges"} for r in result.records]
+    records = [
+        {k: v for k, v in msgspec.structs.asdict(r).items() if k != "rejected_ranges"} for r in result.records
+    ]
     assert all(r.rejected_ranges == 0 for r in result.records)
     return hashlib.sha256(msgspec.msgpack.encode([records, result.deliveries])).hexdigest()[:16]
 
@@ -236,7 +238,9 @@ def test_report_loss_drops_reports_at_its_rate_and_leaves_the_pings_draws_unchan
     pings = [[d for d in r.deliveries if d.sender in masters] for r in (before, after)]
     assert pings[0] == pings[1] and before.records == after.records  # pings and slaves untouched
     reports = [[d for d in r.deliveries if d.sender not in masters] for r in (before, after)]
-    link = [[(d.sender, d.receiver, d.cycle, d.transmit_time_s, d.arrival_time_s) for d in r] for r in reports]
+    link = [
+        [(d.sender, d.receiver, d.cycle, d.transmit_time_s, d.arrival_time_s) for d in r] for r in reports
+    ]
     assert link[0] == link[1]  # the same receptions ...
     dropped = 0
     for old, new in zip(*reports, strict=True):
@@ -290,6 +294,60 @@ def test_a_masters_belief_after_a_report_is_the_report_propagated_by_the_rule() 
         assert np.allclose(belief.mean_m(k)[1], planned[1, k])  # the other slave is untouched
     j = belief.information(7)
     assert np.allclose([[j.a[0], j.b[0]], [j.b[0], j.c[0]]], np.linalg.inv(p_report + 4 * q[0]))
+
+
+def test_the_belief_credits_the_pings_sent_since_the_report_by_the_slaves_cycle_rule() -> None:
+    from agents.models.odometry import OdometryModel
+    from agents.planning.belief import PingModel, SlaveBelief
+
+    planned = np.stack([np.column_stack([np.arange(6) * 30.0, np.zeros(6)])])  # east at 30 m per cycle
+    odometry = OdometryModel(distance_std_m=15.0, heading_std_rad=0.5)
+    pings = PingModel(
+        range_std_m=8.0, fractions=(0.7, 0.85), delivery=lambda r: np.where(r < 400.0, 0.5, 0.0)
+    )
+    belief = SlaveBelief(("a",), planned, odometry, initial_std_m=1.0, pings=pings)
+    for k in range(6):  # master1 300 m north of the slave's plan, master2 500 m south (beyond 400 m: p = 0)
+        belief.masters_at(k, np.array([[30.0 * k, 300.0], [30.0 * k, -500.0]]))
+    p_report = np.array([[40.0, 3.0], [3.0, 25.0]])
+    assert belief.report("a", 2, (70.0, 10.0), tuple(p_report.reshape(4)))
+    q = odometry.covariance_m2(30.0, 0.0)
+    j = np.linalg.inv(p_report)
+    for c in (2, 3):  # the cycles since the report; master1's ping at 0.7, master2's (never heard) at 0.85
+        j = np.linalg.inv(np.linalg.inv(j) + 0.7 * q)
+        slave = np.array([70.0 + 30.0 * (c - 2 + 0.7), 10.0])
+        h = (slave - np.array([30.0 * (c + 0.7), 300.0])) / np.linalg.norm(slave - [30.0 * (c + 0.7), 300.0])
+        j = j + 0.5 * np.outer(h, h) / 64.0
+        j = np.linalg.inv(np.linalg.inv(j) + 0.3 * q)
+    np.testing.assert_allclose(belief.covariance_m2(4)[0], np.linalg.inv(j), rtol=1e-12)
+    plain = SlaveBelief(("a",), planned, odometry, initial_std_m=1.0)
+    plain.report("a", 2, (70.0, 10.0), tuple(p_report.reshape(4)))
+    np.testing.assert_allclose(plain.covariance_m2(4)[0], p_report + 2 * q)  # without pings: P_r + ΣQ
+
+
+def test_a_closed_loop_masters_belief_tracks_the_slaves_own_covariance(paper: Scenario) -> None:
+    from agents.cores.master import Replanner
+
+    scenario = _set(
+        _acoustic(paper, loss=0.0), mission__steps=30, reports__enabled=True, planner__state_from="reports"
+    )
+    seen: list[tuple[int, np.ndarray]] = []
+    decide = Replanner.decide
+
+    def watched(self: Replanner, step: int, nav_m: np.ndarray) -> int:
+        action = decide(self, step, nav_m)  # the belief it planned from (it knows where the masters are now)
+        if self.index == 0:
+            seen.append((step, np.trace(self.belief.covariance_m2(step), axis1=1, axis2=2)))
+        return action
+
+    Replanner.decide = watched  # type: ignore[method-assign]
+    try:
+        result = run_inproc(scenario, make_method("fim", scenario), 4)
+    finally:
+        Replanner.decide = decide  # type: ignore[method-assign]
+    actual = {(r.agent, r.cycle): np.trace(np.reshape(r.covariance_m2, (2, 2))) for r in result.records}
+    names = ("slave1", "slave2", "slave3")
+    ratios = [tr[s] / actual[name, k] for k, tr in seen if k >= 5 for s, name in enumerate(names)]
+    assert 0.9 < float(np.median(ratios)) < 1.2  # P_r + ΣQ alone (no pings) is 3.3 times too large here
 
 
 def test_closed_loop_masters_replan_from_the_reports_that_reach_them(paper: Scenario) -> None:
@@ -367,7 +425,9 @@ def test_closed_loop_ce_computes_the_table2_state_from_the_believed_positions() 
     x, y, heading = np.array([-150.0, 150.0]), np.array([-100.0, -100.0]), np.full(2, math.pi / 2)
 
     def decide(step: int) -> list[int]:
-        joint = planner.decide_from_belief(planned, step, x, y, heading, belief.offsets_m(), belief.information(step))
+        joint = planner.decide_from_belief(
+            planned, step, x, y, heading, belief.offsets_m(), belief.information(step)
+        )
         return joint.tolist()
 
     # planned: ranges 180 m (bin 1 of [0,100) [100,700) [700,∞)), angle 67° between the masters (bin 2)

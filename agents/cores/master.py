@@ -131,6 +131,7 @@ class Replanner:
         shift_x, shift_y = nav_m[0] - self.x_m[self.index], nav_m[1] - self.y_m[self.index]
         x, y = self.x_m + shift_x, self.y_m + shift_y
         x[self.index], y[self.index] = nav_m[0], nav_m[1]
+        self.belief.masters_at(step, np.column_stack([x, y]))
         joint = self.planner.decide_from_belief(
             self.mission, step, x, y, self.heading_rad, self.belief.offsets_m(), self.belief.information(step)
         )

@@ -32,11 +32,12 @@ from agents.cores.core import AgentCore
 from agents.cores.factory import build_master, build_slave, compute_plan
 from agents.cores.master import BeliefPlanner, Replanner
 from agents.models.odometry import OdometryModel
-from agents.planning.belief import PolicyFromBelief, SlaveBelief
+from agents.planning.belief import PingModel, PolicyFromBelief, SlaveBelief
+from agents.planning.fim import delivery_probability
 from agents.planning.planners import Planner, PlanningProblem, planning_problem, sensing_model
 from agents.planning.policy import PolicyPlanner
 from agents.registry import resolve_planner
-from channel.acoustic.config import ChannelConfig
+from channel.acoustic.config import ChannelConfig, transmit_offset_s
 from channel.common.errors import BadInput
 from channel.common.seeding import child_rng
 
@@ -223,7 +224,10 @@ def closed_loop_replanner(
         o = mission.planner
         planner = resolve_planner("fim")(o.horizon, o.criterion, o.penalty, o.max_leaves)
     odometry = OdometryModel(mission.noise.slave_distance_std_m, mission.noise.slave_heading_std_rad)
-    belief = SlaveBelief(problem.slave_names, problem.slave_nodes_m, odometry, mission.filter.initial_std_m)
+    pings = ping_model(mission)
+    belief = SlaveBelief(
+        problem.slave_names, problem.slave_nodes_m, odometry, mission.filter.initial_std_m, pings
+    )
     return Replanner(
         planner=planner,
         mission=planner.prepare(problem),
@@ -235,6 +239,18 @@ def closed_loop_replanner(
         x_m=problem.master_starts_m[:, 0].astype(float),
         y_m=problem.master_starts_m[:, 1].astype(float),
         heading_rad=np.asarray(problem.master_headings_rad, dtype=float),
+    )
+
+
+def ping_model(mission: AgentMission) -> PingModel:
+    """What a master knows of the masters' pings (range noise, slots, the channel's delivery probability),
+    for its belief to credit the pings sent since each report."""
+    count, dt_s = len(mission.masters), mission.mission.dt
+    offsets_s = [transmit_offset_s(mission.channel, i, count, dt_s) for i in range(count)]
+    return PingModel(
+        range_std_m=mission.noise.range_std_m,
+        fractions=tuple(o / dt_s for o in offsets_s),
+        delivery=delivery_probability(mission.channel, count),
     )
 
 
