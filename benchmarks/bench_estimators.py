@@ -47,7 +47,7 @@ def rejected_per_mission(missions: int, gate_probability: float) -> dict[str, fl
     from agents.cores.slave import SlaveCore
     from channel.acoustic.factory import make_channel
     from channel.coordinator import Coordinator
-    from eval.mission import agent_mission, build_mission_cores, mission_plan
+    from eval.mission import agent_mission, build_mission_cores, plan_for
     from eval.montecarlo import make_filtered_method
     from eval.scenario import load_scenario, with_override
 
@@ -58,7 +58,7 @@ def rejected_per_mission(missions: int, gate_probability: float) -> dict[str, fl
         method, mission = make_filtered_method("straight[ekf]", scenario), agent_mission(scenario)
         total, slaves = 0, 0
         for seed in range(missions):
-            cores = build_mission_cores(mission, method, seed, mission_plan(mission, method, seed))
+            cores = build_mission_cores(mission, method, seed, plan_for(mission, method, seed))
             channel = make_channel(scenario.channel, seed)
             Coordinator(InProcessLink(cores), channel, scenario.mission.steps, scenario.mission.dt).run()
             for core in cores.values():

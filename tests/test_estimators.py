@@ -39,7 +39,7 @@ from channel.common.seeding import child_rng
 from channel.coordinator import Coordinator
 from eval.bound import pcrlb_position_std_m
 from eval.metrics import LOST_TRACK_FACTOR
-from eval.mission import agent_mission, build_mission_cores, mission_plan
+from eval.mission import agent_mission, build_mission_cores, plan_for
 from eval.montecarlo import make_filtered_method
 from eval.scenario import parse_scenario
 from tests.conftest import SMALL_SCENARIO, run_cli
@@ -393,7 +393,7 @@ def test_every_estimator_refilters_late_ranges_and_repeats_its_mission(kind: str
 
     def run() -> tuple[list[NodeRecord], list[SlaveCore]]:
         mission = agent_mission(scenario)
-        plan = mission_plan(mission, method, 5)
+        plan = plan_for(mission, method, 5)
         cores = build_mission_cores(mission, method, 5, plan)
         link = InProcessLink(cores)
         coordinator = Coordinator(
@@ -443,3 +443,29 @@ def test_the_batched_ranges_are_the_single_point_range_and_jacobian_bit_for_bit(
     assert ranges[-1] == 0.0 and units[-1].tolist() == [0.0, 0.0]
     one, unit = ranges_and_unit_vectors(points[0], beacon)
     assert float(one) == ranges[0] and np.array_equal(unit, units[0])
+
+
+def test_the_product_term_is_the_cross_track_variance_of_model_a_the_linearisation_drops() -> None:
+    """Q⁺ = Q + σ_d²σ_ψ² across u, read off (u, Q) alone.  For a short d̂ it is the truth's cross-track
+    variance about u (chords with a flat prior on d: d̂ = 5 m gives about 58 m², Q⁺ 62.5 m², the linearised
+    Q 6.25 m²)."""
+    from agents.estimation.process_noise import completed_covariance_m2, heading_distance_product_m2
+
+    sd, sh, psi_hat = 15.0, 0.5, 0.7
+    rng = np.random.default_rng(0)
+    d_true = rng.uniform(0.0, 120.0, 1_000_000)
+    d_meas = d_true + rng.normal(0.0, sd, d_true.size)
+    offset = d_true * np.sin(rng.normal(0.0, sh, d_true.size))  # the truth off the measured heading line
+    normal = np.array([-math.sin(psi_hat), math.cos(psi_hat)])
+    along = np.array([math.cos(psi_hat), math.sin(psi_hat)])
+    for d_hat in (5.0, 15.0):
+        u = np.array(dead_reckoning_increment_m(d_hat, psi_hat, xp=math))
+        q = odometry_covariance_m2(d_hat, psi_hat, sd, sh)
+        assert heading_distance_product_m2(u, q) == pytest.approx(sd**2 * sh**2, rel=1e-12)
+        q_plus = completed_covariance_m2(u, q)
+        assert normal @ q_plus @ normal == pytest.approx((d_hat**2 + sd**2) * sh**2, rel=1e-12)
+        assert along @ q_plus @ along == pytest.approx(sd**2, rel=1e-12)
+        truth = float(np.mean(offset[np.abs(d_meas - d_hat) < 1.0] ** 2))
+        assert abs(normal @ q_plus @ normal / truth - 1.0) < 0.15, truth
+        assert normal @ q @ normal < 0.6 * truth
+    assert np.array_equal(completed_covariance_m2(np.zeros(2), np.eye(2)), np.eye(2))

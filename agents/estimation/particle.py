@@ -9,15 +9,18 @@ The filter (N particles pᵢ with weights wᵢ, Σwᵢ = 1):
 
 * start: pᵢ ~ N(start, P₀) (the known launch position);
 * predict with the dead-reckoning increment u and covariance Q: pᵢ ← pᵢ + u + Lεᵢ, εᵢ ~ N(0, I),
-  L Lᵀ = Q (every particle draws its own odometry error: this is what spreads the set over both
-  mirror solutions when the slave is on the line between the masters);
-* range z to beacon b: wᵢ ← wᵢ·exp(−(z − ‖pᵢ + offset − b‖)²/(2R)), normalised in logs (a range far
-  from every particle leaves the nearest ones weighted instead of underflowing to zero);
-* resample when the effective sample size 1/Σwᵢ² falls below ``resample_fraction``·N: systematic
-  resampling (one uniform draw u₀ ∈ [0, 1/N), positions u₀ + k/N), then roughening: each particle
-  moves by h·Σ^{1/2}ε with Σ the weighted covariance before resampling and h = ``roughening``·N^{−1/6}
+  L Lᵀ = Q⁺, Q⁺ the linearised Q with model A's heading-distance product term across u
+  (``agents.estimation.process_noise``).  Every particle draws its own odometry error: this is what
+  spreads the set over both mirror solutions when the slave is on the line between the masters;
+* range z to beacon b: wᵢ ← wᵢ·exp(−(z − ‖pᵢ + offset − b‖)²/(2R)), scaled by the largest likelihood
+  and normalised (recomputed in logs if the product underflows, so a range far from every particle
+  leaves the nearest ones weighted instead of zeroing the set);
+* resample at the next prediction when the effective sample size 1/Σwᵢ² has fallen below
+  ``resample_fraction``·N: systematic resampling (one uniform draw u₀ ∈ [0, 1/N), positions u₀ + k/N),
+  roughened by h²Σ with Σ the weighted covariance before resampling and h = ``roughening``·N^{−1/6}
   (a fraction of the Gaussian-kernel bandwidth (4/(N(d+2)))^{1/(d+4)} = N^{−1/6} for d = 2, the
-  regularised particle filter); it keeps duplicated particles apart when a cycle adds little noise.
+  regularised particle filter).  The roughening joins that prediction's draw (covariance Q⁺ + h²Σ),
+  so a cycle costs one normal pair per particle, and the two ranges of a node weigh the same set;
 * estimate: the weighted mean and covariance.
 
 Sizing against the mirror: a mode of weight w keeps about w·N particles through systematic resampling,
@@ -38,11 +41,13 @@ from typing import Any
 import numpy as np
 
 from agents.config import FilterConfig
-from agents.models.kinematics import ranges_m
+from agents.estimation.process_noise import completed_covariance_m2
 
 DEFAULT_PARTICLES = 2000
 DEFAULT_RESAMPLE_FRACTION = 0.5
 DEFAULT_ROUGHENING = 0.2
+UNDERFLOW_TOTAL = 1e-200
+"""A weight sum below this after a range is recomputed in logs (the linear product lost its precision)."""
 
 
 def covariance_root(covariance_m2: np.ndarray) -> np.ndarray:
@@ -63,12 +68,33 @@ def covariance_root(covariance_m2: np.ndarray) -> np.ndarray:
 
 
 def systematic_resample(weights: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Indices of a systematic resample of normalised ``weights`` (one uniform draw from ``rng``)."""
+    """Indices of a systematic resample of normalised ``weights`` (one uniform draw u₀ from ``rng``).
+
+    Particle i is taken once for each position (u₀ + k)/N, k = 0..N−1, in [c_{i−1}, c_i) (c the
+    cumulative weights): ⌈N c_i − u₀⌉ − ⌈N c_{i−1} − u₀⌉ times, as counts (no search).
+    """
     n = len(weights)
-    positions = (rng.random() + np.arange(n)) / n
-    cumulative = np.cumsum(weights)
-    cumulative[-1] = 1.0
-    return np.searchsorted(cumulative, positions, side="right")  # type: ignore[no-any-return]
+    edges = np.cumsum(weights)
+    edges[-1] = 1.0
+    edges *= n
+    edges -= rng.random()
+    np.ceil(edges, out=edges)
+    np.clip(edges, 0.0, n, out=edges)
+    counts = np.diff(edges, prepend=0.0).astype(np.intp)
+    return np.repeat(np.arange(n), counts)
+
+
+def squared_range_residuals_m2(xy_m: np.ndarray, beacon_m: np.ndarray, range_m: float) -> np.ndarray:
+    """(z − ‖pᵢ − b‖)² of every particle (columns of ``xy_m``, shape (2, N)), m², in one new buffer."""
+    out = xy_m[0] - beacon_m[0]
+    dy = xy_m[1] - beacon_m[1]
+    out *= out
+    dy *= dy
+    out += dy
+    np.sqrt(out, out=out)
+    out -= range_m
+    out *= out
+    return out  # type: ignore[no-any-return]
 
 
 def effective_sample_size(weights: np.ndarray) -> float:
@@ -98,7 +124,7 @@ class RangeParticleFilter:
             raise ValueError(f"a particle filter needs at least 2 particles, got {particles}")
         self._rng = rng
         self._resample_below = resample_fraction * particles
-        self._bandwidth = roughening * particles ** (-1.0 / 6.0)
+        self._bandwidth2 = (roughening * particles ** (-1.0 / 6.0)) ** 2
         start = np.asarray(start_m, dtype=float).reshape(2, 1)
         self._xy = start + _correlated(rng, np.asarray(initial_covariance_m2, dtype=float), particles)
         self.weights = np.full(particles, 1.0 / particles)
@@ -142,38 +168,55 @@ class RangeParticleFilter:
         return (centred * self.weights) @ centred.T  # type: ignore[no-any-return]
 
     def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
-        """pᵢ ← pᵢ + u + Lεᵢ with L Lᵀ = Q."""
-        noise = _correlated(self._rng, np.asarray(process_covariance_m2, dtype=float), self._xy.shape[1])
-        self._xy = self._xy + np.asarray(increment_m, dtype=float).reshape(2, 1) + noise
+        """Resample if the weights have degenerated, then pᵢ ← pᵢ + u + Lεᵢ with L Lᵀ = Q⁺ (+ h²Σ).
+
+        Q⁺ is Q with the heading-distance product term (``process_noise``).  After a resampling the
+        roughening h²Σ joins the same draw: one normal pair per particle and cycle.
+        """
+        u = np.asarray(increment_m, dtype=float)
+        q = completed_covariance_m2(u, process_covariance_m2)
+        if effective_sample_size(self.weights) < self._resample_below:
+            q = q + self._resample()
+        self._xy += u.reshape(2, 1) + _correlated(self._rng, q, self._xy.shape[1])
 
     def update_range(
         self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
     ) -> None:
-        """Weight by the Gaussian range likelihood, then resample if the effective size fell too low."""
-        shift = np.zeros(2) if offset_m is None else np.asarray(offset_m, dtype=float)
-        target = np.asarray(beacon_m, dtype=float) - shift
-        residual = range_m - ranges_m(self._xy.T, target)
-        log_w = np.log(np.maximum(self.weights, 1e-300)) - 0.5 * residual**2 / max(variance_m2, 1e-12)
-        weights = np.exp(log_w - log_w.max())
-        total = float(weights.sum())
-        if not np.isfinite(total):
+        """Multiply the weights by the Gaussian range likelihood (resampling waits for the next predict)."""
+        target = np.asarray(beacon_m, dtype=float)
+        if offset_m is not None:
+            target = target - np.asarray(offset_m, dtype=float)
+        log_l = squared_range_residuals_m2(self._xy, target, range_m)
+        log_l *= -0.5 / max(variance_m2, 1e-12)
+        top = float(log_l.max())
+        if not np.isfinite(top):
             return
-        self.weights = weights / total
-        if effective_sample_size(self.weights) < self._resample_below:
-            self._resample()
+        log_l -= top
+        weights = self.weights * np.exp(log_l)
+        total = float(weights.sum())
+        if total < UNDERFLOW_TOTAL:
+            # every particle the range favours had a negligible weight: renormalise in logs instead
+            log_w = np.log(np.maximum(self.weights, 1e-300)) + log_l  # log_l is shifted by top: no matter
+            weights = np.exp(log_w - log_w.max())
+            total = float(weights.sum())
+        weights /= total
+        self.weights = weights
 
-    def _resample(self) -> None:
-        """Systematic resampling, then roughening by h·Σ^{1/2}ε."""
-        spread = self.covariance_m2 * self._bandwidth**2
-        chosen = self._xy[:, systematic_resample(self.weights, self._rng)]
-        n = chosen.shape[1]
-        self._xy = chosen + _correlated(self._rng, spread, n)
+    def _resample(self) -> np.ndarray:
+        """Systematic resampling; returns the roughening covariance h²Σ (Σ the weighted covariance before)."""
+        spread = self.covariance_m2 * self._bandwidth2
+        self._xy = np.take(self._xy, systematic_resample(self.weights, self._rng), axis=1)
+        n = self._xy.shape[1]
         self.weights = np.full(n, 1.0 / n)
         self.resamples += 1
+        return spread  # type: ignore[no-any-return]
 
 
 def _correlated(rng: np.random.Generator, covariance_m2: np.ndarray, count: int) -> np.ndarray:
     """``count`` draws of N(0, Σ) as columns, shape (2, count): L ε with L the Cholesky factor of Σ."""
     root = covariance_root(covariance_m2)
     eps = rng.standard_normal((2, count))
-    return np.vstack([root[0, 0] * eps[0], root[1, 0] * eps[0] + root[1, 1] * eps[1]])
+    eps[1] *= root[1, 1]
+    eps[1] += root[1, 0] * eps[0]
+    eps[0] *= root[0, 0]
+    return eps
