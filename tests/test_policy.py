@@ -44,8 +44,9 @@ def test_spec_generalises_to_more_agents_and_phases() -> None:
     spec = StateSpec(masters=3, slaves=4, time_bins=10)
     assert len(spec.pairs) == 3
     assert spec.radices == (12,) * 3 + (3,) * 12 + (3,) * 12 + (10,)
-    with pytest.raises(BadInput, match="joint states"):
-        StateSpec(masters=4, slaves=12).check()
+    StateSpec(masters=4, slaves=12).check()  # 10^33 joint states: hashed keys, nothing allocated per state
+    with pytest.raises(BadInput, match="every state feature needs 1"):
+        StateSpec(masters=2, slaves=3, heading_bins=0).check()
 
 
 @given(st.data())

@@ -11,7 +11,8 @@ import torch
 
 from agents.models.kinematics import advance_pose
 from agents.planning.planners import PlanningProblem, planning_problem
-from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_keys
+from agents.planning.policy import StateSpec, check_words, encode_features, pair_geometry, state_keys
+from agents.planning.state import NO_KEY
 from channel.common.errors import BadInput
 from eval.scenario import Scenario
 from training.config import CostConfig
@@ -68,7 +69,7 @@ def _numpy_rollout(
     h = np.tile(problem.master_headings_rad.astype(float), (t, 1))
     sx, sy = problem.slave_nodes_m[:, :, 0], problem.slave_nodes_m[:, :, 1]
     cdf = pol.cdf_flat.numpy().reshape(-1, m, ACTIONS)
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("states", "actions", "x", "y", "h", "ranges", "cos")}
+    out: dict[str, list[np.ndarray]] = {k: [] for k in ("states", "words", "actions", "x", "y", "h", "ranges", "cos")}
     for k in range(n + 1):
         ranges, cos_abs = pair_geometry(x, y, sx[:, k], sy[:, k], spec)
         out["ranges"].append(ranges)
@@ -78,12 +79,15 @@ def _numpy_rollout(
         if k == n:
             break
         keys = state_keys(encode_features(x, y, h, sx[:, k], sy[:, k], k, spec), spec)
-        rows = pol.flat_rows(torch.as_tensor(keys, dtype=torch.float64).view(RUNS, samples)).numpy()
+        words = check_words(encode_features(x, y, h, sx[:, k], sy[:, k], k, spec), spec)
+        state_words = torch.as_tensor(words).view(RUNS, samples, spec.stored_words)
+        rows = pol.flat_rows(torch.as_tensor(keys).view(RUNS, samples), state_words).numpy()
         if u is None:
             a = pol.greedy_flat.numpy()[rows]
         else:
             a = (cdf[rows] <= u[k].reshape(t, m, 1).numpy()).sum(axis=-1)  # searchsorted(right=True)
-        out["states"].append(keys.astype(float))
+        out["states"].append(keys)
+        out["words"].append(words)
         out["actions"].append(a)
         x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, problem.actions_rps[a], problem.dt_s)
     return {k: np.stack(v) for k, v in out.items()}
@@ -92,8 +96,10 @@ def _numpy_rollout(
 def _as_numpy(batch: Rollouts, samples: int) -> dict[str, np.ndarray]:
     t = RUNS * samples
     n1 = batch.ranges_m.shape[0]
+    assert batch.words is not None
     return {
         "states": batch.states.reshape(-1, t).numpy(),
+        "words": batch.words.reshape(batch.words.shape[0], t, batch.words.shape[-1]).numpy(),
         "actions": batch.actions.reshape(-1, t, batch.actions.shape[-1]).numpy(),
         "x": batch.x_m.reshape(n1, t, -1).numpy(),
         "y": batch.y_m.reshape(n1, t, -1).numpy(),
@@ -119,7 +125,7 @@ def test_kernel_rollout_is_bit_identical_to_the_numpy_agent_equations(
     for name in ref:
         assert got[name].shape == ref[name].shape, name
         np.testing.assert_array_equal(got[name], ref[name], err_msg=name)
-    hit = pol.index.lookup(torch.as_tensor(ref["states"]).T.reshape(RUNS, -1).contiguous()) > 0
+    hit = pol.index.lookup(torch.as_tensor(ref["states"]).T.reshape(RUNS, -1).contiguous()) > 0  # exact keys
     assert 0.01 < hit.double().mean() < 0.99  # the table is exercised: hits and misses both
 
 
@@ -193,7 +199,7 @@ def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
     cos_abs = rng.uniform(0.0, 1.0, (n + 1, t, 3, 2))
     cos_abs[:, :4] = rng.choice([0.0, 0.5, 1.0], (n + 1, 4, 3, 2))
     batch = Rollouts(
-        torch.zeros((n, 1, t)), torch.zeros((n, 1, t, 3), dtype=torch.long), *(torch.zeros(0),) * 3,
+        torch.zeros((n, 1, t), dtype=torch.long), torch.zeros((n, 1, t, 3), dtype=torch.long), *(torch.zeros(0),) * 3,
         torch.as_tensor(ranges), torch.as_tensor(cos_abs),
     )  # fmt: skip
     r1, r2 = node_costs_of(SimpleNamespace(steps=n), TorchEncoder(spec), batch, cost, engine=KERNEL)  # type: ignore[arg-type]
@@ -220,17 +226,20 @@ def test_the_hashed_index_finds_what_the_visited_index_finds() -> None:
     g = torch.Generator().manual_seed(21)
     index = VisitedIndex(3, capacity=16)
     for _ in range(4):  # grows past its capacity; duplicates and known keys among the candidates
-        index.insert(torch.randint(0, 5000, (3, 700), generator=g).double(), torch.tensor([True, True, False]))
+        index.insert(torch.randint(0, 5000, (3, 700), generator=g), torch.tensor([True, True, False]))
     size = kernel.hash_size(int(index.counts.max()))
     assert size & (size - 1) == 0 and size >= 2 * (int(index.counts.max()) + 1)
-    keys, rows = np.empty((3, size)), np.empty((3, size), dtype=np.int64)
+    keys, rows = np.empty((3, size), dtype=np.int64), np.empty((3, size), dtype=np.int64)
     kernel.build_hash(index.sorted_keys.numpy(), index.sorted_rows.numpy(), index.counts.numpy(), keys, rows)
-    query = torch.cat([torch.arange(0, 6000, dtype=torch.float64), torch.tensor([2.0**52, torch.nan])]).expand(3, -1)
+    query = torch.cat([torch.arange(0, 6000), torch.tensor([2**62, 2**63 - 2, NO_KEY])]).expand(3, -1)
     want = index.lookup(query.contiguous()).numpy()
-    got = np.array([[kernel._row_of(keys, rows, run, float(q)) for q in query[run]] for run in range(3)])
+    no_words = np.zeros(0, dtype=np.int64)
+    got = np.array(
+        [[kernel._row_of(keys, rows, index.words.numpy(), run, int(q), no_words) for q in query[run]] for run in range(3)]
+    )
     np.testing.assert_array_equal(got, want)
     assert (want[:2] > 0).sum() > 1000 and (want[2] == 0).all()  # hits in the active runs, none in the frozen one
-    assert (want[:, -1] == 0).all()  # NaN: never visited
+    assert (want[:, -3:] == 0).all()  # large keys never inserted; NO_KEY (a NaN heading): never visited
 
 
 @pytest.mark.parametrize("engine", [KERNEL, TORCH_CPU], ids=["kernel", "torch"])
@@ -256,8 +265,8 @@ def test_the_kernel_counting_update_is_bit_identical_to_torch() -> None:
     pols = [TabularPolicy(spec, 3, 5, 2, capacity=8) for _ in range(2)]
     active = torch.tensor([True, False, True])
     for step, mu1 in enumerate((0.4, 0.3, 0.2, 0.05)):
-        keys = torch.randint(0, 900, (3, 600), generator=g).double()  # repeats, known keys, growth past 8
-        keys[0, :6] = torch.tensor([torch.inf, torch.nan, -torch.inf, 3.0, 3.0, 0.0])  # never inserted: ±inf, NaN
+        keys = torch.randint(0, 900, (3, 600), generator=g)  # repeats, known keys, growth past 8
+        keys[0, :6] = torch.tensor([NO_KEY, NO_KEY, -7, 3, 3, 0])  # never inserted: NO_KEY (any negative key)
         actions = torch.randint(0, 5, (3, 600, 2), generator=g)
         for pol, engine in zip(pols, (KERNEL, TORCH_CPU), strict=True):
             CountingUpdate(engine)(pol, keys, actions, active, mu1)
@@ -362,7 +371,7 @@ def test_one_master_with_a_broken_range_costs_inf_in_both_engines() -> None:
     ranges = torch.tensor([[[[300.0, 400.0]]], [[[torch.inf, 200.0]]], [[[250.0, 350.0]]]], dtype=torch.float64)
     ranges = ranges.view(3, 1, 1, 2)
     batch = Rollouts(
-        torch.zeros((2, 1, 1)), torch.zeros((2, 1, 1, 1), dtype=torch.long), *(torch.zeros(0),) * 3,
+        torch.zeros((2, 1, 1), dtype=torch.long), torch.zeros((2, 1, 1, 1), dtype=torch.long), *(torch.zeros(0),) * 3,
         ranges, torch.zeros((3, 1, 0, 2), dtype=torch.float64),
     )  # fmt: skip
     problem = SimpleNamespace(steps=2)

@@ -7,7 +7,14 @@ import pytest
 import torch
 
 from agents.planning.planners import master_tracks_m, planning_problem
-from agents.planning.policy import StateSpec, encode_features, pair_geometry, policy_rollout, state_keys
+from agents.planning.policy import (
+    StateSpec,
+    check_words,
+    encode_features,
+    pair_geometry,
+    policy_rollout,
+    state_keys,
+)
 from eval.scenario import Scenario
 from training.config import CostConfig
 from training.engine import KERNEL
@@ -20,6 +27,8 @@ SPECS = [
     StateSpec(masters=2, slaves=3),
     StateSpec(masters=3, slaves=2, time_bins=5, steps=20),
     StateSpec(masters=1, slaves=4, heading_bins=8, range_edges_m=(50.0, 300.0, 900.0)),
+    StateSpec(masters=3, slaves=4, time_bins=100, steps=100),  # 4.9e16 joint states: exact in int64 only
+    StateSpec(masters=4, slaves=24, time_bins=100, steps=100),  # ~1e120: hashed keys of 7 words
 ]
 
 
@@ -38,8 +47,11 @@ def test_torch_encoder_equals_the_numpy_encoder(spec: StateSpec) -> None:
     for step in (0, 7, spec.steps - 1):
         f_np = encode_features(mx, my, h, sx, sy, step, spec)
         np.testing.assert_array_equal(enc.features(tx, ty, th, tsx, tsy, step).numpy(), f_np)
-        keys = enc.keys(tx, ty, th, tsx, tsy, step).numpy().astype(np.int64)
-        np.testing.assert_array_equal(keys, state_keys(f_np, spec))
+        keys = enc.keys(tx, ty, th, tsx, tsy, step)
+        assert keys.dtype == torch.int64
+        np.testing.assert_array_equal(keys.numpy(), state_keys(f_np, spec))
+        _, words = enc.state_of(th, *enc.geometry(tx, ty, tsx, tsy), step)
+        np.testing.assert_array_equal(words.numpy(), check_words(f_np, spec))
     r_np, c_np = pair_geometry(mx, my, sx, sy, spec)
     r_t, c_t = enc.geometry(tx, ty, tsx, tsy)
     np.testing.assert_allclose(r_t.numpy(), r_np, rtol=1e-15)
@@ -48,16 +60,16 @@ def test_torch_encoder_equals_the_numpy_encoder(spec: StateSpec) -> None:
 
 def test_visited_index_inserts_once_and_grows() -> None:
     idx = VisitedIndex(runs=2, capacity=2)
-    keys = torch.tensor([[5.0, 3.0, 5.0, 9.0], [1.0, 1.0, 1.0, 1.0]], dtype=torch.float64)
+    keys = torch.tensor([[5, 3, 5, 9], [1, 1, 1, 1]])
     idx.insert(keys)
     assert idx.counts.tolist() == [3, 1] and idx.capacity >= 3
-    rows = idx.lookup(torch.tensor([[3.0, 5.0, 9.0, 4.0], [1.0, 3.0, 5.0, 9.0]], dtype=torch.float64))
+    rows = idx.lookup(torch.tensor([[3, 5, 9, 4], [1, 3, 5, 9]]))
     assert rows[0, 3] == 0 and rows[1, 1:].tolist() == [0, 0, 0]
     assert sorted(rows[0, :3].tolist()) == [1, 2, 3] and rows[1, 0] == 1
-    before = idx.lookup(torch.tensor([[3.0, 5.0, 9.0]], dtype=torch.float64).expand(2, -1).contiguous()).clone()
-    idx.insert(torch.tensor([[7.0, 3.0], [2.0, 2.0]], dtype=torch.float64), active=torch.tensor([True, False]))
+    before = idx.lookup(torch.tensor([[3, 5, 9]]).expand(2, -1).contiguous()).clone()
+    idx.insert(torch.tensor([[7, 3], [2, 2]]), active=torch.tensor([True, False]))
     assert idx.counts.tolist() == [4, 1]
-    after = idx.lookup(torch.tensor([[3.0, 5.0, 9.0, 7.0]], dtype=torch.float64).expand(2, -1).contiguous())
+    after = idx.lookup(torch.tensor([[3, 5, 9, 7]]).expand(2, -1).contiguous())
     assert torch.equal(after[0, :3], before[0]) and after[0, 3] == 4  # rows never move
     assert after[1].tolist() == [0, 0, 0, 0]
 
@@ -83,7 +95,7 @@ def _trained_like_policy(spec: StateSpec, runs: int, seed: int) -> TabularPolicy
     """A tabular policy with many random rows (keys drawn from the joint space)."""
     pol = TabularPolicy(spec, runs, 7, 3)
     g = torch.Generator().manual_seed(seed)
-    keys = torch.randint(0, spec.size, (runs, 20_000), generator=g).double()
+    keys = torch.randint(0, spec.size, (runs, 20_000), generator=g)
     pol.insert(keys, torch.ones(runs, dtype=torch.bool))
     pol.table = torch.distributions.Dirichlet(torch.ones(7, dtype=torch.float64)).sample(pol.table.shape[:3])
     pol.refresh()
@@ -129,5 +141,5 @@ def test_sampled_rollout_replays_on_the_single_agent_step(paper: Scenario) -> No
                 )
                 for k in range(problem.steps)
             ]
-            np.testing.assert_array_equal(batch.states[:, run, sample].numpy().astype(np.int64), keys)
+            np.testing.assert_array_equal(batch.states[:, run, sample].numpy(), keys)
     assert r1.shape == r2.shape == (2, 5) and torch.isfinite(r1).all()

@@ -11,6 +11,7 @@ import torch
 from agents.models.kinematics import advance_pose
 from agents.planning.planners import planning_problem
 from agents.planning.policy import StateSpec
+from agents.planning.state import NO_KEY
 from eval.scenario import Scenario
 from training.engine import KERNEL, TORCH_CPU, Engine
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
@@ -22,6 +23,9 @@ SPECS = [
     StateSpec(masters=2, slaves=3, time_bins=100, steps=100),
     StateSpec(masters=3, slaves=2, time_bins=5, steps=20),
     StateSpec(masters=1, slaves=4, heading_bins=8, range_edges_m=(50.0, 300.0, 900.0)),
+    StateSpec(masters=3, slaves=4, time_bins=100, steps=100),  # 4.9e16 joint states: exact in int64 only
+    StateSpec(masters=2, slaves=12, time_bins=100, steps=100),  # 2.2e21: hashed keys of 2 words
+    StateSpec(masters=4, slaves=24, time_bins=100, steps=100),  # ~1e120: 7 words
 ]
 
 
@@ -58,12 +62,14 @@ def test_workspace_geometry_and_keys_are_bit_identical_to_the_encoder(spec: Stat
         cos_abs[thresholds.numel() : 2 * thresholds.numel(), 0, 0] = torch.nextafter(thresholds, torch.ones_like(thresholds))
         cos_abs[-1, 0, 0], cos_abs[-2, 0, 0] = 0.0, 1.0
     ranges[-1, 0, 0] = 0.0
-    keys = torch.empty(n, dtype=torch.float64)
+    h[-1, 0] = torch.nan  # a NaN heading: NO_KEY in both
+    keys = torch.empty(n, dtype=torch.long)
+    words = torch.empty((n, spec.stored_words), dtype=torch.long)
     for step in (0, 3, spec.steps - 1):
-        ref = enc.keys_of(h, ranges, cos_abs, step)
-        ws.keys(h.unsqueeze(-1), ranges.unsqueeze(-1), cos_abs.unsqueeze(-1), ws.phase_offset(step), keys)
-        assert torch.equal(keys, ref), (keys - ref).abs().max()
-        assert not torch.signbit(keys).any()
+        ref, ref_words = enc.state_of(h, ranges, cos_abs, step)
+        ws.keys(h.unsqueeze(-1), ranges.unsqueeze(-1), cos_abs.unsqueeze(-1), ws.phase_offset(step), keys, words)
+        assert torch.equal(keys, ref) and torch.equal(words, ref_words)
+        assert (keys[:-1] >= 0).all() and keys[-1] == NO_KEY
 
 
 def _reference_rollout(
@@ -107,7 +113,7 @@ def _reference_rollout(
 def _policy(spec: StateSpec, runs: int, seed: int) -> TabularPolicy:
     pol = TabularPolicy(spec, runs, 7, 3)
     g = torch.Generator().manual_seed(seed)
-    keys = torch.randint(0, spec.size, (runs, 20_000), generator=g).double()
+    keys = torch.randint(0, spec.size, (runs, 20_000), generator=g)
     pol.insert(keys, torch.ones(runs, dtype=torch.bool))
     pol.table = torch.distributions.Dirichlet(torch.ones(7, dtype=torch.float64)).sample(pol.table.shape[:3])
     pol.refresh()

@@ -35,6 +35,7 @@ from training.engine import KERNEL, Engine
 from training.mdp import TorchEncoder, TorchProblem, torch_problem
 from training.policy import FactoredPolicy, TabularPolicy, TorchPolicy
 from training.rollout import RolloutBuffers, Rollouts, kernel_threads, rollout, trajectory_costs, window_costs
+from training.table import collision_error
 
 HISTORY_COLUMNS = ("iteration", "eta", "elite_angle_cost", "elite_distance_cost", "best_cost", "seconds")
 
@@ -88,17 +89,22 @@ class CountingUpdate:
         self.engine = engine
 
     def __call__(
-        self, policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
-    ) -> None:
-        """Update ``policy`` in place from elite keys (B, K) and actions (B, K, M)."""
+        self, policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float,
+        words: torch.Tensor | None = None,
+    ) -> None:  # fmt: skip
+        """Update ``policy`` in place from elite keys (B, K) and actions (B, K, M) (``words`` (B, K, W) for hashed keys).
+
+        Raises:
+            StateKeyCollision: two distinct elite or visited states share a hashed key.
+        """
         kernel_ok = policy.table.is_contiguous() and policy.cdf_flat.is_contiguous()  # updated through views
         if self.engine.compiled and policy.parametrisation == "probs" and kernel_ok:
-            _counting_update_kernel(policy, states, actions, active, mu1)
+            _counting_update_kernel(policy, states, actions, active, mu1, words)
             return
-        policy.insert(states, active)
+        policy.insert(states, active, words)
         table = policy.table
         b, rows, m, a = table.shape
-        row = policy.index.lookup(states)
+        row = policy.index.lookup(states, words)
         keep = active.unsqueeze(1) & (row > 0)
         flat_row = (row + policy.row_offset)[keep]
         acts = actions[keep]
@@ -123,18 +129,32 @@ class CountingUpdate:
 
 
 def _counting_update_kernel(
-    policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
-) -> None:
+    policy: TabularPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float,
+    words: torch.Tensor | None,
+) -> None:  # fmt: skip
     """``CountingUpdate`` with ``training.kernel``: insert the new states, then count and blend per run."""
     from training import kernel
 
     index, v = policy.index, kernel.as_numpy
     keys, acts, on = v(states.contiguous()), v(actions.contiguous()), v(active.contiguous())
+    w = index.word_count
+    if w and words is None:
+        raise ValueError("hashed state keys need their words")
+    state_words = v(words.contiguous()) if words is not None else np.zeros((*keys.shape, 0), dtype=np.int64)
     kernel_threads()
-    fresh, n_new = np.empty(keys.shape), np.zeros(keys.shape[0], dtype=np.int64)
-    kernel.run_new_keys(v(index.sorted_keys), v(index.counts), keys, on, fresh, n_new)
+    fresh, n_new = np.empty(keys.shape, dtype=np.int64), np.zeros(keys.shape[0], dtype=np.int64)
+    fresh_words, clash = np.empty((*keys.shape, w), dtype=np.int64), np.empty(keys.shape[0], dtype=np.int64)
+    kernel.run_new_keys(
+        v(index.sorted_keys), v(index.sorted_rows), v(index.words), v(index.counts), keys, state_words, on, fresh,
+        fresh_words, n_new, clash,
+    )  # fmt: skip
+    if (clash >= 0).any():
+        run = int(np.flatnonzero(clash >= 0)[0])
+        raise collision_error(int(clash[run]), run)
     index.reserve(int((v(index.counts) + n_new).max()))
-    kernel.run_merge_keys(v(index.sorted_keys), v(index.sorted_rows), v(index.counts), fresh, n_new)
+    kernel.run_merge_keys(
+        v(index.sorted_keys), v(index.sorted_rows), v(index.words), v(index.counts), fresh, fresh_words, n_new
+    )
     policy.grow(index.capacity)
     b, rows, m, a = policy.table.shape
     kernel.run_counting_update(
@@ -179,10 +199,11 @@ class GradientUpdate:
             self.optimizer.load_state_dict(old)
 
     def __call__(
-        self, policy: TorchPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float
-    ) -> None:
+        self, policy: TorchPolicy, states: torch.Tensor, actions: torch.Tensor, active: torch.Tensor, mu1: float,
+        words: torch.Tensor | None = None,
+    ) -> None:  # fmt: skip
         """``gradient_steps`` Adam steps on the active runs (stopped runs are restored after each step)."""
-        policy.insert(states, active)
+        policy.insert(states, active, words)
         self._sync(policy)
         assert self.optimizer is not None
         params = self._params(policy)
@@ -190,7 +211,7 @@ class GradientUpdate:
         for _ in range(self.cfg.gradient_steps):
             frozen = [p.detach().clone() for p in params]
             self.optimizer.zero_grad(set_to_none=True)
-            loss = -(weight * policy.log_likelihood(states, actions)).sum()
+            loss = -(weight * policy.log_likelihood(states, actions, words)).sum()
             loss.backward()
             self.optimizer.step()
             with torch.no_grad():
@@ -340,19 +361,25 @@ class CETrainer:
 
     def elite_samples(
         self, batch: Rollouts, node_cost: torch.Tensor, elite: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The (state, action) samples the update counts: (B, K) states and (B, K, M) actions."""
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """The (state, action) samples the update counts: (B, K) states, (B, K, M) actions, (B, K, W) words.
+
+        The words are None for a factored policy (its states are features).
+        """
         if self.cfg.elite_window == 0:
-            return _gather_elite(batch.states, elite), _gather_elite(batch.actions, elite)
+            words = None if batch.words is None else _gather_elite(batch.words, elite)
+            return _gather_elite(batch.states, elite), _gather_elite(batch.actions, elite), words
         per_step = self._window_elite(node_cost)  # (N, B, E)
-        idx = per_step.view(*per_step.shape, *([1] * (batch.states.dim() - 3)))
-        states = batch.states.gather(2, idx.expand(-1, -1, -1, *batch.states.shape[3:]))
-        actions = batch.actions.gather(2, per_step.unsqueeze(-1).expand(-1, -1, -1, batch.actions.shape[-1]))
         b = self.runs
-        return (
-            states.movedim(1, 0).reshape(b, -1, *batch.states.shape[3:]),
-            actions.movedim(1, 0).reshape(b, -1, actions.shape[-1]),
-        )
+
+        def pick(values: torch.Tensor, trailing: int) -> torch.Tensor:
+            """(N, B, L, ...) values of the per-node elite → (B, N·E, ...), node-major."""
+            idx = per_step.view(*per_step.shape, *([1] * trailing)).expand(-1, -1, -1, *values.shape[3:])
+            picked = values.gather(2, idx)
+            return picked.movedim(1, 0).reshape(b, per_step.shape[0] * per_step.shape[2], *values.shape[3:])
+
+        words = None if batch.words is None else pick(batch.words, 1)
+        return pick(batch.states, batch.states.dim() - 3), pick(batch.actions, 1), words
 
     def _window_elite(self, node_cost: torch.Tensor) -> torch.Tensor:
         """Per node and run, the elite samples by the cost of the next ``elite_window`` nodes (N, B, E)."""
@@ -374,8 +401,8 @@ class CETrainer:
         r1, r2 = ordered_sum(n1, torch, 0), ordered_sum(n2, torch, 0)
         total = r1 + r2
         elite, eta = elite_indices(total, self.cfg.elite)
-        states, actions = self.elite_samples(batch, n1 + n2, elite)
-        self.update(self.policy, states, actions, active, smoothing(self.iteration, self.cfg))  # type: ignore[arg-type]
+        states, actions, words = self.elite_samples(batch, n1 + n2, elite)
+        self.update(self.policy, states, actions, active, smoothing(self.iteration, self.cfg), words)  # type: ignore[arg-type]
         e_r1 = ordered_sum(r1.gather(1, elite), torch, 1) / self.cfg.elite
         e_r2 = ordered_sum(r2.gather(1, elite), torch, 1) / self.cfg.elite
         best = torch.nan_to_num(total, nan=math.inf).min(dim=1).values
@@ -467,4 +494,4 @@ def _gather_elite(values: torch.Tensor, elite: torch.Tensor) -> torch.Tensor:
     moved = values.movedim(0, 2)  # (B, L, N, ...)
     idx = elite.view(*elite.shape, *([1] * (moved.dim() - 2))).expand(-1, -1, *moved.shape[2:])
     picked = moved.gather(1, idx)  # (B, E, N, ...)
-    return picked.reshape(picked.shape[0], -1, *picked.shape[3:])
+    return picked.reshape(picked.shape[0], picked.shape[1] * picked.shape[2], *picked.shape[3:])

@@ -5,10 +5,13 @@ of a step, whatever the batch; at paper scale (L = 300) that overhead is most of
 trajectory is one thread-parallel iteration that computes, per node and in scalars:
 
 * the geometry and the state key with the functions of ``agents.planning.state`` themselves, compiled
-  (ranges sqrt(dx² + dy²), |cos| of every master pair, the bins, the mixed-radix sum of exact integers);
+  (ranges sqrt(dx² + dy²), |cos| of every master pair, the bins, the int64 words — mixed-radix sums of
+  exact integers — and the key: the word itself, or the words' 63-bit hash for a state space of 2^63
+  states or more);
 * the row of the key among the run's visited states (``training.table.VisitedIndex.lookup``, row 0 when
-  absent), from an open-addressing hash table built from the index before each rollout (one probe or
-  two, where a binary search over 10⁴–10⁵ sorted keys misses the cache at every level);
+  absent, or when a hashed key's stored words are another state's), from an open-addressing hash table
+  built from the index before each rollout (one probe or two, where a binary search over 10⁴–10⁵ sorted
+  keys misses the cache at every level);
 * the action: the inverse-CDF sample of ``training.policy.sample_from_cdf`` (the number of CDF entries
   ≤ u), or the greedy action of the row;
 * the move, with ``agents.models.kinematics.advance_pose`` itself, compiled.
@@ -30,7 +33,8 @@ Also here:
 * the costs of eqs. (16)–(18) per node (``_node_cost``), computed while rolling out or afterwards
   (``node_costs``), the arithmetic of ``training.cost`` (e^x is the C library's);
 * the counting update of eq. (25) (``new_keys``, ``merge_keys``, ``counting_update``), the same insertion
-  and arithmetic as ``training.ce.CountingUpdate`` and ``training.table.VisitedIndex.insert``;
+  (with the same collision check of hashed keys) and arithmetic as ``training.ce.CountingUpdate`` and
+  ``training.table.VisitedIndex.insert``;
 * the windowed elite of each node (``window_elite``), the stable order of ``torch.sort(stable=True)``;
 * with ``cost.kind = "information"``, R¹ is the slaves' predicted position variance, carried per slave along
   the rollout by ``training.kernel_information.information_update``.
@@ -41,6 +45,7 @@ from __future__ import annotations
 import inspect
 import math
 import os
+import types
 from collections.abc import Callable
 from typing import Any, NamedTuple, cast
 
@@ -67,8 +72,21 @@ _angle_bin = numba.njit(cache=True, inline="always", error_model="numpy")(state.
 _key = numba.njit(cache=True, inline="always", error_model="numpy")(state.mixed_radix_key)
 
 
+def _compiled_with(function: Callable[..., Any], **callees: Any) -> Any:
+    """``function`` compiled from its own code, the functions it calls bound to their compiled versions."""
+    scope = dict(function.__globals__) | callees
+    clone = types.FunctionType(function.__code__, scope, function.__name__, function.__defaults__)
+    return numba.njit(cache=True, inline="always", error_model="numpy")(clone)
+
+
+_shift = numba.njit(cache=True, inline="always", error_model="numpy")(state.shift_right)
+_mix = _compiled_with(state.mix64, shift_right=_shift)
+_hashed = _compiled_with(state.hashed_key, mix64=_mix, shift_right=_shift)
+
+
 DOUBLE_MAX = float(np.finfo(np.float64).max)
-EMPTY = -1.0  # an empty slot of a hash table (state keys are ≥ 0)
+EMPTY = -1  # an empty slot of a hash table (state keys are ≥ 0)
+NO_KEY = state.NO_KEY
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: key · ⌊2^64/φ⌋, the high bits pick the slot
 
 
@@ -81,8 +99,8 @@ def hash_size(states: int) -> int:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _slot(key: float, mask: int) -> int:
-    return int(np.int64((np.uint64(np.int64(key)) * GOLDEN) >> np.uint64(32)) & mask)
+def _slot(key: int, mask: int) -> int:
+    return int(np.int64((np.uint64(key) * GOLDEN) >> np.uint64(32)) & mask)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
@@ -101,16 +119,30 @@ def build_hash(sorted_keys: Any, sorted_rows: Any, counts: Any, hash_keys: Any, 
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _row_of(hash_keys: Any, hash_rows: Any, run: int, key: float) -> int:
-    """``VisitedIndex.lookup`` of one key: its row, 0 when absent (or not a key: NaN, ±inf, negative)."""
-    if not (0.0 <= key < math.inf):
+def _same_words(a: Any, b: Any, count: int) -> bool:
+    """Whether the first ``count`` words of ``a`` and ``b`` are equal."""
+    for w in range(count):  # noqa: SIM110 - compiled (a loop, not all() over a generator)
+        if a[w] != b[w]:
+            return False
+    return True
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _row_of(hash_keys: Any, hash_rows: Any, row_words: Any, run: int, key: int, words: Any) -> int:
+    """``VisitedIndex.lookup`` of one key: its row, 0 when absent (or ``NO_KEY``).
+
+    ``row_words`` (B, C+1, W) and the state's ``words`` (≥ W): a hashed key found with other words is
+    another state (0); W = 0 for exact keys.
+    """
+    if key < 0:
         return 0
     mask = hash_keys.shape[1] - 1
     slot = _slot(key, mask)
     while True:
         found = hash_keys[run, slot]
         if found == key:
-            return hash_rows[run, slot]
+            row = hash_rows[run, slot]
+            return row if _same_words(row_words[run, row], words, row_words.shape[2]) else 0
         if found == EMPTY:
             return 0
         slot = (slot + 1) & mask
@@ -199,8 +231,10 @@ class KernelProblem(NamedTuple):
         pair_i, pair_j: The master pairs (P,).
         range_edges, cos_thresholds: Range edges (Er,); |cos| thresholds (Ea,) of the angle bins.
         heading_bins: H (a float).
-        weights: The radix weight of every feature (F,) (``StateSpec.weights``, float64).
-        phases: The phase digit of nodes 0..N-1 (N,), or shape (0,) without time bins.
+        weights: The place value of every feature within its word (F,) (``StateSpec.word_weights``, int64).
+        word_bounds: The first digit of every word, then F (W+1,) int64 (``StateSpec.word_groups``); one
+            word: the key is that word, else its hash.
+        phases: The phase digit of nodes 0..N-1 (N,) int64, or shape (0,) without time bins.
         floor_m: The norm floor of the |cos| (``agents.planning.state.DISTANCE_FLOOR_M``).
     """
 
@@ -216,6 +250,7 @@ class KernelProblem(NamedTuple):
     cos_thresholds: Any
     heading_bins: float
     weights: Any
+    word_bounds: Any
     phases: Any
     floor_m: float
 
@@ -225,6 +260,7 @@ class KernelPolicy(NamedTuple):
 
     Attributes:
         hash_keys, hash_rows: The visited index as hash tables (B, H) (``build_hash``).
+        row_words: The stored words of every row (B, C+1, W) (``VisitedIndex.words``; W = 0 for exact keys).
         rows_per_run: C+1, the rows of a run in ``cdf`` and ``greedy``.
         cdf: Sampling CDF per flattened row (B·(C+1), M, A).
         greedy: Greedy action per flattened row (B·(C+1), M), used when ``uniforms`` is empty.
@@ -234,6 +270,7 @@ class KernelPolicy(NamedTuple):
 
     hash_keys: Any
     hash_rows: Any
+    row_words: Any
     rows_per_run: int
     cdf: Any
     greedy: Any
@@ -264,7 +301,8 @@ class KernelOutputs(NamedTuple):
 
     Attributes:
         ranges, cosines: Geometry at nodes 0..N, (N+1, T, M, S) and (N+1, T, P, S).
-        states: Keys (N, T).
+        states: Keys (N, T), int64.
+        words: The stored words of every state (N, T, W) (W = 0 for exact keys).
         actions: Actions (N, T, M).
         track: Master poses at nodes 0..N (N+1, T, 3, M).
         r1, r2: Angle and distance cost at nodes 1..N (N, T) each.
@@ -273,6 +311,7 @@ class KernelOutputs(NamedTuple):
     ranges: Any
     cosines: Any
     states: Any
+    words: Any
     actions: Any
     track: Any
     r1: Any
@@ -292,16 +331,17 @@ def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCo
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _rollout_tabular(
     start: Any, speed: Any, rates: Any, dt: float, slave_x: Any, slave_y: Any, pair_i: Any, pair_j: Any,
-    range_edges: Any, cos_thresholds: Any, heading_bins: float, weights: Any, phases: Any, floor_m: float,
-    hash_keys: Any, hash_rows: Any, rows_per_run: int, cdf: Any, greedy: Any, uniforms: Any, samples: int,
-    params: Any, sine: bool, info_initial: Any, info_process: Any, info_weights: Any,
-    ranges: Any, cosines: Any, states: Any, actions: Any, track: Any, r1: Any, r2: Any,
+    range_edges: Any, cos_thresholds: Any, heading_bins: float, weights: Any, word_bounds: Any, phases: Any,
+    floor_m: float, hash_keys: Any, hash_rows: Any, row_words: Any, rows_per_run: int, cdf: Any, greedy: Any,
+    uniforms: Any, samples: int, params: Any, sine: bool, info_initial: Any, info_process: Any, info_weights: Any,
+    ranges: Any, cosines: Any, states: Any, words: Any, actions: Any, track: Any, r1: Any, r2: Any,
 ) -> None:  # fmt: skip
     """``rollout_tabular``'s loop; the parameters are the fields of its named tuples, in order."""
     cost_params = params
     ranges_out, cos_out, states_out, actions_out, track_out, r1_out, r2_out = ranges, cosines, states, actions, track, r1, r2
     n, t_all, m = actions_out.shape
     s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
+    n_words, n_stored = word_bounds.shape[0] - 1, words.shape[2]
     sampled = uniforms.shape[0] > 0
     keep, keep_geometry, costed = track_out.shape[0] > 0, ranges_out.shape[0] > 0, r1_out.shape[0] > 0
     informed = costed and info_initial.shape[0] > 0
@@ -310,7 +350,8 @@ def _rollout_tabular(
         run = t // samples
         x, y, h = start[0].copy(), start[1].copy(), start[2].copy()
         dx, dy, rr, cc = np.empty((m, s)), np.empty((m, s)), np.empty((m, s)), np.empty((p, s))
-        digits = np.empty(weights.shape[0])  # the state's features, in key order (agents.planning.state)
+        digits = np.empty(weights.shape[0], dtype=np.int64)  # the state's features, in key order (agents.planning.state)
+        state_words = np.empty(n_words, dtype=np.int64)
         ja, jb, jc = np.empty(s), np.empty(s), np.empty(s)  # the slaves' information (cost.kind = "information")
         if informed:
             information_start(info_initial, ja, jb, jc)
@@ -338,8 +379,11 @@ def _rollout_tabular(
                     track_out[k, t, 0, i], track_out[k, t, 1, i], track_out[k, t, 2, i] = x[i], y[i], h[i]
             if k == n:
                 break
+            valid = True
             for i in range(m):  # the digits: headings, ranges, angles, phase (StateSpec.radices' order)
-                digits[i] = _heading_bin(h[i], heading_bins)
+                hb = _heading_bin(h[i], heading_bins)
+                valid = valid and hb == hb  # a NaN heading: NO_KEY
+                digits[i] = np.int64(hb) if hb == hb else -1
                 for j in range(s):
                     digits[m + i * s + j] = _range_bin(rr[i, j], range_edges)
             for q in range(p):
@@ -347,9 +391,16 @@ def _rollout_tabular(
                     digits[m + m * s + q * s + j] = _angle_bin(cc[q, j], cos_thresholds)
             if timed:
                 digits[m + m * s + p * s] = phases[k]
-            key = _key(digits, weights)
+            for g in range(n_words):  # the words, then the key: the word, or the words' hash
+                lo, hi = word_bounds[g], word_bounds[g + 1]
+                state_words[g] = _key(digits[lo:hi], weights[lo:hi])
+            key = state_words[0] if n_words == 1 else _hashed(state_words)
+            if not valid:
+                key = NO_KEY
             states_out[k, t] = key
-            row = run * rows_per_run + _row_of(hash_keys, hash_rows, run, key)
+            for w in range(n_stored):
+                words[k, t, w] = state_words[w]
+            row = run * rows_per_run + _row_of(hash_keys, hash_rows, row_words, run, key, state_words)
             for i in range(m):
                 if sampled:
                     u, act = uniforms[k, t, i], 0
@@ -387,7 +438,7 @@ def node_costs(
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
-def _find(sorted_keys: Any, run: int, count: int, key: float) -> int:
+def _find(sorted_keys: Any, run: int, count: int, key: int) -> int:
     """Index of ``key`` among the run's first ``count`` sorted keys, −1 when absent."""
     lo, hi = 0, count
     while lo < hi:
@@ -400,31 +451,52 @@ def _find(sorted_keys: Any, run: int, count: int, key: float) -> int:
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def new_keys(sorted_keys: Any, counts: Any, keys: Any, active: Any, out: Any, n_new: Any) -> None:
-    """The distinct finite keys of (B, K) ``keys`` not in the index, ascending, into ``out`` (B, K); how many.
+def new_keys(
+    sorted_keys: Any, sorted_rows: Any, row_words: Any, counts: Any, keys: Any, words: Any, active: Any,
+    out: Any, out_words: Any, n_new: Any, clash: Any,
+) -> None:  # fmt: skip
+    """The distinct valid keys of (B, K) ``keys`` not in the index, ascending, into ``out`` (B, K); how many.
 
-    ``training.table.VisitedIndex.insert``'s candidates: nothing for an inactive run.
+    ``training.table.VisitedIndex.insert``'s candidates (nothing for an inactive run), with their words
+    (B, K, W) into ``out_words`` (W = 0 for exact keys).  ``clash`` (B,): a hashed key that two distinct
+    states share (among the candidates, or with a visited state), −1 where none does.
     """
+    n_stored = row_words.shape[2]
     for run in numba.prange(keys.shape[0]):
-        n_new[run] = 0
+        n_new[run], clash[run] = 0, -1
         if not active[run]:
             continue
-        cand = np.sort(keys[run])
-        last = np.nan
-        for key in cand:
-            if not math.isfinite(key) or key == last:  # as torch: NaN and ±inf never enter the index
+        order = np.argsort(keys[run]) if n_stored else np.arange(keys.shape[1])
+        cand = keys[run][order] if n_stored else np.sort(keys[run])
+        last, last_at = NO_KEY, 0
+        for c in range(cand.shape[0]):
+            key, at = cand[c], order[c]
+            if key < 0:  # as torch: NO_KEY never enters the index
                 continue
-            last = key
-            if _find(sorted_keys, run, counts[run], key) < 0:
-                out[run, n_new[run]] = key
-                n_new[run] += 1
+            if key == last:
+                if not _same_words(words[run, at], words[run, last_at], n_stored):
+                    clash[run] = key
+                continue
+            last, last_at = key, at
+            found = _find(sorted_keys, run, counts[run], key)
+            if found >= 0:
+                if not _same_words(row_words[run, sorted_rows[run, found]], words[run, at], n_stored):
+                    clash[run] = key
+                continue
+            out[run, n_new[run]] = key
+            for w in range(n_stored):
+                out_words[run, n_new[run], w] = words[run, at, w]
+            n_new[run] += 1
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def merge_keys(sorted_keys: Any, sorted_rows: Any, counts: Any, fresh: Any, n_new: Any) -> None:
+def merge_keys(
+    sorted_keys: Any, sorted_rows: Any, row_words: Any, counts: Any, fresh: Any, fresh_words: Any, n_new: Any
+) -> None:
     """Merge the ``n_new`` ascending ``fresh`` keys of every run into its sorted keys, in place.
 
-    The new keys take rows counts+1, counts+2, … in ascending key order, as in ``VisitedIndex.insert``.
+    The new keys take rows counts+1, counts+2, … in ascending key order, as in ``VisitedIndex.insert``,
+    and those rows their ``fresh_words`` (B, K, W).
     """
     for run in numba.prange(sorted_keys.shape[0]):
         old, add = counts[run], n_new[run]
@@ -435,6 +507,7 @@ def merge_keys(sorted_keys: Any, sorted_rows: Any, counts: Any, fresh: Any, n_ne
                 i -= 1
             else:
                 sorted_keys[run, w], sorted_rows[run, w] = fresh[run, j], old + j + 1
+                row_words[run, old + j + 1, :] = fresh_words[run, j, :]
                 j -= 1
             w -= 1
         counts[run] = old + add
@@ -557,7 +630,8 @@ def cost_params(cost: Any) -> np.ndarray:
 
 def empty_merge() -> tuple[np.ndarray, ...]:
     """Arguments of a ``merge_keys`` that changes nothing (to start the thread pool, e.g. in a benchmark)."""
-    return np.zeros((1, 1)), np.zeros((1, 1), dtype=np.int64), np.zeros(1, dtype=np.int64), np.zeros((1, 1)), np.zeros(1, dtype=np.int64)
+    keys, words = np.zeros((1, 1), dtype=np.int64), np.zeros((1, 1, 0), dtype=np.int64)
+    return keys, keys.copy(), words, np.zeros(1, dtype=np.int64), keys.copy(), words.copy(), np.zeros(1, dtype=np.int64)
 
 
 _FIELDS = KernelProblem._fields + KernelPolicy._fields + KernelCost._fields + KernelOutputs._fields

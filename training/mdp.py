@@ -1,8 +1,10 @@
 """The MDP of Table 2 in torch: the planning problem as tensors and a batched state encoder.
 
-The encoder computes what ``agents.planning.policy.encode_features`` / ``state_keys`` compute (tested equal),
-with the very equations of ``agents.planning.state`` on tensors (``xp=torch``); the mixed-radix key is a
-float64 product (exact: keys stay below 2^53, which ``StateSpec.check`` enforces).
+The encoder computes what ``agents.planning.policy.encode_features`` / ``state_keys`` / ``check_words``
+compute (tested equal), with the very equations of ``agents.planning.state`` on tensors (``xp=torch``):
+int64 digits, int64 words (exact mixed-radix numbers below 2^63) and int64 keys — the word itself for a
+state space below 2^63 states, its 63-bit hash otherwise (elementwise integer operations only, so the
+same on a GPU).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from agents.models.kinematics import zero_turn_action
 from agents.planning import state
 from agents.planning.planners import PlanningProblem
 from agents.planning.policy import StateSpec, phase
-from agents.planning.state import DISTANCE_FLOOR_M
+from agents.planning.state import DISTANCE_FLOOR_M, NO_KEY
 
 DTYPE = torch.float64
 
@@ -92,16 +94,13 @@ class TorchEncoder:
     def __init__(self, spec: StateSpec, device: torch.device | str = "cpu") -> None:
         spec.check()
         self.spec = spec
-        m, s, p = spec.masters, spec.slaves, len(spec.pairs)
         self.pair_i = torch.tensor([a for a, _ in spec.pairs], dtype=torch.long, device=device)
         self.pair_j = torch.tensor([b for _, b in spec.pairs], dtype=torch.long, device=device)
         self.range_edges = torch.tensor(spec.range_edges_m, dtype=DTYPE, device=device)
         self.cos_thresholds = torch.tensor(spec.angle_cos_thresholds, dtype=DTYPE, device=device)
         self.floor_m = torch.tensor(DISTANCE_FLOOR_M, dtype=DTYPE, device=device)
-        self.weights = torch.tensor(spec.weights, dtype=DTYPE, device=device)
-        self.w_heading, self.w_range = self.weights[:m], self.weights[m : m + m * s]
-        self.w_angle = self.weights[m + m * s : m + m * s + p * s]
-        self.w_time = float(spec.weights[-1]) if spec.time_bins > 1 else 0.0
+        self.weights = torch.tensor(spec.word_weights, dtype=torch.long, device=device)  # within each word
+        self.groups = spec.word_groups
 
     def geometry(
         self,
@@ -134,7 +133,7 @@ class TorchEncoder:
         """The bins of ``bins`` from headings and an already computed geometry."""
         lead = ranges.shape[:-2]
         spec = self.spec
-        hb = state.heading_bin(heading_rad, spec.heading_bins, torch).long()
+        hb = torch.nan_to_num(state.heading_bin(heading_rad, spec.heading_bins, torch), nan=-1.0).long()  # NaN: −1
         rb = state.range_bin(ranges, spec.range_edges_m).reshape(*lead, -1)
         ab = state.angle_bin(cos_abs, spec.angle_cos_thresholds).reshape(*lead, -1)
         return hb, rb, ab
@@ -170,12 +169,25 @@ class TorchEncoder:
         sy: torch.Tensor,
         step: int,
     ) -> torch.Tensor:
-        """Joint state keys (...), float64 holding exact integers, equal to ``agents.planning.policy.state_keys``."""
+        """Joint state keys (...), int64, equal to ``agents.planning.policy.state_keys``."""
         return self.keys_of(heading_rad, *self.geometry(x_m, y_m, sx, sy), step)
 
     def keys_of(self, heading_rad: torch.Tensor, ranges: torch.Tensor, cos_abs: torch.Tensor, step: int) -> torch.Tensor:
-        """``keys`` from headings and an already computed geometry (``agents.planning.state.mixed_radix_key``)."""
-        return state.mixed_radix_key(self.features_of(heading_rad, ranges, cos_abs, step).to(DTYPE), self.weights)
+        """``keys`` from headings and an already computed geometry."""
+        return self.state_of(heading_rad, ranges, cos_abs, step)[0]
+
+    def state_of(
+        self, heading_rad: torch.Tensor, ranges: torch.Tensor, cos_abs: torch.Tensor, step: int
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(keys (...), words (..., spec.stored_words))``: ``state_keys`` and ``check_words`` of the features."""
+        return self.keys_of_features(self.features_of(heading_rad, ranges, cos_abs, step))
+
+    def keys_of_features(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(keys, stored words)`` of feature vectors (..., F), int64 (``agents.planning.state``)."""
+        words = [state.mixed_radix_key(features[..., lo:hi], self.weights[lo:hi]) for lo, hi in self.groups]
+        keys = words[0] if self.spec.exact else state.hashed_key(words)
+        keys = torch.where((features >= 0).all(dim=-1), keys, NO_KEY)
+        return keys, torch.stack(words, dim=-1)[..., : self.spec.stored_words]
 
     def workspace(self, trajectories: int) -> StepWorkspace:
         """Preallocated buffers for the rollout step of ``trajectories`` trajectories (see ``StepWorkspace``)."""
@@ -187,9 +199,8 @@ class StepWorkspace:
 
     Master tensors are (T, M, 1) here (they broadcast against a node's slave positions (S,)).  The
     equations are ``agents.planning.state``'s, as in ``TorchEncoder`` (tested bit-identical); the key's
-    digits go into one float64 matrix (T, F) whose product with the radix weights is the mixed-radix sum
-    (every product and partial sum is an integer below 2^53, ``StateSpec.check``, so it is exact in any
-    summation order).
+    digits go into one int64 matrix (T, F) whose products with the radix weights, summed per word, are
+    the words (exact integers below 2^63, in any summation order); the phase digit enters as an offset.
     """
 
     def __init__(self, encoder: TorchEncoder, trajectories: int) -> None:
@@ -201,8 +212,11 @@ class StepWorkspace:
         self.dy = torch.empty_like(self.dx)
         # one pair (two masters): views into the offset buffers, valid at every step; gathers otherwise
         self.pair_views = (state.pair_rows(self.dx, spec.pairs), state.pair_rows(self.dy, spec.pairs)) if len(spec.pairs) == 1 else None
-        self.digits = torch.zeros((t, m + m * s + p * s), dtype=DTYPE, device=dev)  # headings, ranges, angles
-        self.weights = encoder.weights[: m + m * s + p * s].contiguous()  # the phase enters as an offset
+        f = m + m * s + p * s
+        self.digits = torch.zeros((t, f), dtype=torch.long, device=dev)  # headings, ranges, angles
+        self.weighted = torch.zeros_like(self.digits)
+        self.weights = encoder.weights[:f].contiguous()  # the phase enters as an offset
+        self.spans = tuple((lo, min(hi, f)) for lo, hi in encoder.groups)  # each word's digits in ``digits``
         self.range_edges = encoder.range_edges  # views of the encoding for the kernel engine
         self.cos_thresholds = encoder.cos_thresholds
 
@@ -226,28 +240,40 @@ class StepWorkspace:
 
     def keys(
         self, heading_rad: torch.Tensor, ranges_4d: torch.Tensor, cos_4d: torch.Tensor, offset: torch.Tensor,
-        out: torch.Tensor,
-    ) -> None:
-        """Write the state keys of ``TorchEncoder.keys_of`` into ``out`` (T,).
+        out: torch.Tensor, words_out: torch.Tensor,
+    ) -> None:  # fmt: skip
+        """Write the state keys and stored words of ``TorchEncoder.state_of`` into ``out`` (T,) and ``words_out``.
 
         Args:
             heading_rad: Master headings (T, M, 1).
             ranges_4d: Ranges (T, M, S, 1) (a view of the geometry).
             cos_4d: |cos| (T, P, S, 1).
-            offset: The phase term of the key, a 0-d float64 tensor (``phase_offset``).
-            out: Keys (T,), float64.
+            offset: The phase term of every word, (W,) int64 (``phase_offset``).
+            out: Keys (T,), int64.
+            words_out: Stored words (T, ``spec.stored_words``), int64 (no column for exact keys).
         """
         spec, t = self.encoder.spec, heading_rad.shape[0]
+        headings = torch.nan_to_num(state.heading_bin(heading_rad, spec.heading_bins, torch), nan=-1.0).view(t, -1)
         digits = (
-            state.heading_bin(heading_rad, spec.heading_bins, torch).view(t, -1),
+            headings.long(),  # a NaN heading: −1, and the key NO_KEY
             state.range_bin(ranges_4d, spec.range_edges_m).view(t, -1),
             state.angle_bin(cos_4d, spec.angle_cos_thresholds).view(t, -1),
         )
-        torch.cat(digits, dim=1, out=self.digits)  # float64: the integer bins are exact
-        torch.addmv(offset, self.digits, self.weights, out=out)
+        torch.cat(digits, dim=1, out=self.digits)
+        torch.mul(self.digits, self.weights, out=self.weighted)
+        if spec.exact:
+            torch.sum(self.weighted, dim=1, out=out)
+            out += offset[0]
+        else:
+            words = [self.weighted[:, lo:hi].sum(dim=1) + offset[g] for g, (lo, hi) in enumerate(self.spans)]
+            torch.stack(words, dim=1, out=words_out)
+            out.copy_(state.hashed_key(words))
+        out.masked_fill_((headings < 0).any(dim=1), NO_KEY)
 
     def phase_offset(self, step: int) -> torch.Tensor:
-        """The key's phase term at ``step`` (0 without time bins), a 0-d float64 tensor."""
-        enc = self.encoder
-        value = phase(step, enc.spec) * enc.w_time if enc.w_time else 0.0
-        return torch.tensor(value, dtype=DTYPE, device=self.digits.device)
+        """Every word's phase term at ``step`` (zeros without time bins), (W,) int64."""
+        spec = self.encoder.spec
+        offset = [0] * len(spec.word_groups)
+        if spec.time_bins > 1:
+            offset[-1] = phase(step, spec) * spec.word_weights[-1]  # the phase is the last digit
+        return torch.tensor(offset, dtype=torch.long, device=self.digits.device)

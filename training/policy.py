@@ -55,7 +55,7 @@ class TabularPolicy:
         self.masters = spec.masters
         self.parametrisation = parametrisation
         self.device = torch.device(device)
-        self.index = VisitedIndex(runs, capacity, self.device)
+        self.index = VisitedIndex(runs, capacity, self.device, words=spec.stored_words)
         fill = 1.0 / n_actions if parametrisation == "probs" else 0.0
         self.table = torch.full((runs, capacity + 1, self.masters, n_actions), fill, dtype=DTYPE, device=self.device)
         self.cdf_flat = torch.empty(0, dtype=DTYPE, device=self.device)
@@ -104,41 +104,46 @@ class TabularPolicy:
         self.table = torch.cat([self.table.detach(), pad], dim=1)
         self.refresh()
 
-    def insert(self, keys: torch.Tensor, active: torch.Tensor) -> None:
-        """Give every new state in ``keys`` (B, K) of the active runs a row."""
-        self.grow(self.index.insert(keys, active))
+    def insert(self, keys: torch.Tensor, active: torch.Tensor, words: torch.Tensor | None = None) -> None:
+        """Give every new state in ``keys`` (B, K) of the active runs a row (``words`` (B, K, W) for hashed keys)."""
+        self.grow(self.index.insert(keys, active, words))
 
     # ---- acting ---------------------------------------------------------------------------------------
-    def flat_rows(self, keys: torch.Tensor) -> torch.Tensor:
+    # ``words`` (B, L, W) or (B, K, W): the states' words, which hashed keys need (``VisitedIndex.lookup``)
+    def flat_rows(self, keys: torch.Tensor, words: torch.Tensor | None = None) -> torch.Tensor:
         """Row indices into the flattened (B·(C+1)) tables for keys (B, L) → (B·L,)."""
-        return (self.index.lookup(keys) + self.row_offset).reshape(-1)
+        return (self.index.lookup(keys, words) + self.row_offset).reshape(-1)
 
-    def act(self, state: torch.Tensor, uniforms: torch.Tensor | None) -> torch.Tensor:
+    def act(self, state: torch.Tensor, uniforms: torch.Tensor | None, words: torch.Tensor | None = None) -> torch.Tensor:
         """Actions (B·L, M) for state keys (B, L): sampled with ``uniforms`` (B·L, M), greedy if None."""
-        rows = self.flat_rows(state)
+        rows = self.flat_rows(state, words)
         if uniforms is None:
             return self.greedy_flat.index_select(0, rows)
         cdf = self.cdf_flat.index_select(0, rows).view(rows.shape[0], self.masters, self.n_actions)
         return sample_from_cdf(cdf, uniforms)
 
-    def act_into(self, state: torch.Tensor, uniforms: torch.Tensor | None, out: torch.Tensor) -> None:
+    def act_into(
+        self, state: torch.Tensor, uniforms: torch.Tensor | None, out: torch.Tensor, words: torch.Tensor | None = None
+    ) -> None:
         """``act`` written into ``out`` (B·L, M, 1); ``uniforms`` (B·L, M, 1) or None (greedy)."""
-        rows = self.flat_rows(state)
+        rows = self.flat_rows(state, words)
         if uniforms is None:
             out.copy_(self.greedy_flat.index_select(0, rows).unsqueeze(-1))
             return
         cdf = self.cdf_flat.index_select(0, rows).view(rows.shape[0], self.masters, self.n_actions)
         torch.searchsorted(cdf, uniforms, right=True, out=out)
 
-    def probabilities(self, state: torch.Tensor) -> torch.Tensor:
+    def probabilities(self, state: torch.Tensor, words: torch.Tensor | None = None) -> torch.Tensor:
         """Action distributions (B, L, M, A) of state keys (B, L)."""
-        rows = self.index.lookup(state)
+        rows = self.index.lookup(state, words)
         probs = self.probs().detach()
         return probs.gather(1, rows[..., None, None].expand(-1, -1, self.masters, self.n_actions))
 
-    def log_likelihood(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    def log_likelihood(
+        self, state: torch.Tensor, actions: torch.Tensor, words: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Mean log π(a | s) per run over (B, K) keys and (B, K, M) actions (differentiable) → (B,)."""
-        rows = self.index.lookup(state)
+        rows = self.index.lookup(state, words)
         logits = self.table.gather(1, rows[..., None, None].expand(-1, -1, self.masters, self.n_actions))
         logp = torch.log_softmax(logits, dim=-1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
         return logp.sum(dim=-1).mean(dim=-1)
@@ -148,12 +153,14 @@ class TabularPolicy:
         """The numpy policy of one run (visited rows only)."""
         keys, rows = self.index.keys_of(run)
         probs = self.probs().detach()[run].index_select(0, rows)
+        words = self.index.words[run].index_select(0, rows)
         return PolicyTable(
             self.spec,
             np.asarray(actions_rps, dtype=float),
             keys.cpu().numpy().astype(np.int64),
             probs.cpu().numpy().astype(float),
             meta,
+            words.cpu().numpy().astype(np.int64),
         )
 
     def state_dict(self) -> dict[str, Any]:
@@ -191,7 +198,7 @@ class FactoredPolicy:
     def refresh(self) -> None:
         """Nothing is cached."""
 
-    def insert(self, keys: torch.Tensor, active: torch.Tensor) -> None:
+    def insert(self, keys: torch.Tensor, active: torch.Tensor, words: torch.Tensor | None = None) -> None:
         """No index to maintain."""
 
     def logits(self, features: torch.Tensor) -> torch.Tensor:
@@ -202,8 +209,8 @@ class FactoredPolicy:
         summed = flat.view(b, samples, f, self.masters, self.n_actions).sum(dim=2)
         return summed + self.bias.unsqueeze(1)
 
-    def act(self, state: torch.Tensor, uniforms: torch.Tensor | None) -> torch.Tensor:
-        """Actions (B·L, M) for features (B, L, F)."""
+    def act(self, state: torch.Tensor, uniforms: torch.Tensor | None, words: torch.Tensor | None = None) -> torch.Tensor:
+        """Actions (B·L, M) for features (B, L, F) (``words`` unused: features are the state)."""
         with torch.no_grad():
             logits = self.logits(state)
         flat = logits.reshape(-1, self.masters, self.n_actions)
@@ -211,12 +218,14 @@ class FactoredPolicy:
             return flat.argmax(dim=-1)
         return sample_from_cdf(_cdf(torch.softmax(flat, dim=-1)), uniforms)
 
-    def probabilities(self, state: torch.Tensor) -> torch.Tensor:
-        """Action distributions (B, L, M, A)."""
+    def probabilities(self, state: torch.Tensor, words: torch.Tensor | None = None) -> torch.Tensor:
+        """Action distributions (B, L, M, A) of features (B, L, F)."""
         with torch.no_grad():
             return torch.softmax(self.logits(state), dim=-1)
 
-    def log_likelihood(self, state: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    def log_likelihood(
+        self, state: torch.Tensor, actions: torch.Tensor, words: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Mean log π(a | s) per run over features (B, K, F) and actions (B, K, M) → (B,)."""
         logp = torch.log_softmax(self.logits(state), dim=-1).gather(-1, actions.unsqueeze(-1)).squeeze(-1)
         return logp.sum(dim=-1).mean(dim=-1)

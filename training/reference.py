@@ -26,26 +26,30 @@ import numpy as np
 
 from agents.models.kinematics import advance_pose
 from agents.planning.planners import PlanningProblem
-from agents.planning.policy import StateSpec, encode_features, pair_geometry, state_keys
+from agents.planning.policy import StateSpec, check_words, encode_features, pair_geometry, state_keys
 from training.config import CostConfig, TrainingConfig
 from training.cost import node_costs, ordered_sum
 from training.cost_information import information_model, information_node, start_information
+from training.table import collision_error
 
 
 @dataclass
 class ReferencePolicy:
     """P_sa of eq. (15) over the visited states only: state key → action probabilities (M, A) per master.
 
-    A state that is not in ``table`` has the initial distribution, uniform over the A actions.
+    A state that is not in ``table`` has the initial distribution, uniform over the A actions.  For
+    hashed keys (a state space of 2^63 states or more) ``words`` holds each visited key's words: a key
+    held with other words is another state, which has not been visited.
     """
 
     masters: int
     n_actions: int
     table: dict[int, np.ndarray] = field(default_factory=dict)
+    words: dict[int, tuple[int, ...]] = field(default_factory=dict)
 
-    def probabilities(self, key: int) -> np.ndarray:
-        """p(· | s) per master, (M, A)."""
-        if key in self.table:
+    def probabilities(self, key: int, words: tuple[int, ...] = ()) -> np.ndarray:
+        """p(· | s) per master, (M, A), of the state of ``key`` and ``words`` (``check_words``)."""
+        if key in self.table and self.words.get(key, ()) == words:
             return self.table[key]
         return np.full((self.masters, self.n_actions), 1.0 / self.n_actions)
 
@@ -62,6 +66,7 @@ class Iteration:
 
     Attributes:
         states: State keys of every trajectory at nodes 0..N-1, (N, L), int64.
+        words: Their stored words, (N, L, W) (none for exact keys, ``StateSpec.stored_words``).
         actions: Actions at nodes 0..N-1, (N, L, M).
         angle_cost, distance_cost: R¹ and R² at nodes 1..N, (N, L).
         costs: C_l of eq. (19), (L,).
@@ -72,6 +77,7 @@ class Iteration:
     """
 
     states: np.ndarray
+    words: np.ndarray
     actions: np.ndarray
     angle_cost: np.ndarray
     distance_cost: np.ndarray
@@ -142,14 +148,16 @@ def ce_iteration(
     y = np.tile(problem.master_starts_m[:, 1], (samples, 1))
     h = np.tile(problem.master_headings_rad.astype(float), (samples, 1))
     states = np.zeros((n, samples), dtype=np.int64)
+    words = np.zeros((n, samples, spec.stored_words), dtype=np.int64)
     actions = np.zeros((n, samples, masters), dtype=np.int64)
     angle, distance = np.zeros((n, samples)), np.zeros((n, samples))
     model = information_model(problem) if cost.kind == "information" else None  # not in the paper
     information = None if model is None else start_information(model, samples)  # J_0 = P_0⁻¹ of every slave
     for k in range(n):
         features = encode_features(x, y, h, slave_x[:, k], slave_y[:, k], k, spec)  # Table 2 state at node k
-        states[k] = state_keys(features, spec)  # the joint state s (mixed radix)
-        probs = np.stack([policy.probabilities(int(s)) for s in states[k]])  # p(a | s) per master, (L, M, A)
+        states[k] = state_keys(features, spec)  # the joint state s (mixed radix, or the hash of its words)
+        words[k] = check_words(features, spec)  # what tells two states of one hashed key apart
+        probs = np.stack([policy.probabilities(int(s), tuple(w)) for s, w in zip(states[k], words[k], strict=True)])
         cdf = np.cumsum(probs, axis=-1)
         cdf[..., -1] = 2.0  # every u < 1 lands in the last action at the latest
         actions[k] = (cdf <= uniforms[k][..., None]).sum(axis=-1)  # inverse CDF: a ~ p(· | s)
@@ -180,8 +188,13 @@ def ce_iteration(
         picked = [(k, l_) for k in range(n) for l_ in _window_elite(node_cost, k, cfg.elite_window, cfg.elite)]
     count_s: dict[int, float] = {}
     count_sa: dict[int, np.ndarray] = {}
+    seen = dict(policy.words)
     for k, l_ in picked:
-        s = int(states[k, l_])
+        s, w = int(states[k, l_]), tuple(int(v) for v in words[k, l_])
+        if s < 0:  # NO_KEY (a NaN heading) is no state: never a row
+            continue
+        if seen.setdefault(s, w) != w:  # two distinct states of one hashed key: reported, never merged
+            raise collision_error(s, 0)
         count_s[s] = count_s.get(s, 0.0) + 1.0  # N_s (23)
         n_sa = count_sa.setdefault(s, np.zeros((masters, problem.actions_rps.size)))
         n_sa[np.arange(masters), actions[k, l_]] += 1.0  # N_sa per master (24)
@@ -190,8 +203,10 @@ def ce_iteration(
     mu1 = max(cfg.smoothing_floor, cfg.smoothing_start * cfg.smoothing_decay**m)  # μ_{m,1}, decreasing in m
     mu2 = 1.0 - mu1  # μ_{m,1} + μ_{m,2} = 1 (26)
     for s, n_s in count_s.items():
-        p = policy.probabilities(s)
+        p = policy.probabilities(s, seen[s])
         policy.table[s] = p * mu1 + (count_sa[s] / n_s) * mu2  # p_sa ← μ₁ p_sa + μ₂ N_sa / N_s (25)
+        if seen[s]:
+            policy.words[s] = seen[s]
 
     history = {
         "iteration": float(m),
@@ -200,7 +215,7 @@ def ce_iteration(
         "elite_distance_cost": float(ordered_sum(ordered_sum(distance, np, 0)[elite], np, 0)) / cfg.elite,
         "best_cost": float(clean.min()),
     }
-    return Iteration(states, actions, angle, distance, costs, elite, eta, mu1, history)
+    return Iteration(states, words, actions, angle, distance, costs, elite, eta, mu1, history)
 
 
 def _window_elite(node_cost: np.ndarray, k: int, window: int, elite: int) -> np.ndarray:

@@ -39,13 +39,15 @@ class Rollouts:
     """B·L trajectories.
 
     Attributes:
-        states: State keys (N, B, L) float64, or features (N, B, L, F) int64 for a factored policy.
+        states: State keys (N, B, L) int64, or features (N, B, L, F) int64 for a factored policy.
         actions: Action indices (N, B, L, M).
         x_m, y_m: Master positions at nodes 0..N, (N+1, B, L, M).
         heading_rad: Master headings at nodes 0..N, (N+1, B, L, M).
         ranges_m: Master–slave ranges at nodes 0..N, (N+1, B·L, M, S) (computed once, for states and costs).
         cos_abs: |cos| of the angle each slave subtends between each master pair, (N+1, B·L, P, S).
         node_costs: R¹_k and R²_k at nodes 1..N, (N, B, L) each, when the rollout was asked to cost.
+        words: The stored words of every state (N, B, L, W) (``StateSpec.stored_words``; W = 0 for exact
+            keys), None for a factored policy's features.
     """
 
     states: torch.Tensor
@@ -56,6 +58,7 @@ class Rollouts:
     ranges_m: torch.Tensor
     cos_abs: torch.Tensor
     node_costs: tuple[torch.Tensor, torch.Tensor] | None = None
+    words: torch.Tensor | None = None
 
 
 class RolloutBuffers:
@@ -71,20 +74,23 @@ class RolloutBuffers:
         self.shape = (runs, samples)
         self.ranges = torch.empty((n + 1, t, m, s), dtype=torch.float64, device=dev)
         self.cosines = torch.empty((n + 1, t, p, s), dtype=torch.float64, device=dev)
-        self.states = torch.empty((n, t), dtype=torch.float64, device=dev)
+        self.states = torch.empty((n, t), dtype=torch.long, device=dev)
+        self.words = torch.empty((n, t, encoder.spec.stored_words), dtype=torch.long, device=dev)
         self.actions = torch.empty((n, t, m, 1), dtype=torch.long, device=dev)
         self.workspace = encoder.workspace(t)
         self.ranges_4d = self.ranges.unsqueeze(-1).unbind(0)
         self.cos_4d = self.cosines.unsqueeze(-1).unbind(0)
         self.node_ranges, self.node_cosines = self.ranges.unbind(0), self.cosines.unbind(0)
         self.node_states, self.node_keys = self.states.unbind(0), self.states.view(n, runs, samples).unbind(0)
+        self.node_words = self.words.unbind(0)
+        self.node_state_words = self.words.view(n, runs, samples, encoder.spec.stored_words).unbind(0)
         self.node_actions = self.actions.unbind(0)
         self.offsets = [self.workspace.phase_offset(k) for k in range(n)]
         self.track = torch.empty((n + 1, t, 3, m), dtype=torch.float64, device=dev)
         self.node_costs = torch.empty((2, n, t), dtype=torch.float64, device=dev)
         self.kernel_problem: KernelProblem | None = None
         self.kernel_source: tuple[int, int] | None = None  # the (problem, encoder) the arguments came from
-        self.hash_keys, self.hash_rows = np.zeros((runs, 0)), np.zeros((runs, 0), dtype=np.int64)
+        self.hash_keys, self.hash_rows = np.zeros((runs, 0), dtype=np.int64), np.zeros((runs, 0), dtype=np.int64)
 
     def hashed_index(self, policy: TabularPolicy) -> tuple[np.ndarray, np.ndarray]:
         """The policy's visited index as per-run hash tables (``training.kernel.build_hash``), rebuilt each call."""
@@ -93,7 +99,7 @@ class RolloutBuffers:
         index = policy.index
         size = kernel.hash_size(int(index.counts.max()))  # sized to the states held, not the capacity
         if self.hash_keys.shape[1] != size:
-            self.hash_keys = np.empty((index.runs, size))
+            self.hash_keys = np.empty((index.runs, size), dtype=np.int64)
             self.hash_rows = np.empty((index.runs, size), dtype=np.int64)
         v = kernel.as_numpy
         kernel.run_build_hash(v(index.sorted_keys), v(index.sorted_rows), v(index.counts), self.hash_keys, self.hash_rows)
@@ -166,14 +172,18 @@ def _rollout_features(
     y = problem.start_y_m.expand(t, m).clone()
     h = problem.heading_rad.expand(t, m).clone()
     xs, ys, hs, states, actions = [x], [y], [h], [], []
+    state_words: list[torch.Tensor] = []
     for k in range(n):
         r, c = encoder.geometry(x, y, problem.slave_x_m[k], problem.slave_y_m[k], out=(ranges[k], cosines[k]))
+        words = None
         if policy.needs == "keys":
-            state = encoder.keys_of(h, r, c, k).view(b, samples)
+            keys, words = encoder.state_of(h, r, c, k)
+            state, words = keys.view(b, samples), words.view(b, samples, words.shape[-1])
+            state_words.append(words)
         else:
             state = encoder.features_of(h, r, c, k).view(b, samples, -1)
         u = None if uniforms is None else uniforms[k].view(t, m)
-        a = policy.act(state, u)
+        a = policy.act(state, u, words)
         x, y, h = advance_pose(x, y, h, problem.speed_mps, problem.actions_rps.take(a), problem.dt_s, xp=torch)
         if keep_positions:
             xs.append(x)
@@ -193,6 +203,7 @@ def _rollout_features(
         torch.stack(hs).view(shape),
         ranges,
         cosines,
+        words=torch.stack(state_words) if state_words else None,
     )
 
 
@@ -216,7 +227,7 @@ def _rollout_keys(
     dev, ws = problem.start_x_m.device, buf.workspace
     ranges, cosines, states, actions = buf.ranges, buf.cosines, buf.states, buf.actions
     ranges_4d, cos_4d, offsets = buf.ranges_4d, buf.cos_4d, buf.offsets
-    node_ranges, node_cosines, node_states = buf.node_ranges, buf.node_cosines, buf.node_states
+    node_ranges, node_cosines, node_states, node_words = buf.node_ranges, buf.node_cosines, buf.node_states, buf.node_words
     x = problem.start_x_m.view(m, 1).expand(t, m, 1).clone()
     y = problem.start_y_m.view(m, 1).expand(t, m, 1).clone()
     h = problem.heading_rad.view(m, 1).expand(t, m, 1).clone()
@@ -227,9 +238,9 @@ def _rollout_keys(
     xs, ys, hs = [x], [y], [h]
     for k in range(n):
         ws.geometry(x, y, slave_x[k], slave_y[k], node_ranges[k], node_cosines[k])
-        ws.keys(h, ranges_4d[k], cos_4d[k], offsets[k], node_states[k])
+        ws.keys(h, ranges_4d[k], cos_4d[k], offsets[k], node_states[k], node_words[k])
         a = buf.node_actions[k]
-        policy.act_into(buf.node_keys[k], None if u_steps is None else u_steps[k], a)
+        policy.act_into(buf.node_keys[k], None if u_steps is None else u_steps[k], a, buf.node_state_words[k])
         x, y, h = advance_pose(x, y, h, speed, rates.take(a), dt, xp=torch)
         if keep_positions:
             xs.append(x)
@@ -247,6 +258,7 @@ def _rollout_keys(
         torch.stack(hs).view(shape),
         ranges,
         cosines,
+        words=buf.words.view(n, b, samples, buf.words.shape[2]),
     )
 
 
@@ -281,7 +293,8 @@ def _kernel_problem(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBu
             cos_thresholds=v(encoder.cos_thresholds),
             heading_bins=float(encoder.spec.heading_bins),
             weights=v(encoder.weights),
-            phases=np.array([phase(k, spec) for k in range(problem.steps)] if spec.time_bins > 1 else [], dtype=float),
+            word_bounds=np.array([lo for lo, _ in spec.word_groups] + [len(spec.radices)], dtype=np.int64),
+            phases=np.array([phase(k, spec) for k in range(problem.steps)] if spec.time_bins > 1 else [], dtype=np.int64),
             floor_m=DISTANCE_FLOOR_M,
         )
     return buf.kernel_problem
@@ -321,6 +334,7 @@ def _rollout_kernel(
         kernel.KernelPolicy(
             hash_keys=hash_keys,
             hash_rows=hash_rows,
+            row_words=v(policy.index.words),
             rows_per_run=rows // b,
             cdf=v(policy.cdf_flat).reshape(rows, m, problem.n_actions),
             greedy=v(greedy),
@@ -338,6 +352,7 @@ def _rollout_kernel(
             ranges=v(ranges),
             cosines=v(cosines),
             states=v(buf.states),
+            words=v(buf.words),
             actions=v(buf.actions).reshape(n, t, m),
             track=v(track),
             r1=v(costs[0]),
@@ -355,6 +370,7 @@ def _rollout_kernel(
         ranges,
         cosines,
         node_costs,
+        buf.words.view(n, b, samples, buf.words.shape[2]),
     )
 
 

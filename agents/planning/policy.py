@@ -11,10 +11,12 @@ State (Table 2, generalised to M masters and S slaves), computed from *planned* 
   into [0°, 90°] (θ and 180° − θ give the same geometry) and binned at ``angle_edges_deg``;
 * optionally (``time_bins`` > 1, not in the paper) the mission phase ⌊k·time_bins/N⌋ of node k.
 
-The joint state is the mixed-radix number of these features (2,834,352 states for the paper).  Only
-visited states are stored: a policy table is a sorted array of state keys and one probability row per
-key and master.  A state that is not in the table takes the zero-turn action when run greedily, and the
-initial (uniform) distribution when sampled.
+The joint state is the mixed-radix number of these features (2,834,352 states for the paper); a state
+space of 2^63 joint states or more (4 masters, or 2 masters and 12 slaves) is keyed by a 63-bit hash of
+its words, verified against the words the table stores (``agents.planning.state``).  Only visited states
+are stored: a policy table is a sorted array of state keys and one probability row per key and master
+(and, for hashed keys, the words of each).  A state that is not in the table takes the zero-turn action
+when run greedily, and the initial (uniform) distribution when sampled.
 """
 
 from __future__ import annotations
@@ -38,8 +40,9 @@ from agents.planning.state import DISTANCE_FLOOR_M
 from channel.common.atomic import atomic_write, open_sealed_zip, seal_zip
 from channel.common.errors import BadInput
 
-FORMAT_VERSION = 1
-MAX_EXACT_KEY = 2**53  # keys are exact integers in float64 (the torch side) below this
+FORMAT_VERSION = 2  # 2: a table of hashed keys carries their words; tables of exact keys are written as 1
+EXACT_FORMAT = 1  # the format of a table whose keys are the states themselves (every policy before 2)
+READABLE_FORMATS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -95,13 +98,30 @@ class StateSpec:
         """Number of joint states (never allocated)."""
         return math.prod(self.radices)
 
+    @property
+    def word_groups(self) -> tuple[tuple[int, int], ...]:
+        """The digits [lo, hi) of every word of the key (``agents.planning.state.word_groups``)."""
+        return state.word_groups(self.radices)
+
+    @property
+    def word_weights(self) -> tuple[int, ...]:
+        """Place value of every digit within its word (equal to ``weights`` for a one-word state space)."""
+        return state.word_weights(self.radices, self.word_groups)
+
+    @property
+    def exact(self) -> bool:
+        """Whether the key is the state itself (fewer than 2^63 joint states: one word); else it is hashed."""
+        return len(self.word_groups) == 1
+
+    @property
+    def stored_words(self) -> int:
+        """Words stored beside every visited key to verify it: 0 for exact keys, else the word count."""
+        return 0 if self.exact else len(self.word_groups)
+
     def check(self) -> None:
-        """Raise ``BadInput`` if the joint keys would not be exact in float64."""
-        if self.size > MAX_EXACT_KEY:
-            raise BadInput(
-                f"mdp: {self.masters} masters and {self.slaves} slaves give {self.size:.3e} joint states, "
-                f"more than 2^53; use coarser bins or training.policy = 'factored'"
-            )
+        """Raise ``BadInput`` for an encoding no key can hold: a feature without values, or too many."""
+        if min(self.radices, default=1) < 1 or max(self.radices, default=1) >= state.WORD_LIMIT:
+            raise BadInput(f"mdp: every state feature needs 1 to 2^63 − 1 values, not {self.radices}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain builtins (for the policy file)."""
@@ -171,8 +191,12 @@ def pair_geometry_signed(
 
 
 def heading_bin(heading_rad: np.ndarray, bins: int) -> np.ndarray:
-    """Heading bin ⌊ψ·bins/2π⌋ mod bins (any unwrapped heading), int64 (``agents.planning.state.heading_bin``)."""
-    return np.asarray(state.heading_bin(heading_rad, bins)).astype(np.int64)
+    """Heading bin ⌊ψ·bins/2π⌋ mod bins (any unwrapped heading), int64 (``agents.planning.state.heading_bin``).
+
+    A NaN or infinite heading has bin −1 (its state's key is ``agents.planning.state.NO_KEY``).
+    """
+    hb = np.asarray(state.heading_bin(heading_rad, bins))
+    return np.where(np.isnan(hb), -1.0, hb).astype(np.int64)
 
 
 def encode_features(
@@ -202,19 +226,64 @@ def phase(step: int, spec: StateSpec) -> int:
     return min(step * spec.time_bins // max(spec.steps, 1), spec.time_bins - 1)
 
 
+def state_words(features: np.ndarray, spec: StateSpec) -> np.ndarray:
+    """The words (..., W) of feature vectors (..., F): each group's mixed-radix number, int64.
+
+    Every word, also for an exact key (whose single word is the key itself); see ``agents.planning.state``.
+    """
+    digits = np.asarray(features, dtype=np.int64)
+    weights = np.asarray(spec.word_weights, dtype=np.int64)
+    flat = digits.reshape(-1, digits.shape[-1])  # ≥ 1-d words: numpy scalars warn on the hash's wrapping products
+    words = [state.mixed_radix_key(flat[:, lo:hi], weights[lo:hi]) for lo, hi in spec.word_groups]
+    return np.stack(words, axis=-1).reshape(*digits.shape[:-1], len(words))
+
+
+def keys_of_words(words: np.ndarray, valid: np.ndarray, spec: StateSpec) -> np.ndarray:
+    """Joint keys of words (..., W): the word of an exact key, else ``agents.planning.state.hashed_key``.
+
+    ``valid`` (...): False where a digit was below 0 (the key is then ``NO_KEY``).
+    """
+    flat = words.reshape(-1, words.shape[-1])
+    keys = flat[:, 0] if spec.exact else state.hashed_key([flat[:, w] for w in range(flat.shape[1])])
+    return np.where(valid.reshape(-1), keys, state.NO_KEY).reshape(words.shape[:-1])
+
+
 def state_keys(features: np.ndarray, spec: StateSpec) -> np.ndarray:
-    """Joint state key (mixed radix, ``agents.planning.state.mixed_radix_key``) of feature vectors (..., F), int64."""
-    return np.asarray(state.mixed_radix_key(np.asarray(features, dtype=np.int64), np.asarray(spec.weights, dtype=np.int64)))
+    """Joint state key of feature vectors (..., F), int64 (``agents.planning.state``: exact, or hashed).
+
+    A feature vector with a digit below 0 (a NaN heading) has ``NO_KEY``, which no table holds.
+    """
+    digits = np.asarray(features, dtype=np.int64)
+    return keys_of_words(state_words(digits, spec), np.asarray((digits >= 0).all(axis=-1)), spec)
+
+
+def check_words(features: np.ndarray, spec: StateSpec) -> np.ndarray:
+    """What a table stores beside each key to verify it, (..., ``spec.stored_words``): no column for exact keys."""
+    words = state_words(features, spec)
+    return words[..., : spec.stored_words]
+
+
+def decode_words(words: np.ndarray, spec: StateSpec) -> np.ndarray:
+    """Feature vectors (..., F) of state words (..., W) (the inverse of ``state_words``)."""
+    words = np.asarray(words, dtype=np.int64)
+    out = []
+    for w, (lo, hi) in enumerate(spec.word_groups):
+        rest = words[..., w]
+        for f in range(lo, hi):
+            out.append(rest % spec.radices[f])
+            rest = rest // spec.radices[f]
+    return np.stack(out, axis=-1)
 
 
 def decode_keys(keys: np.ndarray, spec: StateSpec) -> np.ndarray:
-    """Feature vectors (..., F) of joint state keys (the inverse of ``state_keys``)."""
-    rest = np.asarray(keys, dtype=np.int64)
-    out = []
-    for r in spec.radices:
-        out.append(rest % r)
-        rest = rest // r
-    return np.stack(out, axis=-1)
+    """Feature vectors (..., F) of exact joint state keys (the inverse of ``state_keys``).
+
+    Raises:
+        ValueError: the keys are hashed (``spec.exact`` is False); decode their words instead.
+    """
+    if not spec.exact:
+        raise ValueError("hashed state keys cannot be decoded; decode the stored words (decode_words)")
+    return decode_words(np.asarray(keys, dtype=np.int64)[..., None], spec)
 
 
 @dataclass(frozen=True)
@@ -227,6 +296,8 @@ class PolicyTable:
         keys: Visited state keys, sorted, shape (R,), int64.
         probs: Action probabilities per key and master, shape (R, M, A).
         meta: Free-form provenance (scenario, seed, iterations, versions).
+        words: The words of every key, (R, ``spec.stored_words``): none for exact keys, which are the
+            states; for hashed keys, what a look-up compares (a key whose words differ is another state).
     """
 
     spec: StateSpec
@@ -234,34 +305,60 @@ class PolicyTable:
     keys: np.ndarray
     probs: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
+    words: np.ndarray | None = None
 
     kind = "tabular"
+
+    def __post_init__(self) -> None:
+        if self.words is None:
+            if not self.spec.exact:
+                raise ValueError("a table of hashed state keys needs the words of its keys")
+            object.__setattr__(self, "words", np.zeros((len(self.keys), 0), dtype=np.int64))
+
+    @property
+    def key_words(self) -> np.ndarray:
+        """``words`` (R, W), never None."""
+        assert self.words is not None
+        return self.words
 
     @property
     def zero_action(self) -> int:
         """The action with the turn rate nearest zero (taken greedily in unvisited states)."""
         return int(np.argmin(np.abs(self.actions_rps)))
 
-    def rows(self, keys: np.ndarray) -> np.ndarray:
-        """Row of each key in the table, −1 where the state was never visited."""
+    def rows(self, keys: np.ndarray, words: np.ndarray | None = None) -> np.ndarray:
+        """Row of each key in the table, −1 where the state was never visited.
+
+        ``words`` (..., W): the states' ``check_words``, required for hashed keys (a key found with other
+        words is another state: −1).
+        """
         keys = np.asarray(keys, dtype=np.int64)
         if self.keys.size == 0:
             return np.full(keys.shape, -1, dtype=np.int64)
         pos = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
-        return np.where(self.keys[pos] == keys, pos, -1)
+        hit = self.keys[pos] == keys
+        if self.spec.stored_words:
+            if words is None:
+                raise ValueError("hashed state keys are looked up with their words")
+            hit &= (self.key_words[pos] == np.asarray(words, dtype=np.int64)).all(axis=-1)
+        return np.where(hit, pos, -1)
 
-    def probabilities(self, keys: np.ndarray) -> np.ndarray:
+    def rows_of(self, features: np.ndarray) -> np.ndarray:
+        """``rows`` of feature vectors (..., F)."""
+        return self.rows(state_keys(features, self.spec), check_words(features, self.spec))
+
+    def probabilities(self, keys: np.ndarray, words: np.ndarray | None = None) -> np.ndarray:
         """Action distribution per key and master, shape (..., M, A); uniform for unvisited states."""
-        rows = self.rows(keys)
+        rows = self.rows(keys, words)
         m, a = self.spec.masters, len(self.actions_rps)
         out = np.full((*rows.shape, m, a), 1.0 / a)
         hit = rows >= 0
         out[hit] = self.probs[rows[hit]]
         return out
 
-    def greedy(self, keys: np.ndarray) -> np.ndarray:
+    def greedy(self, keys: np.ndarray, words: np.ndarray | None = None) -> np.ndarray:
         """Most probable action (first on ties) per key and master, (..., M); zero turn when unvisited."""
-        rows = self.rows(keys)
+        rows = self.rows(keys, words)
         out = np.full((*rows.shape, self.spec.masters), self.zero_action, dtype=np.int64)
         hit = rows >= 0
         out[hit] = np.argmax(self.probs[rows[hit]], axis=-1)
@@ -315,14 +412,26 @@ def feature_offsets(spec: StateSpec) -> np.ndarray:
 
 
 def write_policy_npz(policy: Policy, path: Path) -> None:
-    """Write a policy as ``.npz`` (numpy only, no pickle), atomically."""
-    header = {"format": FORMAT_VERSION, "kind": policy.kind, "spec": policy.spec.to_dict(), "meta": policy.meta}
+    """Write a policy as ``.npz`` (numpy only, no pickle), atomically.
+
+    Format 2 for a table of hashed keys (it adds the ``words`` array); every other policy is written in
+    format 1, as before there were hashed keys.
+    """
+    hashed = isinstance(policy, PolicyTable) and policy.spec.stored_words > 0
+    header = {
+        "format": FORMAT_VERSION if hashed else EXACT_FORMAT,
+        "kind": policy.kind,
+        "spec": policy.spec.to_dict(),
+        "meta": policy.meta,
+    }
     arrays: dict[str, np.ndarray] = {
         "header": np.frombuffer(json.dumps(header).encode("utf-8"), dtype=np.uint8),
         "actions_rps": np.asarray(policy.actions_rps, dtype=float),
     }
     if isinstance(policy, PolicyTable):
         arrays |= {"keys": policy.keys.astype(np.int64), "probs": policy.probs.astype(float)}
+        if hashed:
+            arrays["words"] = policy.key_words.astype(np.int64)
     else:
         arrays |= {"offsets": policy.offsets, "weights": policy.weights, "bias": policy.bias}
     buffer = io.BytesIO()
@@ -355,8 +464,8 @@ def load_policy(path: Path) -> Policy:
 
 
 def _policy_from(header: dict[str, Any], arrays: dict[str, np.ndarray], source: Path) -> Policy:
-    if header.get("format") != FORMAT_VERSION:
-        raise BadInput(f"{source}: policy format {header.get('format')!r}, expected {FORMAT_VERSION}")
+    if header.get("format") not in READABLE_FORMATS:
+        raise BadInput(f"{source}: policy format {header.get('format')!r}, expected one of {list(READABLE_FORMATS)}")
     try:
         spec = StateSpec.from_dict(header["spec"])
         actions = np.asarray(arrays["actions_rps"], dtype=float)
@@ -365,7 +474,10 @@ def _policy_from(header: dict[str, Any], arrays: dict[str, np.ndarray], source: 
             shape_ok = probs.shape == (keys.size, spec.masters, actions.size) and bool(np.all(np.diff(keys) > 0))
             if not shape_ok:
                 raise ValueError("keys/probs shapes or order")
-            return PolicyTable(spec, actions, keys, probs, header.get("meta", {}))
+            words = np.asarray(arrays.get("words", np.zeros((keys.size, 0))), dtype=np.int64)
+            if words.shape != (keys.size, spec.stored_words):
+                raise ValueError(f"words of shape {words.shape}, expected {(keys.size, spec.stored_words)}")
+            return PolicyTable(spec, actions, keys, probs, header.get("meta", {}), words)
         if header["kind"] == "factored":
             return FactoredPolicy(
                 spec, actions, arrays["offsets"], arrays["weights"], arrays["bias"], header.get("meta", {})
@@ -400,10 +512,10 @@ def choose_actions(
         ``(actions, probabilities)``: shapes (..., M) and (..., M, A) (the distribution they came from).
     """
     if isinstance(policy, PolicyTable):
-        keys = state_keys(features, policy.spec)
-        probs = policy.probabilities(keys)
+        keys, words = state_keys(features, policy.spec), check_words(features, policy.spec)
+        probs = policy.probabilities(keys, words)
         if rng is None:
-            return policy.greedy(keys), probs
+            return policy.greedy(keys, words), probs
     else:
         probs = policy.probabilities_from_features(features)
         if rng is None:
@@ -443,7 +555,7 @@ def policy_rollout(problem: PlanningProblem, policy: Policy, rng: np.random.Gene
         f = encode_features(x, y, h, sx[:, k], sy[:, k], k, policy.spec)
         plan[k], p = choose_actions(policy, f, rng)
         if isinstance(policy, PolicyTable):
-            visited[k] = bool(policy.rows(state_keys(f, policy.spec)) >= 0)
+            visited[k] = bool(policy.rows_of(f) >= 0)
         feats.append(f)
         probs.append(p)
         x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, problem.actions_rps[plan[k]], problem.dt_s)

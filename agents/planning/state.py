@@ -22,8 +22,21 @@ Features (the digits of the key):
   |cos θ| ≤ cos e);
 * phase ⌊k·time_bins/N⌋ (``agents.planning.policy.phase``), when time bins are used.
 
-The joint key is the mixed-radix number Σ_f digit_f · weight_f (``StateSpec.weights``); every partial sum is
-an integer below 2^53, so it is exact in int64 and float64 and in any summation order.
+The joint key is an int64 made of the digits, whatever the number of joint states:
+
+* the digits are cut into consecutive groups whose mixed-radix numbers stay below 2^63 (``word_groups``):
+  the state's **words**, exact integers in int64 (every product and partial sum too, in any order);
+* a state space of fewer than 2^63 joint states is one word, and the key *is* that word: the mixed-radix
+  number Σ_f digit_f · weight_f (``StateSpec.weights``), decodable and collision-free;
+* a larger one (e.g. 4 masters and 24 slaves, ~10^120 joint states) has several words, and its key is a
+  63-bit hash of them (``hashed_key``: the splitmix64 finaliser chained over the words).  Two distinct
+  states may then share a key, so whoever stores a hashed key stores the state's words beside it and
+  compares them: a look-up whose words differ is a miss, an insertion whose words differ is a collision
+  (reported, never merged).  Nothing is ever allocated per joint state.
+
+A digit below 0 (the heading bin of a NaN heading) gives ``NO_KEY``, a key no table holds.  The hash is
+written with int64 operations only (two's-complement products, logical shifts as masked arithmetic
+ones), so numpy arrays, torch tensors and compiled scalars give the same bits.
 
 This module imports numpy only (no torch, no numba).
 """
@@ -36,6 +49,13 @@ from typing import Any
 import numpy as np
 
 DISTANCE_FLOOR_M = 1e-9  # guards the angle of a master sitting on a slave (the angle is then 90°)
+
+WORD_LIMIT = 2**63  # every word (a group's mixed-radix number) is below this: exact in int64
+PAD_KEY = 2**63 - 1  # pads sorted key arrays: above every key (exact keys < 2^63 − 1, hashed ones too)
+NO_KEY = -1  # the key of a state with a digit below 0 (a NaN heading): never stored, never found
+_MIX_1 = 0xBF58476D1CE4E5B9 - 2**64  # splitmix64's multipliers and seed, as signed int64
+_MIX_2 = 0x94D049BB133111EB - 2**64
+_HASH_SEED = 0x9E3779B97F4A7C15 - 2**64
 
 
 def range_m(dx_m: Any, dy_m: Any, xp: Any = np) -> Any:
@@ -92,11 +112,68 @@ def angle_bin(cos_abs: Any, cos_thresholds: Any) -> Any:
 
 
 def mixed_radix_key(digits: Any, weights: Any) -> Any:
-    """The joint state key Σ_f digits[..., f] · weights[f] of feature digits (..., F) (exact integers)."""
+    """The mixed-radix number Σ_f digits[..., f] · weights[f] of digits (..., F) (exact below 2^63).
+
+    The joint key of a one-word state space, and each word of a larger one (``word_groups``).
+    """
     key = digits[..., 0] * weights[0]
     for f in range(1, weights.shape[0]):
         key = key + digits[..., f] * weights[f]
     return key
+
+
+def word_groups(radices: tuple[int, ...]) -> tuple[tuple[int, int], ...]:
+    """The digits [lo, hi) of every word: consecutive, each group's product of radices below 2^63.
+
+    One group holds every digit when the joint state count is below 2^63.  Raises ``ValueError`` for a
+    radix that alone reaches 2^63.
+    """
+    groups, lo, place = [], 0, 1
+    for f, radix in enumerate(radices):
+        if radix >= WORD_LIMIT:
+            raise ValueError(f"a feature of {radix} values does not fit a 64-bit word")
+        if place * radix >= WORD_LIMIT:
+            groups.append((lo, f))
+            lo, place = f, 1
+        place *= radix
+    groups.append((lo, len(radices)))
+    return tuple(groups)
+
+
+def word_weights(radices: tuple[int, ...], groups: tuple[tuple[int, int], ...]) -> tuple[int, ...]:
+    """Place value of every digit within its word (the first digit of a word varies fastest)."""
+    out = []
+    for lo, hi in groups:
+        place = 1
+        for f in range(lo, hi):
+            out.append(place)
+            place *= radices[f]
+    return tuple(out)
+
+
+def shift_right(value: Any, bits: int) -> Any:
+    """Logical right shift of int64 values by 0 < ``bits`` < 64 (an arithmetic shift, masked)."""
+    return (value >> bits) & ((1 << (64 - bits)) - 1)
+
+
+def mix64(value: Any) -> Any:
+    """splitmix64's finaliser on int64 values (two's-complement products): a bijection of 64-bit words."""
+    value = (value ^ shift_right(value, 30)) * _MIX_1
+    value = (value ^ shift_right(value, 27)) * _MIX_2
+    return value ^ shift_right(value, 31)
+
+
+def hashed_key(words: Any) -> Any:
+    """The 63-bit key [0, 2^63 − 1) of a multi-word state: mix64 chained over its words, halved.
+
+    ``words`` is iterable over words: a list of int64 arrays or tensors (one per word, same shape), or a
+    1-d int64 array of one state's words (compiled).  States that differ only in their last word never
+    share a key (each link is a bijection); others do with probability ~2^-63 per pair.
+    """
+    h = _HASH_SEED
+    for word in words:
+        h = mix64(h ^ word)
+    return shift_right(h, 1) % PAD_KEY
 
 
 def pair_rows(values: Any, pairs: tuple[tuple[int, int], ...]) -> tuple[Any, Any]:
