@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from agents.config import FilterConfig
 from agents.cores.factory import make_filter
-from agents.estimation.filters import DeadReckoningFilter, RangeEkf
+from agents.estimation.filters import DeadReckoningFilter, RangeEkf, ekf_range_update, ekf_range_update_split
 from agents.estimation.gating import GatedRangeEkf
 from agents.models.kinematics import (
     dot2_fused,
@@ -228,3 +228,25 @@ def test_the_scalar_ekf_follows_filterpy_through_a_mission() -> None:
     replay = RangeEkf(start, p0)
     replay.restore(state)
     assert same_bits(np.concatenate([replay.position_m, replay.covariance_m2.ravel()]), trail[60])
+
+
+def test_the_split_update_is_the_defining_update_bit_for_bit() -> None:
+    """``ekf_range_update_split`` against ``ekf_range_update``: random states, and the operands that send
+    it back to the definition (zero and tiny covariance terms, a beacon on the estimate, huge values)."""
+    rng = np.random.default_rng(25)
+    cases = []
+    for _ in range(3000):
+        x = tuple(rng.normal(size=2) * 10.0 ** rng.uniform(0.0, 3.5))
+        p = tuple(random_covariance(rng).ravel().tolist())
+        b = tuple((np.array(x) + rng.normal(size=2) * 10.0 ** rng.uniform(-1.0, 3.5)).tolist())
+        cases.append((x, p, float(np.hypot(x[0] - b[0], x[1] - b[1]) + rng.normal(0.0, 9.0)), b, 64.0))
+    cases += [
+        ((0.0, 0.0), (1.0, 0.0, 0.0, 1.0), 300.0, (300.0, -50.0), 64.0),  # P₀ = I: zero off-diagonals
+        ((5.0, 5.0), (4.0, 1e-150, 1e-150, 4.0), 10.0, (5.0, 20.0), 1.0),  # tiny terms, beacon due north
+        ((5.0, 5.0), (4.0, 0.5, 0.5, 4.0), 10.0, (5.0, 5.0), 1.0),  # beacon on the estimate: H = 0
+        ((1e3, -2e3), (1e160, 3.0, 3.0, 1e155), 2e3, (0.0, 0.0), 1e150),  # huge variances
+        ((-0.0, 0.0), (2.0, -0.0, -0.0, 2.0), 50.0, (30.0, 40.0), 4.0),  # signed zeros
+    ]
+    for x, p, z, b, var in cases:
+        got, want = ekf_range_update_split(x, p, z, b, var), ekf_range_update(x, p, z, b, var)
+        assert np.array(got[0] + got[1]).tobytes() == np.array(want[0] + want[1]).tobytes(), (x, p, z, b)

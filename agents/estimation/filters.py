@@ -189,7 +189,8 @@ def ekf_range_update(x: Pair, p: Matrix2, z_m: float, beacon: Pair, variance_m2:
         S = H·(P·Hᵀ) + R,  K = P·Hᵀ·S⁻¹,  x ← x + K·(z − h(x)),  P ← (I − K·H)·P·(I − K·H)ᵀ + K·R·Kᵀ.
 
     Each 2-term dot product is rounded as numpy's ``dot`` rounds it (``dot2_fused``: ``gemv`` for P·Hᵀ,
-    ``ddot`` and ``gemm`` for the rest); the outer products and S⁻¹ = 1/S are single roundings.
+    ``ddot`` and ``gemm`` for the rest); the outer products and S⁻¹ = 1/S are single roundings.  This is
+    the definition; ``ekf_range_update_split`` computes the same bits faster and falls back to it.
     """
     x0, x1 = x
     p00, p01, p10, p11 = p
@@ -209,6 +210,92 @@ def ekf_range_update(x: Pair, p: Matrix2, z_m: float, beacon: Pair, variance_m2:
         dot2_fused(c00, i10, c01, i11) + r0 * k1,
         dot2_fused(c10, i00, c11, i01) + r1 * k0,
         dot2_fused(c10, i10, c11, i11) + r1 * k1,
+    )
+
+
+_SPLIT = 134217729.0  # 2**27 + 1, Veltkamp's split (as in dot2_fused)
+_LO, _HI = 1e-140, 1e150  # operands in LO < |v| < HI: every product of two of them splits exactly
+
+
+def ekf_range_update_split(
+    x: Pair, p: Matrix2, z_m: float, beacon: Pair, variance_m2: float
+) -> tuple[Pair, Matrix2]:
+    """``ekf_range_update`` with each fused operand split once (10 splits for its 11 FMAs), written out.
+
+    An FMA is the correctly rounded sum (``math.fsum``) of the four exact products of the operands' halves
+    and the addend (see ``dot2_fused``); an operand used in several FMAs is split once.  The splits are
+    exact for LO < |v| < HI; an operand outside (a zero covariance term, say) hands the whole update to
+    ``ekf_range_update``.  The same bits as it, at about two thirds of its cost.
+    """
+    x0, x1 = x
+    p00, p01, p10, p11 = p
+    d0, d1 = x0 - beacon[0], x1 - beacon[1]
+    norm = float(np.hypot(d0, d1))  # range_jacobian's norm (libm's hypot, not math.hypot)
+    if not norm > 0.0:
+        return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    h0, h1 = d0 / norm, d1 / norm
+    for v in (p00, p10, p11, h0, h1):
+        if not (_LO < v < _HI or -_HI < v < -_LO):
+            return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    fsum = math.fsum
+    t = _SPLIT * p00
+    p00h = t - (t - p00)
+    p00l = p00 - p00h
+    t = _SPLIT * p10
+    p10h = t - (t - p10)
+    p10l = p10 - p10h
+    t = _SPLIT * p11
+    p11h = t - (t - p11)
+    p11l = p11 - p11h
+    t = _SPLIT * h0
+    h0h = t - (t - h0)
+    h0l = h0 - h0h
+    t = _SPLIT * h1
+    h1h = t - (t - h1)
+    h1l = h1 - h1h
+    # P·Hᵀ (gemv): a_i = fma(p_i0, h0, p_i1·h1)
+    a0 = fsum((p00h * h0h, p00h * h0l, p00l * h0h, p00l * h0l, p01 * h1))
+    a1 = fsum((p10h * h0h, p10h * h0l, p10l * h0h, p10l * h0l, p11 * h1))
+    if not (_LO < a1 < _HI or -_HI < a1 < -_LO):
+        return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    t = _SPLIT * a1
+    a1h = t - (t - a1)
+    a1l = a1 - a1h
+    # S = fma(h1, a1, h0·a0) + R
+    s_inv = 1.0 / (fsum((h1h * a1h, h1h * a1l, h1l * a1h, h1l * a1l, h0 * a0)) + variance_m2)
+    k0, k1 = a0 * s_inv, a1 * s_inv
+    y = z_m - math.hypot(d0, d1)  # h(x): range_m, the channel's distance
+    i00, i01, i10, i11 = 1.0 - k0 * h0, 0.0 - k0 * h1, 0.0 - k1 * h0, 1.0 - k1 * h1
+    for v in (i01, i11):
+        if not (_LO < v < _HI or -_HI < v < -_LO):
+            return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    t = _SPLIT * i01
+    i01h = t - (t - i01)
+    i01l = i01 - i01h
+    t = _SPLIT * i11
+    i11h = t - (t - i11)
+    i11l = i11 - i11h
+    # (I − K·H)·P (gemm): c_ij = fma(i_i1, p_1j, i_i0·p_0j)
+    c00 = fsum((i01h * p10h, i01h * p10l, i01l * p10h, i01l * p10l, i00 * p00))
+    c01 = fsum((i01h * p11h, i01h * p11l, i01l * p11h, i01l * p11l, i00 * p01))
+    c10 = fsum((i11h * p10h, i11h * p10l, i11l * p10h, i11l * p10l, i10 * p00))
+    c11 = fsum((i11h * p11h, i11h * p11l, i11l * p11h, i11l * p11l, i10 * p01))
+    for v in (c01, c11):
+        if not (_LO < v < _HI or -_HI < v < -_LO):
+            return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    t = _SPLIT * c01
+    c01h = t - (t - c01)
+    c01l = c01 - c01h
+    t = _SPLIT * c11
+    c11h = t - (t - c11)
+    c11l = c11 - c11h
+    r0, r1 = k0 * variance_m2, k1 * variance_m2
+    # (I − K·H)·P·(I − K·H)ᵀ (gemm): b_ij = fma(c_i1, i_j1, c_i0·i_j0); + K·R·Kᵀ
+    return (x0 + k0 * y, x1 + k1 * y), (
+        fsum((c01h * i01h, c01h * i01l, c01l * i01h, c01l * i01l, c00 * i00)) + r0 * k0,
+        fsum((c01h * i11h, c01h * i11l, c01l * i11h, c01l * i11l, c00 * i10)) + r0 * k1,
+        fsum((c11h * i01h, c11h * i01l, c11l * i01h, c11l * i01l, c10 * i00)) + r1 * k0,
+        fsum((c11h * i11h, c11h * i11l, c11l * i11h, c11l * i11l, c10 * i10)) + r1 * k1,
     )
 
 
@@ -260,5 +347,5 @@ class RangeEkf:
         if offset_m is not None:
             s0, s1 = _floats(offset_m)
             b0, b1 = b0 - s0, b1 - s1
-        self._x, self._p = ekf_range_update(self._x, self._p, float(range_m), (b0, b1), float(variance_m2))
+        self._x, self._p = ekf_range_update_split(self._x, self._p, float(range_m), (b0, b1), float(variance_m2))
 

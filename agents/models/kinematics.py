@@ -48,6 +48,7 @@ def dead_reckoning_increment_m(distance_m: Any, heading_rad: Any, xp: Any = np) 
 
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two halves of at most 26 bits
 _TINY, _HUGE = 1e-280, 1e300  # |a·b| between them: the halves' products are exact (no underflow, no overflow)
+_SAFE_LO, _SAFE_HI = 1e-140, 1e150  # operands between them: any product of two lies between _TINY and _HUGE
 
 
 def fused_multiply_add(a: float, b: float, c: float) -> float:
@@ -110,6 +111,28 @@ def odometry_covariance_terms_m2(
     var_d, var_psi = distance_std_m**2, heading_std_rad**2
     jd00, jd01 = j00 * var_d + j01 * 0.0, j01 * var_psi + j00 * 0.0
     jd10, jd11 = j10 * var_d + j11 * 0.0, j11 * var_psi + j10 * 0.0
+    lo, hi = _SAFE_LO, _SAFE_HI
+    if lo < abs(jd01) < hi and lo < abs(jd11) < hi and lo < abs(j01) < hi and lo < abs(j11) < hi:
+        # the four fused operands split once each (dot2_fused written out; the same bits)
+        t = _SPLIT * jd01
+        a_hi = t - (t - jd01)
+        a_lo = jd01 - a_hi
+        t = _SPLIT * jd11
+        b_hi = t - (t - jd11)
+        b_lo = jd11 - b_hi
+        t = _SPLIT * j01
+        c_hi = t - (t - j01)
+        c_lo = j01 - c_hi
+        t = _SPLIT * j11
+        d_hi = t - (t - j11)
+        d_lo = j11 - d_hi
+        fsum = math.fsum
+        return (
+            fsum((a_hi * c_hi, a_hi * c_lo, a_lo * c_hi, a_lo * c_lo, jd00 * j00)),
+            fsum((a_hi * d_hi, a_hi * d_lo, a_lo * d_hi, a_lo * d_lo, jd00 * j10)),
+            fsum((b_hi * c_hi, b_hi * c_lo, b_lo * c_hi, b_lo * c_lo, jd10 * j00)),
+            fsum((b_hi * d_hi, b_hi * d_lo, b_lo * d_hi, b_lo * d_lo, jd10 * j10)),
+        )
     return (
         dot2_fused(jd00, j00, jd01, j01),
         dot2_fused(jd00, j10, jd01, j11),
