@@ -6,8 +6,11 @@ Run: ``python benchmarks/bench_estimators.py [--missions 10] [--seeds 30] [--pol
    kind on the same seeds: wall and CPU milliseconds per mission, and the CPU the filter adds over dead
    reckoning (CPU time stays meaningful on a shared, loaded machine).
 2. The gated EKF's rejected ranges per slave and mission, with 5 % outliers of +50..+200 m and without.
-3. ``cenav eval paper --filters pf`` over ``--seeds`` seeds: ``dr`` and ``straight``, ``zigzag``,
-   ``random`` with the particle filter, plus ``ce`` with ``--policy`` (five methods; target < 60 s).
+3. ``cenav eval paper --filters pf`` over ``--seeds`` seeds, five methods: ``dr`` and ``straight``,
+   ``zigzag``, ``random`` and ``fim`` (``ce`` instead of ``fim`` with ``--policy``) with the particle
+   filter; wall (target < 60 s) and CPU seconds over all its processes, beside the load average.
+
+Medians over the missions (``fleet.mission_ms``), so one mission slowed by another job does not move it.
 """
 
 from __future__ import annotations
@@ -21,23 +24,21 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from fleet import load
+from fleet import mission_ms as median_mission_ms
+
 KINDS = ("dr", "ekf", "ukf", "pf", "gsf")
 
 
 def mission_ms(kind: str, missions: int) -> tuple[float, float]:
-    """(wall, CPU) milliseconds per in-process paper mission with the slaves running filter ``kind``."""
-    from eval.mission import run_inproc
+    """Median (wall, CPU) milliseconds of one in-process paper mission with the slaves running ``kind``."""
     from eval.montecarlo import make_filtered_method
     from eval.scenario import load_scenario
 
     scenario = load_scenario("paper")
-    method = make_filtered_method(f"straight[{kind}]", scenario)
-    run_inproc(scenario, method, 0)  # warm-up: imports, first-call costs
-    t0, c0 = time.perf_counter(), time.process_time()
-    for seed in range(missions):
-        run_inproc(scenario, method, seed)
-    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return wall / missions * 1e3, cpu / missions * 1e3
+    return median_mission_ms(scenario, make_filtered_method(f"straight[{kind}]", scenario), missions)
 
 
 def rejected_per_mission(missions: int, gate_probability: float) -> dict[str, float]:
@@ -72,7 +73,7 @@ def rejected_per_mission(missions: int, gate_probability: float) -> dict[str, fl
 def eval_wall_s(seeds: int, policy: Path | None) -> tuple[float, float, int]:
     """Wall and CPU seconds (all its processes) of one ``cenav eval paper --filters pf`` command, and its
     method count."""
-    methods = "dr,straight,zigzag,random" + (",ce" if policy else "")
+    methods = "dr,straight,zigzag,random," + ("ce" if policy else "fim")
     with tempfile.TemporaryDirectory() as out:
         cmd = [sys.executable, "-m", "eval.cli", "eval", "paper", "--methods", methods, "--filters", "pf"]
         cmd += ["--seeds", str(seeds), "--no-progress", "--out", out]
@@ -89,11 +90,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--missions", type=int, default=10, help="missions timed per filter")
     ap.add_argument("--seeds", type=int, default=30, help="seeds of the cenav eval run")
-    ap.add_argument("--policy", type=Path, help="trained policy: adds ce as the fifth method")
+    ap.add_argument("--policy", type=Path, help="trained policy: ce instead of fim as the fifth method")
     ap.add_argument("--gate", type=float, default=0.999, help="gate probability of the rejection count")
     args = ap.parse_args()
     cost = {kind: mission_ms(kind, args.missions) for kind in KINDS}
-    print(f"one paper mission (straight masters, 3 slaves, 100 cycles), mean of {args.missions}:")
+    print(
+        f"one paper mission (straight masters, 3 slaves, 100 cycles), median of {args.missions}, load {load()}:"
+    )
     base_cpu = cost["dr"][1]
     for kind, (wall_ms, cpu_ms) in cost.items():
         print(
@@ -108,7 +111,7 @@ def main() -> None:
     wall, cpu, count = eval_wall_s(args.seeds, args.policy)
     print(
         f"cenav eval paper --filters pf: {args.seeds} seeds x {count} methods, {os.cpu_count()} cores, "
-        f"load average {os.getloadavg()[0]:.1f}: {wall:.1f} s wall (target < 60 s), {cpu:.1f} s CPU"
+        f"load average {load()}: {wall:.1f} s wall (target < 60 s), {cpu:.1f} s CPU"
     )
 
 
