@@ -7,6 +7,7 @@ recursion is ``agents.estimation.information`` (the one the ``fim`` planner pred
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -26,6 +27,11 @@ def pcrlb_position_std_m(
 ) -> np.ndarray:
     """sqrt(trace J_k⁻¹) at nodes 1..N, metres.
 
+    The odometry and range terms of every node are computed first (vectorised over the nodes), then the
+    recursion runs on Python floats: the same operations of ``agents.estimation.information`` on scalars,
+    so the same bits as on arrays.  A node with more than two ranges (where numpy's sum over the nodes'
+    padded ranges could associate differently) or a singular step runs the recursion on numpy scalars.
+
     Args:
         true_m: True slave positions at nodes 0..N, shape (N+1, 2).
         beacons_m: For each node 1..N, the true positions of the masters whose ranges were received.
@@ -36,7 +42,46 @@ def pcrlb_position_std_m(
     """
     true_m = np.asarray(true_m, dtype=float)
     odometry = OdometryModel(distance_std_m, heading_std_rad)
-    j = info.sym2(np.eye(2) / initial_std_m**2)
+    first = info.sym2(np.eye(2) / initial_std_m**2)
+    if len(true_m) < 2 or any(len(node) > SCALAR_RANGES for node in beacons_m):
+        return _pcrlb_on_arrays(true_m, beacons_m, odometry, first, range_std_m)
+    chords = np.diff(true_m, axis=0)
+    q = info.sym2(np.array([odometry.chord_covariance_m2(chord) for chord in chords]))
+    nodes = len(chords)
+    masters = np.zeros((nodes, SCALAR_RANGES, 2))
+    received = np.zeros((nodes, SCALAR_RANGES))
+    for k, node in enumerate(beacons_m[:nodes]):
+        for i, b in enumerate(node):
+            masters[k, i], received[k, i] = b, 1.0
+    terms = info.range_information(true_m[1:, None, :], masters, range_std_m, received)
+    ranges = list(zip(*(part.sum(axis=1).tolist() for part in terms), strict=True))
+    steps = zip(*(part.tolist() for part in q), strict=True)
+    j = info.Sym2(*(float(part) for part in first))  # type: ignore[arg-type]
+    out = []
+    try:
+        for k, (qa, qb, qc) in enumerate(steps):
+            summed = info.Sym2(*ranges[k]) if len(beacons_m[k]) else None  # type: ignore[arg-type]
+            j = info.information_step(j, info.Sym2(qa, qb, qc), summed)  # type: ignore[arg-type]
+            out.append(math.sqrt(info.trace_of_inverse_m2(j)))  # type: ignore[arg-type]
+    except (ZeroDivisionError, ValueError):  # a singular step: numpy's inf and NaN, as before
+        return _pcrlb_on_arrays(true_m, beacons_m, odometry, first, range_std_m)
+    return np.array(out)
+
+
+SCALAR_RANGES = 2
+"""The most ranges a node may hold for the scalar recursion: a sum of at most two terms is one rounding,
+whatever the padding and the order."""
+
+
+def _pcrlb_on_arrays(
+    true_m: np.ndarray,
+    beacons_m: Sequence[Sequence[np.ndarray]],
+    odometry: OdometryModel,
+    first: info.Sym2,
+    range_std_m: float,
+) -> np.ndarray:
+    """``pcrlb_position_std_m`` node by node on numpy scalars (any number of ranges, singular steps)."""
+    j = first
     out = np.empty(len(true_m) - 1)
     for k in range(1, len(true_m)):
         q = odometry.chord_covariance_m2(true_m[k] - true_m[k - 1])

@@ -145,3 +145,25 @@ def test_an_equal_run_reuses_its_bound_and_another_run_does_not() -> None:
     assert len(metrics._BOUNDS) == cached + 1 and other["slave1"]["pcrlb_m"] != first["slave1"]["pcrlb_m"]
     metrics._BOUNDS.clear()
     assert run_metrics(records, paper) == first  # a fresh computation gives the cached values
+
+
+def test_the_scalar_bound_recursion_is_the_array_recursion_bit_for_bit() -> None:
+    """``pcrlb_position_std_m`` (scalar recursion) against the node-by-node recursion on numpy scalars:
+    random tracks with 0–3 ranges a node (3 takes the array path), a beacon on the slave, no odometry noise."""
+    from agents.estimation import information as info
+    from agents.models.odometry import OdometryModel
+    from eval.bound import _pcrlb_on_arrays
+
+    rng = np.random.default_rng(31)
+    for trial in range(60):
+        n = int(rng.integers(1, 40))
+        true = np.cumsum(rng.normal(size=(n + 1, 2)) * 15.0, axis=0) + rng.normal(size=2) * 300.0
+        most = 4 if trial % 6 == 0 else 3
+        beacons = [[rng.normal(size=2) * 400.0 for _ in range(rng.integers(0, most))] for _ in range(n)]
+        if n > 2:
+            beacons[1] = [true[2].copy()]
+        for sd, spsi in ((15.0, 0.5), (0.0, 0.0)):
+            got = pcrlb_position_std_m(true, beacons, initial_std_m=2.0, distance_std_m=sd, heading_std_rad=spsi, range_std_m=8.0)
+            first = info.sym2(np.eye(2) / 2.0**2)
+            want = _pcrlb_on_arrays(true, beacons, OdometryModel(sd, spsi), first, 8.0)
+            assert got.tobytes() == want.tobytes(), trial
