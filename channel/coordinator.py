@@ -12,6 +12,7 @@ Zenoh: only the link differs, so both modes give the same trace for the same see
 from __future__ import annotations
 
 from collections.abc import Generator, Mapping
+from operator import attrgetter
 from typing import Any, Protocol
 
 import simpy
@@ -71,7 +72,7 @@ class Coordinator:
         """Run the whole mission and return every agent's trace rows, sorted by (agent, cycle)."""
         clock = self.env.process(self._clock())
         self.env.run(until=clock)
-        self.records.sort(key=lambda r: (r.agent, r.cycle))
+        self.records.sort(key=attrgetter("agent", "cycle"))
         return self.records
 
     def _clock(self) -> Generator[simpy.events.Event, Any, None]:
@@ -101,4 +102,6 @@ class Coordinator:
             self.channel.transmit(tx, self.states)
 
     def _deliver(self, receiver: str, delivery: Delivery) -> None:
-        self._absorb(receiver, self.link.deliver(receiver, delivery), transmit=True)
+        output = self.link.deliver(receiver, delivery)
+        if output.state is not None or output.records or output.transmissions:  # most deliveries emit nothing
+            self._absorb(receiver, output, transmit=True)

@@ -88,12 +88,18 @@ class NodeSamples:
     positions_m: np.ndarray
     velocities_mps: tuple[tuple[float, float], ...]
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_rows", list(self.positions_m))  # the node rows (views), for a fast lookup
+
     def _node(self, time_s: float, cycle: int) -> bool:
         return 0 <= cycle < len(self.times_s) and self.times_s[cycle] == time_s
 
     def position_m(self, time_s: float, cycle: int) -> np.ndarray:
         """True position at ``time_s``, the time of node ``cycle`` (any other time is interpolated), metres."""
-        return self.positions_m[cycle] if self._node(time_s, cycle) else self.trajectory.position_at(time_s)
+        times = self.times_s
+        if 0 <= cycle < len(times) and times[cycle] == time_s:
+            return self._rows[cycle]  # type: ignore[attr-defined,no-any-return]
+        return self.trajectory.position_at(time_s)
 
     def velocity_mps(self, time_s: float, cycle: int) -> tuple[float, float]:
         """True velocity at ``time_s``, the time of node ``cycle`` (else computed), m/s."""
