@@ -1,13 +1,14 @@
 """Scale tables: how training and evaluation cost grow with the fleet (``docs/performance.md``).
 
-    python benchmarks/bench_scale.py training [--masters 1,2,3,4] [--slaves 3,6,12,24] [--iterations 20]
+    python benchmarks/bench_scale.py training [--masters 1,2,3,4] [--slaves 3,6,12,24] [--extra 3x4] [--iterations 20]
     python benchmarks/bench_scale.py eval [--slaves 3,6,12,24] [--missions 10] [--seeds 10,100,1000]
 
 ``training``: for every fleet (``fleet.fleet_scenario``, the default training variant ``phase-window``), one
 fresh process builds the trainer (the CPU engine, 1 run), runs ``--warmup`` CE iterations and then
-``--iterations`` timed ones, and reports the median iteration time, the states the elites have visited
-by then, and the process's resident memory: after building the trainer, and its peak.  A fleet whose
-state key the trainer refuses prints the refusal instead.
+``--iterations`` timed ones, and reports the median iteration time (wall and CPU), the states the elites
+have visited by then, how the state is keyed (one exact int64 word, or W words and their hash), and the
+process's resident memory: after building the trainer, and its peak.  ``--extra`` adds fleets outside the
+grid (``MxS``).  A fleet the trainer refuses prints the refusal instead.
 
 ``eval``: missions per second of one method (``straight``: the EKF and the ideal channel) in process
 for each slave count (2 masters), and of ``run_seeds`` (the ``cenav eval`` loop, one worker per core)
@@ -69,6 +70,7 @@ def train_one(masters: int, slaves: int, warmup: int, iterations: int) -> dict[s
         "masters": masters,
         "slaves": slaves,
         "joint_states": float(job.spec.size),
+        "key": "exact" if job.spec.exact else f"hash of {len(job.spec.word_groups)} words",
         "iteration_ms": 1e3 * statistics.median(seconds),
         "iteration_cpu_ms": 1e3 * statistics.median(cpu_seconds),
         "visited": visited,
@@ -78,23 +80,29 @@ def train_one(masters: int, slaves: int, warmup: int, iterations: int) -> dict[s
     }
 
 
-def training_table(masters: list[int], slaves: list[int], warmup: int, iterations: int) -> None:
-    """One child process per fleet; print the table."""
+def fleets(text: str) -> list[tuple[int, int]]:
+    """``"3x4,4x30"`` → ``[(3, 4), (4, 30)]`` (masters x slaves); ``""`` → none."""
+    return [(int(m), int(s)) for m, s in (item.split("x") for item in text.split(",") if item)]
+
+
+def training_table(
+    masters: list[int], slaves: list[int], extra: list[tuple[int, int]], warmup: int, iterations: int
+) -> None:
+    """One child process per fleet (the grid, then ``extra``); print the table."""
     print(f"CE training, variant {VARIANT}, 1 run, L = 300, N = 100, {warmup} warm-up + {iterations} timed iterations")
-    print("| masters | slaves | joint states | ms / iteration (median wall) | CPU ms / iteration | visited states "
-          "| RSS built (MiB) | peak RSS (MiB) | load |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    for m in masters:
-        for s in slaves:
-            cmd = [sys.executable, __file__, "train-one", str(m), str(s), str(warmup), str(iterations)]
-            out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
-            r = json.loads(out)
-            if "refused" in r:
-                print(f"| {m} | {s} | — | refused: {r['refused']} | | | | | {load()} |", flush=True)
-                continue
-            print(f"| {m} | {s} | {r['joint_states']:.2e} | {r['iteration_ms']:.1f} | {r['iteration_cpu_ms']:.1f} "
-                  f"| {r['visited']} "
-                  f"| {r['built_mb']:.0f} | {r['peak_mb']:.0f} | {load()} |", flush=True)
+    print("| masters | slaves | joint states | key | ms / iteration (median wall) | CPU ms / iteration "
+          "| visited states | RSS built (MiB) | peak RSS (MiB) | load |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for m, s in [(m, s) for m in masters for s in slaves] + extra:
+        cmd = [sys.executable, __file__, "train-one", str(m), str(s), str(warmup), str(iterations)]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1]
+        r = json.loads(out)
+        if "refused" in r:
+            print(f"| {m} | {s} | — | — | refused: {r['refused']} | | | | | {load()} |", flush=True)
+            continue
+        print(f"| {m} | {s} | {r['joint_states']:.2e} | {r['key']} | {r['iteration_ms']:.1f} "
+              f"| {r['iteration_cpu_ms']:.1f} | {r['visited']} "
+              f"| {r['built_mb']:.0f} | {r['peak_mb']:.0f} | {load()} |", flush=True)
 
 
 # ---- evaluation -----------------------------------------------------------------------------------------
@@ -135,6 +143,7 @@ def main() -> None:
     tr = sub.add_parser("training", help="CE iteration time, visited states and memory per fleet")
     tr.add_argument("--masters", type=ints, default=[1, 2, 3, 4])
     tr.add_argument("--slaves", type=ints, default=[3, 6, 12, 24])
+    tr.add_argument("--extra", type=fleets, default=[(3, 4)], help="more fleets, MxS,... (default 3x4)")
     tr.add_argument("--warmup", type=int, default=3)
     tr.add_argument("--iterations", type=int, default=20)
     one = sub.add_parser("train-one", help="(internal) one fleet, JSON on stdout")
@@ -148,7 +157,7 @@ def main() -> None:
     if args.table == "train-one":
         print(json.dumps(train_one(args.masters, args.slaves, args.warmup, args.iterations)))
     elif args.table == "training":
-        training_table(args.masters, args.slaves, args.warmup, args.iterations)
+        training_table(args.masters, args.slaves, args.extra, args.warmup, args.iterations)
     else:
         eval_slaves(args.slaves, args.missions)
         eval_seeds(args.seeds)

@@ -1,8 +1,9 @@
 """CE training speed at paper scale, and convergence over many training seeds.
 
 Speed: for B ∈ {1, 8, 64} batched runs and 1 and 2 torch threads, the wall time of a whole CE iteration
-(sample L = 300 trajectories of N = 100 nodes per run, cost them, select the elite, update) and the
-trajectory-steps per second, counting B·L·N·M per iteration (M = 2 masters), on the paper scenario.
+(sample L = 300 trajectories of N = 100 nodes per run, cost them, select the elite, update), its CPU time
+(every thread of the process: the figure to compare on a loaded machine) and the trajectory-steps per
+second, counting B·L·N·M per iteration (M = 2 masters), on the paper scenario.
 
     python benchmarks/bench_training.py                       # speed table (CPU)
     python benchmarks/bench_training.py --device cuda          # the same on a GPU, if torch sees one
@@ -49,20 +50,21 @@ def trainer_for(scenario: Scenario, runs: int, device: str, engine: str = "auto"
     return CETrainer(problem, spec, scenario.cost, scenario.training, list(range(runs)), Engine.choose(engine, device))
 
 
-def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> list[float]:
-    """Seconds of each of ``iterations`` CE iterations after ``warmup`` ones (stopped runs keep sampling)."""
+def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU seconds of each of ``iterations`` CE iterations after ``warmup`` ones (stopped runs keep sampling)."""
     for _ in range(warmup):
         trainer.step()
-    out = []
+    walls, cpus = [], []
     for _ in range(iterations):
         for st in trainer.status:  # keep every run sampling so the batch stays B wide
             st.stopped = False
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         trainer.step()
         if trainer.device.type == "cuda":
             torch.cuda.synchronize()
-        out.append(time.perf_counter() - start)
-    return out
+        walls.append(time.perf_counter() - start)
+        cpus.append(time.process_time() - cpu)
+    return walls, cpus
 
 
 def speed(
@@ -72,17 +74,20 @@ def speed(
     sc = scenario_of(variant, sets)
     n, samples, m = sc.mission.steps, sc.training.samples, len(sc.masters)
     print(f"variant {variant}: L={samples}, N={n}, M={m}, device {device}, engine {engine}")
-    print("| threads | B | ms / iteration (median) | ms / iteration per run | M trajectory-steps/s | load |")
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| threads | B | ms / iteration (median) | ms / iteration per run | M trajectory-steps/s | CPU ms / iteration | load |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     for t in threads:
         torch.set_num_threads(t)
         for b in batches:
             trainer = trainer_for(sc, b, device, engine)
             its = max(3, iterations // b) if device == "cpu" else iterations
-            times = time_iterations(trainer, warmup=20 if b <= 8 else 8, iterations=its)
-            med = statistics.median(times)
+            times, cpus = time_iterations(trainer, warmup=20 if b <= 8 else 8, iterations=its)
+            med, cpu = statistics.median(times), statistics.median(cpus)
             rate = b * samples * n * m / med / 1e6
-            print(f"| {t} | {b} | {1e3 * med:.1f} | {1e3 * med / b:.2f} | {rate:.1f} | {os.getloadavg()[0]:.2f} |")
+            print(
+                f"| {t} | {b} | {1e3 * med:.1f} | {1e3 * med / b:.2f} | {rate:.1f} | {1e3 * cpu:.1f} "
+                f"| {os.getloadavg()[0]:.2f} |"
+            )
 
 
 def convergence(variant: str, seeds: int, device: str, sets: list[str]) -> None:
