@@ -99,7 +99,12 @@ def _brute_decision(
                     total += penalty * (max(0.0, lo - r) + max(0.0, r - hi))
                 js[s] = j
                 inv = np.linalg.inv(j)
-                total += float(np.trace(inv)) if criterion == "trace" else -math.log(np.linalg.det(j))
+                if criterion == "trace":
+                    total += float(np.trace(inv))
+                elif criterion == "logdet":
+                    total += -math.log(np.linalg.det(j))
+                else:  # max-eig
+                    total += float(np.linalg.eigvalsh(inv)[-1])
             if h == 0:
                 after.setdefault(seq[0], list(js))
         if (
@@ -142,6 +147,9 @@ def _start(problem: PlanningProblem) -> tuple[np.ndarray, list[np.ndarray]]:
         (2, 2, 2, "trace", 10.0),
         (2, 3, 3, "trace", 1.0),
         (2, 2, 2, "logdet", 0.01),
+        (2, 3, 1, "max-eig", 10.0),  # at step 4 the E-optimal choice differs from the A-optimal one
+        (2, 3, 2, "max-eig", 0.0),  # likewise
+        (1, 3, 3, "max-eig", 1.0),
         (1, 2, 3, "trace", 10.0),
         (3, 1, 2, "trace", 10.0),
     ],
@@ -187,6 +195,24 @@ def test_held_actions_and_a_tail_equal_the_exhaustive_search(
     poses, js = _start(problem)
     for step in (0, 3, 5, 7):
         expected, after = _brute_decision(problem, step, poses, js, horizon, "trace", 10.0, None, hold, tail)
+        joint, j = _fim_decision(planner, problem, step, poses, js)
+        assert joint == expected
+        assert np.allclose(j, np.stack(after), rtol=1e-10)
+
+
+@pytest.mark.parametrize("bounded", [False, True])
+def test_the_e_optimal_criterion_with_a_held_look_ahead_equals_the_exhaustive_search(
+    bounded: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``max-eig`` (Σ λ_max(J⁻¹)) through the branch and bound of a held look-ahead with a tail."""
+    if bounded:
+        monkeypatch.setattr("agents.planning.fim.BOUND_ABOVE_LEAVES", 0)
+        monkeypatch.setattr("agents.planning.fim.LEAF_CHUNK", 2 * 3)
+    problem = _problem(1, 3, steps=8)
+    planner = FimPlanner(horizon=3, criterion="max-eig", penalty=1.0, hold_cycles=2, tail_cycles=2)
+    poses, js = _start(problem)
+    for step in (0, 3, 7):
+        expected, after = _brute_decision(problem, step, poses, js, 3, "max-eig", 1.0, None, 2, 2)
         joint, j = _fim_decision(planner, problem, step, poses, js)
         assert joint == expected
         assert np.allclose(j, np.stack(after), rtol=1e-10)

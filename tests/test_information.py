@@ -30,6 +30,19 @@ def test_closed_forms_equal_linear_algebra() -> None:
     assert np.allclose(info.matrix(info.predict(sj, sq)), expected, rtol=1e-10)
     assert np.allclose(info.trace_of_inverse_m2(sj), np.trace(np.linalg.inv(j), axis1=-2, axis2=-1))
     assert np.allclose(info.negative_log_determinant(sj), -np.log(np.linalg.det(j)))
+    assert np.allclose(
+        info.largest_eigenvalue_of_inverse_m2(sj), np.linalg.eigvalsh(np.linalg.inv(j))[..., -1], rtol=1e-12
+    )
+
+
+def test_the_largest_eigenvalue_of_the_inverse_survives_a_nearly_singular_information() -> None:
+    """One strong direction (a single range, 1/σ_r² = 1/64 m⁻²) and a weak one (1e-9 m⁻²) at 30°: λ_max(J⁻¹)
+    is 1/1e-9 to twelve digits, where (a + c)/2 − √(…) loses every digit of the weak eigenvalue."""
+    angle = np.radians(30.0)
+    u, v = np.array([np.cos(angle), np.sin(angle)]), np.array([-np.sin(angle), np.cos(angle)])
+    j = np.outer(u, u) / 64.0 + 1e-9 * np.outer(v, v)
+    assert info.largest_eigenvalue_of_inverse_m2(info.sym2(j)) == pytest.approx(1e9, rel=1e-6)
+    assert info.largest_eigenvalue_of_inverse_m2(info.sym2(np.diag([4.0, 0.25]))) == pytest.approx(4.0, rel=1e-15)
 
 
 def test_range_information_is_p_h_ht_over_variance() -> None:

@@ -96,6 +96,15 @@ def trace_of_inverse_m2(s: Sym2) -> np.ndarray:
     return (s.a + s.c) / determinant(s)
 
 
+def largest_eigenvalue_of_inverse_m2(s: Sym2) -> np.ndarray:
+    """λ_max(J⁻¹) = λ_max(J) / det J, m² (the E-optimal score: the variance along the worst direction).
+
+    λ_max(J) = (a + c)/2 + √(((a − c)/2)² + b²); dividing it by det J = λ_max λ_min avoids the cancellation
+    of (a + c)/2 − √(…) when J is nearly singular (one strong range direction, the other unseen).
+    """
+    return (0.5 * (s.a + s.c) + np.hypot(0.5 * (s.a - s.c), s.b)) / determinant(s)
+
+
 def negative_log_determinant(s: Sym2) -> np.ndarray:
     """−log det J (the D-optimal score; smaller is more information)."""
     return -np.log(determinant(s))

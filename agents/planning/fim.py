@@ -11,6 +11,7 @@ master i's ping reaches the slave) and scores a candidate sequence by
 
     Σ_{h=1..H} Σ_slaves trace J_{k+h}⁻¹   (criterion "trace", m², A-optimal)
     Σ_{h=1..H} Σ_slaves −log det J_{k+h}  (criterion "logdet", D-optimal)
+    Σ_{h=1..H} Σ_slaves λ_max(J_{k+h}⁻¹)  (criterion "max-eig", m², E-optimal: the worst direction)
 
 plus ``penalty`` × the metres by which every master–slave range falls outside [r_min, r_fit] (eq. 18's
 window measured in metres, so that an infeasible geometry still points back to the window).  It executes
@@ -42,7 +43,8 @@ from channel.acoustic.config import ChannelConfig, packet_duration_s
 from channel.acoustic.model import success_probability
 from channel.common.errors import BadInput
 
-Criterion = Literal["trace", "logdet"]
+Criterion = Literal["trace", "logdet", "max-eig"]
+CRITERIA: tuple[Criterion, ...] = ("trace", "logdet", "max-eig")
 DeliveryFn = Callable[[np.ndarray], np.ndarray]
 
 BOUND_ABOVE_LEAVES = 16384  # fewer leaves than this are all scored (no branch and bound)
@@ -102,9 +104,11 @@ class FimPlanner:
 
     Args:
         horizon: Cycles looked ahead H (at least 1).
-        criterion: ``"trace"`` (Σ trace J⁻¹, m²) or ``"logdet"`` (Σ −log det J).
+        criterion: ``"trace"`` (Σ trace J⁻¹, m²), ``"logdet"`` (Σ −log det J) or ``"max-eig"``
+            (Σ λ_max(J⁻¹), m²: the variance across the weakest direction, e.g. across a single master's
+            line of sight).
         penalty: Weight of one metre of range outside [r_min, r_fit], per pair and cycle, in the units of
-            the criterion (m² per metre for ``"trace"``).
+            the criterion (m² per metre for ``"trace"`` and ``"max-eig"``).
         max_leaves: Largest tree searched exhaustively; deeper levels of a larger tree keep only the
             cheapest parents that fit (a beam).
         hold_cycles: Cycles each looked-ahead action is held (a level of the tree spans this many cycles,
@@ -125,8 +129,8 @@ class FimPlanner:
     ) -> None:
         if int(horizon) < 1:
             raise BadInput(f"planner.horizon: {horizon} (must be at least 1)")
-        if criterion not in ("trace", "logdet"):
-            raise BadInput(f"planner.criterion: {criterion!r} (expected 'trace' or 'logdet')")
+        if criterion not in CRITERIA:
+            raise BadInput(f"planner.criterion: {criterion!r} (expected one of {', '.join(CRITERIA)})")
         if not penalty >= 0.0:
             raise BadInput(f"planner.penalty: {penalty} (must be non-negative)")
         if int(max_leaves) < 1:
@@ -279,8 +283,8 @@ class FimPlanner:
 
         Exact branch and bound: at every cycle c of the last level a parent's children hold J ≤ B_c, with
         B_0 = pred + Σ_i U_i,0 and B_c = (Q + B_{c−1}⁻¹)⁻¹ + Σ_i U_i,c (the prediction is monotone in the
-        Loewner order), so they all cost at least ``cost`` + Σ_c criterion(B_c) + Σ_i least penalty (both
-        criteria fall as J grows).  Parents are scored cheapest bound first, in chunks, until the next
+        Loewner order), so they all cost at least ``cost`` + Σ_c criterion(B_c) + Σ_i least penalty (every
+        criterion falls as J grows).  Parents are scored cheapest bound first, in chunks, until the next
         bound exceeds the best leaf found.
         """
         n, m = seqs.shape
@@ -318,8 +322,12 @@ class FimPlanner:
         return best_root
 
     def _criterion(self, j: info.Sym2) -> np.ndarray:
-        """trace J⁻¹ or −log det J of every matrix of the batch."""
-        return info.trace_of_inverse_m2(j) if self.criterion == "trace" else info.negative_log_determinant(j)
+        """trace J⁻¹, −log det J or λ_max(J⁻¹) of every matrix of the batch."""
+        if self.criterion == "trace":
+            return info.trace_of_inverse_m2(j)
+        if self.criterion == "logdet":
+            return info.negative_log_determinant(j)
+        return info.largest_eigenvalue_of_inverse_m2(j)
 
     def _score(
         self, js: list[info.Sym2], penalty_m: np.ndarray, seqs: np.ndarray, actions: int
