@@ -26,6 +26,7 @@ import json
 import math
 import zipfile
 from dataclasses import dataclass, field
+from functools import cached_property
 from itertools import combinations
 from pathlib import Path
 from typing import Any
@@ -71,12 +72,12 @@ class StateSpec:
     def __post_init__(self) -> None:
         object.__setattr__(self, "pairs", tuple(combinations(range(self.masters), 2)))
 
-    @property
+    @cached_property
     def angle_cos_thresholds(self) -> tuple[float, ...]:
         """cos of each angle edge: a folded angle θ is at least edge e exactly when |cos θ| ≤ cos e."""
         return tuple(math.cos(math.radians(e)) for e in self.angle_edges_deg)
 
-    @property
+    @cached_property
     def radices(self) -> tuple[int, ...]:
         """Number of values of every feature, in key order: headings, ranges, angles, phase."""
         m, s, p = self.masters, self.slaves, len(self.pairs)
@@ -84,7 +85,7 @@ class StateSpec:
         out += [len(self.angle_edges_deg) + 1] * (p * s)
         return tuple(out + ([self.time_bins] if self.time_bins > 1 else []))
 
-    @property
+    @cached_property
     def weights(self) -> tuple[int, ...]:
         """Mixed-radix place value of every feature (the first feature varies fastest)."""
         out, place = [], 1
@@ -93,27 +94,27 @@ class StateSpec:
             place *= r
         return tuple(out)
 
-    @property
+    @cached_property
     def size(self) -> int:
         """Number of joint states (never allocated)."""
         return math.prod(self.radices)
 
-    @property
+    @cached_property
     def word_groups(self) -> tuple[tuple[int, int], ...]:
         """The digits [lo, hi) of every word of the key (``agents.planning.state.word_groups``)."""
         return state.word_groups(self.radices)
 
-    @property
+    @cached_property
     def word_weights(self) -> tuple[int, ...]:
         """Place value of every digit within its word (equal to ``weights`` for a one-word state space)."""
         return state.word_weights(self.radices, self.word_groups)
 
-    @property
+    @cached_property
     def exact(self) -> bool:
         """Whether the key is the state itself (fewer than 2^63 joint states: one word); else it is hashed."""
         return len(self.word_groups) == 1
 
-    @property
+    @cached_property
     def stored_words(self) -> int:
         """Words stored beside every visited key to verify it: 0 for exact keys, else the word count."""
         return 0 if self.exact else len(self.word_groups)
@@ -248,19 +249,28 @@ def keys_of_words(words: np.ndarray, valid: np.ndarray, spec: StateSpec) -> np.n
     return np.where(valid.reshape(-1), keys, state.NO_KEY).reshape(words.shape[:-1])
 
 
+def encode_state(features: np.ndarray, spec: StateSpec) -> tuple[np.ndarray, np.ndarray]:
+    """``(state_keys, check_words)`` of feature vectors (..., F), the words computed once."""
+    digits = np.asarray(features, dtype=np.int64)
+    valid = (digits >= 0).all(axis=-1)
+    if spec.exact:  # the one word is the key (no hash: no wrapping products, any shape)
+        key = state.mixed_radix_key(digits, np.asarray(spec.word_weights, dtype=np.int64))
+        return np.where(valid, key, state.NO_KEY), np.zeros((*digits.shape[:-1], 0), dtype=np.int64)
+    words = state_words(digits, spec)
+    return keys_of_words(words, np.asarray(valid), spec), words
+
+
 def state_keys(features: np.ndarray, spec: StateSpec) -> np.ndarray:
     """Joint state key of feature vectors (..., F), int64 (``agents.planning.state``: exact, or hashed).
 
     A feature vector with a digit below 0 (a NaN heading) has ``NO_KEY``, which no table holds.
     """
-    digits = np.asarray(features, dtype=np.int64)
-    return keys_of_words(state_words(digits, spec), np.asarray((digits >= 0).all(axis=-1)), spec)
+    return encode_state(features, spec)[0]
 
 
 def check_words(features: np.ndarray, spec: StateSpec) -> np.ndarray:
     """What a table stores beside each key to verify it, (..., ``spec.stored_words``): no column for exact keys."""
-    words = state_words(features, spec)
-    return words[..., : spec.stored_words]
+    return state_words(features, spec)[..., : spec.stored_words]
 
 
 def decode_words(words: np.ndarray, spec: StateSpec) -> np.ndarray:
@@ -345,11 +355,14 @@ class PolicyTable:
 
     def rows_of(self, features: np.ndarray) -> np.ndarray:
         """``rows`` of feature vectors (..., F)."""
-        return self.rows(state_keys(features, self.spec), check_words(features, self.spec))
+        return self.rows(*encode_state(features, self.spec))
 
     def probabilities(self, keys: np.ndarray, words: np.ndarray | None = None) -> np.ndarray:
         """Action distribution per key and master, shape (..., M, A); uniform for unvisited states."""
-        rows = self.rows(keys, words)
+        return self.probabilities_of_rows(self.rows(keys, words))
+
+    def probabilities_of_rows(self, rows: np.ndarray) -> np.ndarray:
+        """``probabilities`` of table rows (``rows``: −1 for unvisited states)."""
         m, a = self.spec.masters, len(self.actions_rps)
         out = np.full((*rows.shape, m, a), 1.0 / a)
         hit = rows >= 0
@@ -358,7 +371,10 @@ class PolicyTable:
 
     def greedy(self, keys: np.ndarray, words: np.ndarray | None = None) -> np.ndarray:
         """Most probable action (first on ties) per key and master, (..., M); zero turn when unvisited."""
-        rows = self.rows(keys, words)
+        return self.greedy_of_rows(self.rows(keys, words))
+
+    def greedy_of_rows(self, rows: np.ndarray) -> np.ndarray:
+        """``greedy`` of table rows (``rows``: −1 for unvisited states)."""
         out = np.full((*rows.shape, self.spec.masters), self.zero_action, dtype=np.int64)
         hit = rows >= 0
         out[hit] = np.argmax(self.probs[rows[hit]], axis=-1)
@@ -511,18 +527,27 @@ def choose_actions(
     Returns:
         ``(actions, probabilities)``: shapes (..., M) and (..., M, A) (the distribution they came from).
     """
+    actions, probs, _ = _act(policy, features, rng)
+    return actions, probs
+
+
+def _act(
+    policy: Policy, features: np.ndarray, rng: np.random.Generator | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``choose_actions`` and whether each state is in the table (always for a factored policy), (...)."""
     if isinstance(policy, PolicyTable):
-        keys, words = state_keys(features, policy.spec), check_words(features, policy.spec)
-        probs = policy.probabilities(keys, words)
+        rows = policy.rows_of(features)
+        probs, visited = policy.probabilities_of_rows(rows), rows >= 0
         if rng is None:
-            return policy.greedy(keys, words), probs
+            return policy.greedy_of_rows(rows), probs, visited
     else:
+        visited = np.ones(features.shape[:-1], dtype=bool)
         probs = policy.probabilities_from_features(features)
         if rng is None:
-            return np.argmax(probs, axis=-1), probs
+            return np.argmax(probs, axis=-1), probs, visited
     cdf = np.cumsum(probs, axis=-1)
     u = rng.random(cdf.shape[:-1])[..., None]
-    return np.minimum((u >= cdf).sum(axis=-1), cdf.shape[-1] - 1), probs
+    return np.minimum((u >= cdf).sum(axis=-1), cdf.shape[-1] - 1), probs, visited
 
 
 @dataclass(frozen=True)
@@ -553,9 +578,7 @@ def policy_rollout(problem: PlanningProblem, policy: Policy, rng: np.random.Gene
     feats, probs, visited = [], [], np.ones(n, dtype=bool)
     for k in range(n):
         f = encode_features(x, y, h, sx[:, k], sy[:, k], k, policy.spec)
-        plan[k], p = choose_actions(policy, f, rng)
-        if isinstance(policy, PolicyTable):
-            visited[k] = bool(policy.rows_of(f) >= 0)
+        plan[k], p, visited[k] = _act(policy, f, rng)
         feats.append(f)
         probs.append(p)
         x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, problem.actions_rps[plan[k]], problem.dt_s)
