@@ -58,10 +58,10 @@ def test_elite_is_stable_on_ties_and_nan_is_infinite() -> None:
 def test_counting_update_by_hand() -> None:
     spec = StateSpec(masters=2, slaves=1)
     pol = TabularPolicy(spec, runs=1, n_actions=7, zero_action=3)
-    keys = torch.tensor([[10.0, 10.0, 10.0, 20.0]], dtype=torch.float64)
+    keys = torch.tensor([[10, 10, 10, 20]])
     actions = torch.tensor([[[0, 6], [0, 6], [1, 6], [5, 2]]])
     CountingUpdate(KERNEL)(pol, keys, actions, torch.tensor([True]), mu1=0.4)
-    probs = pol.probabilities(torch.tensor([[10.0, 20.0, 30.0]], dtype=torch.float64))[0]
+    probs = pol.probabilities(torch.tensor([[10, 20, 30]]))[0]
     u = 1.0 / 7.0
     expected_10_m1 = 0.4 * u + 0.6 * np.array([2, 1, 0, 0, 0, 0, 0]) / 3
     expected_10_m2 = 0.4 * u + 0.6 * np.array([0, 0, 0, 0, 0, 0, 3]) / 3
