@@ -1,6 +1,7 @@
 """Benchmark: the ``fim`` planner's decision and mission times on the paper's slaves.
 
-Run: ``python benchmarks/bench_fim.py [--repeat 5] [--decisions 20] [--hold-cycles 1] [--tail-cycles 0]``.  For horizons 1, 2, 3 and one, two
+Run: ``python benchmarks/bench_fim.py [--repeat 5] [--decisions 20] [--hold-cycles 1] [--tail-cycles 0]
+[--criterion trace]``.  For horizons 1, 2, 3 and one, two
 and three masters (the paper's two, the first of them alone, or a third between them), prints the time of
 one decision (wall, best and median over the repeats, and CPU) and of planning a whole 100-cycle mission.
 Targets: one decision at horizon 3 with 2 masters and 3 slaves ≤ 10 ms; a mission's planning ≤ 1 s (at the
@@ -18,7 +19,7 @@ import msgspec
 import numpy as np
 
 from agents.config import MasterConfig
-from agents.planning.fim import FimPlanner, _Mission
+from agents.planning.fim import CRITERIA, FimPlanner, _Mission
 from agents.planning.planners import PlanningProblem, planning_problem, sensing_model
 from eval.scenario import Scenario, load_scenario
 
@@ -46,9 +47,10 @@ def main() -> None:
     ap.add_argument("--decisions", type=int, default=20, help="decisions per repeat (nodes 0, 5, 10, ...)")
     ap.add_argument("--hold-cycles", type=int, default=1, help="planner.hold_cycles (cycles per level)")
     ap.add_argument("--tail-cycles", type=int, default=0, help="planner.tail_cycles (course-holding tail)")
+    ap.add_argument("--criterion", choices=CRITERIA, default="trace", help="planner.criterion")
     args = ap.parse_args()
     print(
-        f"fim on the paper's 3 slaves, 7 actions, hold {args.hold_cycles}, tail {args.tail_cycles}, "
+        f"fim on the paper's 3 slaves, 7 actions, {args.criterion}, hold {args.hold_cycles}, tail {args.tail_cycles}, "
         f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
     )
     print("masters | horizon | leaves | decision wall best / median ms | decision CPU ms | mission s (CPU s)")
@@ -58,7 +60,12 @@ def main() -> None:
         x, y = (problem.master_starts_m[:, 0].copy(), problem.master_starts_m[:, 1].copy())
         heading = problem.master_headings_rad.copy()
         for horizon in (1, 2, 3):
-            planner = FimPlanner(horizon=horizon, hold_cycles=args.hold_cycles, tail_cycles=args.tail_cycles)
+            planner = FimPlanner(
+                horizon=horizon,
+                criterion=args.criterion,
+                hold_cycles=args.hold_cycles,
+                tail_cycles=args.tail_cycles,
+            )
             steps = [5 * i % problem.steps for i in range(args.decisions)]
             walls, cpus = [], []
             for _ in range(args.repeat):

@@ -256,7 +256,12 @@ def test_an_equal_problem_is_planned_once(monkeypatch: pytest.MonkeyPatch) -> No
     first = planner.plan(_problem(2, 2, steps=4), np.random.default_rng(0))
     calls: list[int] = []
     original = planner._plan
-    monkeypatch.setattr(planner, "_plan", lambda problem: calls.append(1) or original(problem))
+
+    def counted(problem: PlanningProblem) -> np.ndarray:
+        calls.append(1)
+        return original(problem)
+
+    monkeypatch.setattr(planner, "_plan", counted)
     again = planner.plan(_problem(2, 2, steps=4), np.random.default_rng(1))  # equal, not the same object
     assert calls == [] and np.array_equal(first, again)
     again[0, 0] += 1  # the caller's copy, not the kept plan
