@@ -154,7 +154,7 @@ def test_a_spawned_agent_process_imports_no_eval_training_torch_or_numba(
     for name, modules in imported.items():
         assert {"agents.process.startup", "channel.transport.zenoh_link"} <= modules, name
         assert sorted(m for m in modules if m.split(".")[0] in FORBIDDEN) == [], name
-    assert "filterpy.kalman" in imported["slave1"]  # the log covers the core's construction (the EKF)
+    assert "agents.estimation.gating" in imported["slave1"]  # the log covers the core's construction (the EKF)
     assert "agents.planning.planners" in imported["master1"]  # and the master's plan
 
 
