@@ -142,7 +142,10 @@ def _row_of(hash_keys: Any, hash_rows: Any, row_words: Any, run: int, key: int, 
         found = hash_keys[run, slot]
         if found == key:
             row = hash_rows[run, slot]
-            return row if _same_words(row_words[run, row], words, row_words.shape[2]) else 0
+            for w in range(row_words.shape[2]):  # hashed keys: the state's words (none for exact keys)
+                if row_words[run, row, w] != words[w]:
+                    return 0
+            return row
         if found == EMPTY:
             return 0
         slot = (slot + 1) & mask
