@@ -135,8 +135,8 @@ class PlannedMotion:
 
     def water_chord_m(self, t0_s: float, t1_s: float, node0: int, cycle: int) -> Vec2:
         """Displacement through the water from node ``node0`` to node ``cycle`` (what odometry measures)."""
-        chord = self.track.position_m(t1_s, cycle) - self.track.position_m(t0_s, node0)
-        return float(chord[0]), float(chord[1])
+        a, b = self.track.position_m(t1_s, cycle), self.track.position_m(t0_s, node0)
+        return float(a[0]) - float(b[0]), float(a[1]) - float(b[1])  # the float64 difference, without an array
 
 
 class GuidedMotion:
