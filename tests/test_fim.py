@@ -415,3 +415,19 @@ def test_the_branch_and_bound_scores_few_of_the_paper_leaves(monkeypatch: pytest
     FimPlanner(horizon=3).decide(mission, 0, x, y, problem.master_headings_rad.copy(), mission.initial)
     leaves = sum(scored[2:])  # after the 49 + 2401 interior nodes
     assert scored[:2] == [49, 49**2] and 0 < leaves < 0.25 * 49**3
+
+
+def test_the_planner_table_reaches_fim_and_rejects_bad_values() -> None:
+    from eval.methods import make_method
+    from eval.scenario import load_scenario, with_override
+
+    paper = load_scenario("paper")
+    tuned = paper
+    for key, value in (("horizon", 3), ("criterion", "max-eig"), ("hold_cycles", 2), ("tail_cycles", 4)):
+        tuned = with_override(tuned, f"planner.{key}", value)
+    planner = make_method("fim", tuned).planner
+    assert isinstance(planner, FimPlanner)
+    assert (planner.hold_cycles, planner.tail_cycles) == (2, 4)
+    for key, bad in (("hold_cycles", 0), ("tail_cycles", -1), ("criterion", "volume")):
+        with pytest.raises(BadInput, match=f"planner.{key}"):
+            with_override(paper, f"planner.{key}", bad)

@@ -135,7 +135,9 @@ def make_method(name: str, mission: AgentMission, policy: Path | None = None) ->
         return Method(name, planner, mission.filter.kind)
     if name == "fim":
         o = mission.planner
-        planner = resolve_planner("fim")(o.horizon, o.criterion, o.penalty, o.max_leaves)
+        planner = resolve_planner("fim")(
+            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles
+        )
         return Method(name, planner, mission.filter.kind)
     return Method(name, resolve_planner(name)(), mission.filter.kind)
 
@@ -222,7 +224,9 @@ def closed_loop_replanner(
         planner = PolicyFromBelief(method.planner.policy, rng)
     else:
         o = mission.planner
-        planner = resolve_planner("fim")(o.horizon, o.criterion, o.penalty, o.max_leaves)
+        planner = resolve_planner("fim")(
+            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles
+        )
     odometry = OdometryModel(mission.noise.slave_distance_std_m, mission.noise.slave_heading_std_rad)
     pings = ping_model(mission)
     belief = SlaveBelief(
