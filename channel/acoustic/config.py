@@ -233,17 +233,12 @@ def check_channel(
 
     Raises:
         BadInput: naming the field: overlapping or misplaced TDMA slots, a slot shorter than a packet,
-            a clock offset for an unknown agent, a report loss on the ideal channel.
+            a clock offset for an unknown agent.
     """
     for key in ("clock_offsets_s", "clock_drift_ppm"):
         for name in getattr(config, key):
             if name not in agent_names:
                 raise BadInput(f"channel.{key}.{name}: no agent of that name")
-    if config.kind == "ideal" and config.loss.report_probability > 0.0:
-        raise BadInput(
-            f"channel.loss.report_probability: {config.loss.report_probability:g}, but the ideal channel "
-            "loses nothing (set channel.kind = 'acoustic')"
-        )
     if config.kind != "acoustic" or not config.tdma.enabled:
         return
     tdma, count = config.tdma, len(master_names)
