@@ -250,3 +250,24 @@ def test_the_split_update_is_the_defining_update_bit_for_bit() -> None:
     for x, p, z, b, var in cases:
         got, want = ekf_range_update_split(x, p, z, b, var), ekf_range_update(x, p, z, b, var)
         assert np.array(got[0] + got[1]).tobytes() == np.array(want[0] + want[1]).tobytes(), (x, p, z, b)
+
+
+@pytest.mark.parametrize("kind", [RangeEkf, GatedRangeEkf, DeadReckoningFilter])
+def test_float_entry_points_give_the_array_methods_bits(kind: type) -> None:
+    """predict_floats / update_range_floats / state_floats: the same bits as predict / update_range / the
+    position and covariance arrays, over 300 random steps."""
+    rng = np.random.default_rng(7)
+    start, p0 = np.array([10.0, -20.0]), np.diag([100.0, 64.0])
+    a, b = kind(start, p0), kind(start, p0)
+    for _ in range(300):
+        u = rng.normal(0.0, 5.0, 2)
+        q = np.cov(rng.normal(size=(2, 4)))
+        a.predict(u, q)
+        b.predict_floats(tuple(u.tolist()), tuple(q.reshape(4).tolist()))
+        beacon = rng.normal(0.0, 500.0, 2)
+        z = float(np.hypot(*(start - beacon))) + float(rng.normal(0.0, 3.0))
+        a.update_range(z, beacon, 9.0)
+        b.update_range_floats(z, (float(beacon[0]), float(beacon[1])), 9.0)
+        (x0, x1), cov = b.state_floats()
+        assert [x0, x1] == a.position_m.tolist() and list(cov) == a.covariance_m2.reshape(4).tolist()
+    assert b.position_m.tolist() != start.tolist()

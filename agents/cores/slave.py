@@ -31,6 +31,7 @@ channel).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -38,13 +39,17 @@ import numpy as np
 
 from agents.config import CurrentConfig
 from agents.estimation.filters import (
+    EkfState,
     FilterState,
+    Matrix2,
+    Pair,
     SlaveFilter,
     rejected_range_count,
     restore_filter,
     snapshot_filter,
 )
 from agents.models.guidance import GuidedMotion, PlannedMotion
+from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_terms_m2
 from agents.models.odometry import OdometryModel
 from agents.models.paths import Trajectory
 from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Report, Transmission
@@ -153,6 +158,11 @@ class CycleStep:
     ranges: list[RangeMeasurement] = field(default_factory=list)
 
 
+def _matrix(terms: Matrix2) -> np.ndarray:
+    """A 2×2 array from its entries row by row."""
+    return np.array([[terms[0], terms[1]], [terms[2], terms[3]]])
+
+
 def run_cycle(filt: SlaveFilter, step: CycleStep, range_var_m2: float) -> None:
     """Predict ``filt`` through one cycle, fusing each range at its time (see the module docstring)."""
     span_s = step.end_s - step.start_s
@@ -203,7 +213,8 @@ class SlaveCore:
         self.clock_s = 0.0
         self.cycle = 0
         self.track = trajectory.sample_nodes(len(noise.odometry), dt_s)
-        self.dr_m = self.track.position_m(0.0, 0).copy()
+        start = self.track.position_m(0.0, 0)
+        self.dr_m: tuple[float, float] = (float(start[0]), float(start[1]))
         self.pending: list[Delivery] = []
         self.applied_from: list[str] = []
         self.history: list[CycleStep] = []
@@ -218,8 +229,16 @@ class SlaveCore:
         self.motion.start_cycle(0.0, 0, self._estimate())
 
     def _estimate(self) -> tuple[float, float]:
-        x = self.filter.position_m
-        return float(x[0]), float(x[1])
+        return self._state()[0]
+
+    def _state(self) -> EkfState:
+        """The filter's position and covariance (row by row) as floats."""
+        state_floats = getattr(self.filter, "state_floats", None)
+        if state_floats is not None:
+            return state_floats()  # type: ignore[no-any-return]
+        x, cov = self.filter.position_m, self.filter.covariance_m2
+        p00, p01, p10, p11 = np.asarray(cov, dtype=float).reshape(4).tolist()
+        return (float(x[0]), float(x[1])), (p00, p01, p10, p11)
 
     def tick(self, time_s: float, cycle: int) -> AgentOutput:
         """Advance to node ``cycle``: close the previous node's record, re-filter late ranges, dead reckon,
@@ -244,12 +263,12 @@ class SlaveCore:
         """The report of the estimate at this node, sent at the start of the slave's report slot."""
         assert self.reports is not None
         transmit_s = self.clock_s + self.reports.transmit_offset_s
-        x, cov = self._estimate(), self.filter.covariance_m2
+        x, cov = self._state()
         report = Report(
             sender=self.name,
             cycle=self.cycle,
             position_m=x,
-            covariance_m2=tuple(float(c) for c in cov.reshape(4)),  # type: ignore[arg-type]
+            covariance_m2=cov,
             estimate_time_s=self.clock_s,
             transmit_time_s=transmit_s,
         )
@@ -304,7 +323,11 @@ class SlaveCore:
 
     def _fuse_now(self, m: RangeMeasurement) -> None:
         """A range taken at the current node: fuse it into the current estimate."""
-        self.filter.update_range(m.range_m, np.asarray(m.beacon_m, dtype=float), self._range_var_m2)
+        update_floats = getattr(self.filter, "update_range_floats", None)
+        if update_floats is not None:
+            update_floats(m.range_m, m.beacon_m, self._range_var_m2)
+        else:
+            self.filter.update_range(m.range_m, np.asarray(m.beacon_m, dtype=float), self._range_var_m2)
         if self.history:
             self.history[-1].ranges.append(m)
         self.applied_from.append(m.sender)
@@ -334,11 +357,16 @@ class SlaveCore:
 
     def _close_cycle(self, t0_s: float, t1_s: float, cycle: int) -> None:
         """Dead reckon cycle ``cycle`` and run the filter through it with the ranges taken inside it."""
-        increment, q = self._dead_reckon(t0_s, t1_s, self.cycle, cycle)
+        u, q_terms = self._dead_reckon(t0_s, t1_s, self.cycle, cycle)
         keep = self.sensors.keeps_history
-        if not self.pending and not keep:
-            self.filter.predict(increment, q)  # run_cycle without ranges: one prediction with u and Q
+        if not self.pending and not keep:  # run_cycle without ranges: one prediction with u and Q
+            predict_floats = getattr(self.filter, "predict_floats", None)
+            if predict_floats is not None:
+                predict_floats(u, q_terms)
+            else:
+                self.filter.predict(np.array(u), _matrix(q_terms))
             return
+        increment, q = np.array(u), _matrix(q_terms)
         due = [d for d in self.pending if self.measurement_time_s(d) <= t1_s + TIME_EPS_S]
         self.pending = [d for d in self.pending if self.measurement_time_s(d) > t1_s + TIME_EPS_S]
         step = CycleStep(t0_s, t1_s, increment, q, snapshot_filter(self.filter) if keep else None)
@@ -348,27 +376,28 @@ class SlaveCore:
         if keep:
             self.history = [*self.history, step][-self.sensors.max_lag_cycles :]
 
-    def _dead_reckon(self, t0_s: float, t1_s: float, node0: int, cycle: int) -> tuple[np.ndarray, np.ndarray]:
+    def _dead_reckon(self, t0_s: float, t1_s: float, node0: int, cycle: int) -> tuple[Pair, Matrix2]:
         """Model-A odometry of cycle ``cycle`` (node ``node0`` at ``t0_s`` to node ``cycle`` at ``t1_s``):
-        update the DR track, return the increment and its covariance."""
+        update the DR track, return the increment and its covariance (row by row) as floats."""
         chord = self.motion.water_chord_m(t0_s, t1_s, node0, cycle)
         d_hat, psi_hat = self.odometry.measure(chord, self._odometry_noise[cycle - 1])
-        inc = self.odometry.increment_m(d_hat, psi_hat)
-        q = self.odometry.covariance_m2(d_hat, psi_hat)
-        self.dr_m = self.dr_m + inc
-        return inc, q
+        u = dead_reckoning_increment_m(d_hat, psi_hat, xp=math)
+        odo = self.odometry
+        q = odometry_covariance_terms_m2(d_hat, psi_hat, odo.distance_std_m, odo.heading_std_rad)
+        self.dr_m = (self.dr_m[0] + u[0], self.dr_m[1] + u[1])
+        return u, q
 
     def _record(self) -> NodeRecord:
         p = self.motion.position_m(self.clock_s, self.cycle)
-        x, cov = self.filter.position_m, self.filter.covariance_m2
+        x, cov = self._state()
         return NodeRecord(
             agent=self.name,
             cycle=self.cycle,
             time_s=self.clock_s,
             true_m=(float(p[0]), float(p[1])),
-            nav_m=(float(x[0]), float(x[1])),
-            dr_m=(float(self.dr_m[0]), float(self.dr_m[1])),
-            covariance_m2=tuple(np.asarray(cov, dtype=float).reshape(4).tolist()),  # type: ignore[arg-type]
+            nav_m=x,
+            dr_m=self.dr_m,
+            covariance_m2=cov,
             ranges_from=tuple(self.applied_from),
             rejected_ranges=rejected_range_count(self.filter),
         )

@@ -31,6 +31,12 @@ import numpy as np
 
 from agents.models.kinematics import dot2_fused
 
+Pair = tuple[float, float]
+Matrix2 = tuple[float, float, float, float]
+"""A 2×2 matrix on scalars, row by row: (m₀₀, m₀₁, m₁₀, m₁₁)."""
+EkfState = tuple[Pair, Matrix2]
+"""The EKF's snapshot: (x, P) on scalars."""
+
 
 class SlaveFilter(Protocol):
     """What a slave core needs of its estimator."""
@@ -89,6 +95,25 @@ def rejected_range_count(filt: SlaveFilter) -> int:
     return int(getattr(filt, "rejected_ranges", 0))
 
 
+class ScalarFilter(SlaveFilter, Protocol):
+    """A filter that also takes and gives its inputs and state as Python floats (no arrays per call).
+
+    Each ``*_floats`` method computes exactly what its array counterpart computes, bit for bit.
+    """
+
+    def predict_floats(self, increment_m: Pair, process_covariance_m2: Matrix2) -> None:
+        """``predict`` with u = (u₀, u₁) and Q row by row."""
+        ...
+
+    def update_range_floats(self, range_m: float, beacon_m: Pair, variance_m2: float) -> None:
+        """``update_range`` with the beacon as (x, y) and no offset."""
+        ...
+
+    def state_floats(self) -> EkfState:
+        """(position, covariance row by row) as floats: ``position_m`` and ``covariance_m2``'s entries."""
+        ...
+
+
 class _DeepCopy:
     """The snapshot of a filter without ``snapshot``/``restore``: a deep copy of the whole filter."""
 
@@ -111,47 +136,58 @@ def restore_filter(filt: SlaveFilter, state: FilterState) -> SlaveFilter:
 
 
 class DeadReckoningFilter:
-    """Dead reckoning only: ranges are ignored."""
+    """Dead reckoning only: ranges are ignored.  (x, P) are held as Python floats."""
 
     def __init__(self, start_m: np.ndarray, initial_covariance_m2: np.ndarray) -> None:
-        self._x = np.asarray(start_m, dtype=float).copy()
-        self._p = np.asarray(initial_covariance_m2, dtype=float).copy()
+        x0, x1 = _floats(start_m)
+        p00, p01, p10, p11 = _floats(initial_covariance_m2)
+        self._x: Pair = (x0, x1)
+        self._p: Matrix2 = (p00, p01, p10, p11)
 
     @property
     def position_m(self) -> np.ndarray:
-        """Dead-reckoned position, metres."""
-        return self._x
+        """Dead-reckoned position, metres (a new array)."""
+        return np.array(self._x)
 
     @property
     def covariance_m2(self) -> np.ndarray:
-        """Accumulated odometry covariance, m²."""
-        return self._p
+        """Accumulated odometry covariance, m² (a new array)."""
+        p00, p01, p10, p11 = self._p
+        return np.array([[p00, p01], [p10, p11]])
 
     def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
         """Add the increment; grow the covariance by Q."""
-        self._x = self._x + increment_m
-        self._p = self._p + process_covariance_m2
+        u0, u1 = _floats(increment_m)
+        q00, q01, q10, q11 = _floats(process_covariance_m2)
+        self.predict_floats((u0, u1), (q00, q01, q10, q11))
+
+    def predict_floats(self, increment_m: Pair, process_covariance_m2: Matrix2) -> None:
+        """``predict`` on floats (the same sums as the arrays' element-wise ones)."""
+        x0, x1 = self._x
+        p00, p01, p10, p11 = self._p
+        q00, q01, q10, q11 = process_covariance_m2
+        self._x = (x0 + increment_m[0], x1 + increment_m[1])
+        self._p = (p00 + q00, p01 + q01, p10 + q10, p11 + q11)
 
     def update_range(
         self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
     ) -> None:
         """Ignore the range."""
 
-    def snapshot(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of (x, P)."""
-        return self._x.copy(), self._p.copy()
+    def update_range_floats(self, range_m: float, beacon_m: Pair, variance_m2: float) -> None:
+        """Ignore the range."""
 
-    def restore(self, state: tuple[np.ndarray, np.ndarray]) -> None:
-        """Set (x, P) to copies of a snapshot's."""
-        x, p = state
-        self._x, self._p = x.copy(), p.copy()
+    def state_floats(self) -> EkfState:
+        """(x, P) as tuples of floats."""
+        return self._x, self._p
 
+    def snapshot(self) -> EkfState:
+        """(x, P) as tuples of floats (immutable: no copy needed)."""
+        return self._x, self._p
 
-Pair = tuple[float, float]
-Matrix2 = tuple[float, float, float, float]
-"""A 2×2 matrix on scalars, row by row: (m₀₀, m₀₁, m₁₀, m₁₁)."""
-EkfState = tuple[Pair, Matrix2]
-"""The EKF's snapshot: (x, P) on scalars."""
+    def restore(self, state: EkfState) -> None:
+        """Set (x, P) to a snapshot's."""
+        self._x, self._p = state
 
 
 def _floats(values: Any) -> list[float]:
@@ -348,4 +384,16 @@ class RangeEkf:
             s0, s1 = _floats(offset_m)
             b0, b1 = b0 - s0, b1 - s1
         self._x, self._p = ekf_range_update_split(self._x, self._p, float(range_m), (b0, b1), float(variance_m2))
+
+    def predict_floats(self, increment_m: Pair, process_covariance_m2: Matrix2) -> None:
+        """``predict`` with u and Q as floats."""
+        self._x, self._p = ekf_predict(self._x, self._p, increment_m, process_covariance_m2)
+
+    def update_range_floats(self, range_m: float, beacon_m: Pair, variance_m2: float) -> None:
+        """``update_range`` with the beacon as floats and no offset."""
+        self._x, self._p = ekf_range_update_split(self._x, self._p, range_m, beacon_m, variance_m2)
+
+    def state_floats(self) -> EkfState:
+        """(x, P) as tuples of floats."""
+        return self._x, self._p
 

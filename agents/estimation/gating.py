@@ -26,7 +26,7 @@ from statistics import NormalDist
 import numpy as np
 
 from agents.config import FilterConfig
-from agents.estimation.filters import EkfState, RangeEkf
+from agents.estimation.filters import EkfState, Matrix2, Pair, RangeEkf
 from agents.models.kinematics import range_jacobian, range_m
 from channel.common.errors import BadInput
 
@@ -180,6 +180,22 @@ class GatedRangeEkf:
     def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
         """x ← x + u, P ← P + Q."""
         self._ekf.predict(increment_m, process_covariance_m2)
+
+    def predict_floats(self, increment_m: Pair, process_covariance_m2: Matrix2) -> None:
+        """``predict`` with u and Q as floats."""
+        self._ekf.predict_floats(increment_m, process_covariance_m2)
+
+    def update_range_floats(self, range_m: float, beacon_m: Pair, variance_m2: float) -> None:
+        """``update_range`` with the beacon as floats and no offset."""
+        if self.gate.is_open:
+            self.gate.admit(0.0)  # every range passes: no innovation to compute
+            self._ekf.update_range_floats(range_m, beacon_m, variance_m2)
+        else:
+            self.update_range(range_m, np.array(beacon_m), variance_m2)
+
+    def state_floats(self) -> EkfState:
+        """(x, P) as tuples of floats."""
+        return self._ekf.state_floats()
 
     def update_range(
         self, range_m: float, beacon_m: np.ndarray, variance_m2: float, offset_m: np.ndarray | None = None
