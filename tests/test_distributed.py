@@ -197,6 +197,36 @@ def test_distributed_equals_inproc_closed_loop_with_reports_guidance_and_current
     assert result.records == expected.records and result.deliveries == expected.deliveries
 
 
+def test_distributed_equals_inproc_closed_loop_ce_from_the_masters_beliefs(
+    paper: Scenario, tmp_path: Path
+) -> None:
+    import numpy as np
+
+    from agents.planning.policy import FactoredPolicy, feature_offsets, state_spec, write_policy_npz
+
+    scenario = with_override(paper, "mission.steps", 30)
+    for key, value in (
+        ("channel.kind", "acoustic"),
+        ("channel.loss.model", "bernoulli"),
+        ("channel.loss.probability", 0.2),
+        ("channel.loss.report_probability", 0.3),
+        ("reports.enabled", True),
+        ("planner.state_from", "reports"),
+        ("guidance.mode", "estimate"),
+    ):
+        scenario = with_override(scenario, key, value)
+    spec = state_spec(scenario.mdp, 2, 3, 30)
+    weights = np.random.default_rng(1).normal(0.0, 1.0, (sum(spec.radices), 2, 7))
+    policy = tmp_path / "policy.npz"
+    actions = np.asarray(scenario.mdp.actions_rps)
+    write_policy_npz(FactoredPolicy(spec, actions, feature_offsets(spec), weights, np.zeros((2, 7))), policy)
+    result = run_distributed(scenario, "ce", 6, tmp_path, policy)
+    expected = run_inproc(scenario, make_method("ce", scenario, policy), 6)
+    taken = [r.action for r in expected.records if r.agent == "master1"][:-1]
+    assert taken != expected.plan[:, 0].tolist()  # the masters replanned from their beliefs
+    assert result.records == expected.records and result.deliveries == expected.deliveries
+
+
 def _long(paper: Scenario, steps: int = 3000) -> Scenario:
     return with_override(paper, "mission.steps", steps)
 

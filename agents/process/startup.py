@@ -95,12 +95,13 @@ def build_agent_core(mission: AgentMission, spec: MissionSpec, name: str, policy
         )
     if name not in mission.agent_names:
         raise BadInput(f"--name {name!r}: no agent of that name in scenario {mission.name!r}")
-    plan = None
+    plan, method = None, None
     if name in (m.name for m in mission.masters):
         if spec.policy_digest is not None and (policy is None or file_digest(policy) != spec.policy_digest):
             raise BadInput("--policy: missing or not the policy file the coordinator was given")
-        plan = mission_plan(mission, make_method(spec.method, mission, policy), spec.seed)
-    return build_core(mission, name, filter_kind=spec.filter_kind, seed=spec.seed, plan=plan)
+        method = make_method(spec.method, mission, policy)
+        plan = mission_plan(mission, method, spec.seed)
+    return build_core(mission, name, filter_kind=spec.filter_kind, seed=spec.seed, plan=plan, method=method)
 
 
 def serve_agent(mission: AgentMission, args: argparse.Namespace) -> int:
