@@ -70,3 +70,21 @@ def test_nodes_sample_the_path_at_dt() -> None:
     nodes = build_trajectory(slave, 100.0).nodes_m(10, 10.0)
     assert nodes.shape == (11, 2)
     assert np.allclose(nodes[:, 1], np.arange(11) * 30.0)
+
+
+def test_a_planned_path_is_integrated_once_shared_read_only_and_sampled_once() -> None:
+    """planned_trajectory: the build_trajectory of the config, the same object for an equal config, its
+    arrays and node rows read-only; sample_nodes of one path is computed once per (steps, dt)."""
+    from agents.cores.factory import planned_trajectory
+
+    slave = SlaveConfig(name="s", start=(3.0, -4.0), heading_deg=30.0, speed=1.5,
+                        path=SinusoidPath(amplitude_deg=20.0, period_s=300.0))  # fmt: skip
+    fresh = build_trajectory(slave, 600.0)
+    shared = planned_trajectory(slave, 600.0)
+    assert planned_trajectory(SlaveConfig(**{f: getattr(slave, f) for f in slave.__struct_fields__}), 600.0) is shared
+    assert planned_trajectory(slave, 300.0) is not shared
+    assert np.array_equal(shared.positions_m, fresh.positions_m) and not shared.positions_m.flags.writeable
+    nodes = shared.sample_nodes(20, 30.0)
+    assert shared.sample_nodes(20, 30.0) is nodes and shared.sample_nodes(10, 30.0) is not nodes
+    assert np.array_equal(nodes.positions_m, fresh.sample_nodes(20, 30.0).positions_m)
+    assert not nodes.positions_m.flags.writeable

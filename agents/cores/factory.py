@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import msgspec
 import numpy as np
 
 from agents.config import (
@@ -29,7 +30,7 @@ from agents.cores.slave import ReportSchedule, SlaveCore, SlaveNoise, SlaveSenso
 from agents.estimation.filters import SlaveFilter
 from agents.models.guidance import GuidedMotion, LineOfSight
 from agents.models.noise import gaussian
-from agents.models.paths import build_trajectory
+from agents.models.paths import Trajectory, build_trajectory
 from agents.planning.planners import Planner, PlanningProblem
 from agents.registry import resolve_filter
 from channel.acoustic.config import ChannelConfig, transmit_offset_s
@@ -83,6 +84,26 @@ def make_filter(
     return cls(start_m, initial_covariance_m2)  # type: ignore[no-any-return]
 
 
+_TRAJECTORY_CACHE = 64
+_TRAJECTORIES: dict[tuple[bytes, float], Trajectory] = {}
+"""Planned paths by (slave config, duration): a path draws nothing, so every seed shares it (read-only)."""
+
+
+def planned_trajectory(slave: SlaveConfig, duration_s: float) -> Trajectory:
+    """``build_trajectory(slave, duration_s)``, integrated once per process for each slave config; its
+    arrays are read-only (the path is shared by every mission that asks for it)."""
+    key = (msgspec.msgpack.encode(slave), duration_s)
+    trajectory = _TRAJECTORIES.get(key)
+    if trajectory is None:
+        trajectory = build_trajectory(slave, duration_s)
+        for array in (trajectory.times_s, trajectory.positions_m, trajectory.headings_rad):
+            array.setflags(write=False)
+        if len(_TRAJECTORIES) >= _TRAJECTORY_CACHE:
+            _TRAJECTORIES.pop(next(iter(_TRAJECTORIES)))
+        _TRAJECTORIES[key] = trajectory
+    return trajectory
+
+
 def build_slave(
     slave: SlaveConfig,
     *,
@@ -104,7 +125,7 @@ def build_slave(
     ``guidance.mode = "estimate"`` steers the true track by LOS guidance on the slave's estimate; ``reports``
     (when enabled) schedules its reports in slot ``slave_index`` of ``slave_count``.
     """
-    trajectory = build_trajectory(slave, mission.steps * mission.dt)
+    trajectory = planned_trajectory(slave, mission.steps * mission.dt)
     p0 = np.eye(2) * filter_config.initial_std_m**2
     filt = make_filter(
         filter_config, trajectory.position_at(0.0), p0, child_rng(seed, "slave", slave.name, "filter")

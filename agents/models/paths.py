@@ -58,13 +58,23 @@ class Trajectory:
         return self.positions_at(np.array(node_times_s(steps, dt_s)))
 
     def sample_nodes(self, steps: int, dt_s: float) -> NodeSamples:
-        """The path sampled once at the nodes k·Δt, k = 0..steps (what a mission asks of it)."""
+        """The path sampled once at the nodes k·Δt, k = 0..steps (what a mission asks of it); kept on the
+        path, so a shared path is sampled once (its node rows are read-only)."""
+        memo: dict[tuple[int, float], NodeSamples] = self.__dict__.setdefault("_node_samples", {})
+        samples = memo.get((steps, dt_s))
+        if samples is None:
+            samples = memo[(steps, dt_s)] = self._sample_nodes(steps, dt_s)
+        return samples
+
+    def _sample_nodes(self, steps: int, dt_s: float) -> NodeSamples:
         times = node_times_s(steps, dt_s)
         at = np.array(times)
         held = np.clip(np.floor(at / INTEGRATION_STEP_S), 0, len(self.headings_rad) - 1).astype(np.int64)
         v = self.speed_mps
         velocities = tuple((v * math.cos(h), v * math.sin(h)) for h in self.headings_rad[held].tolist())
-        return NodeSamples(self, times, self.positions_at(at), velocities)
+        positions = self.positions_at(at)
+        positions.setflags(write=False)
+        return NodeSamples(self, times, positions, velocities)
 
 
 def node_times_s(steps: int, dt_s: float) -> tuple[float, ...]:
