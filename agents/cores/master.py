@@ -22,7 +22,7 @@ import numpy as np
 
 from agents.config import CurrentConfig
 from agents.models.current import current_velocity_mps, drift_m, is_still
-from agents.models.kinematics import advance_pose
+from agents.models.kinematics import advance_pose, dead_reckoning_increment_m
 from agents.models.odometry import OdometryModel
 from agents.planning.belief import SlaveBelief
 from channel.common.messages import (
@@ -125,7 +125,7 @@ class Replanner:
     heading_rad: np.ndarray
     decisions: list[np.ndarray] = field(default_factory=list)
 
-    def decide(self, step: int, nav_m: np.ndarray) -> int:
+    def decide(self, step: int, nav_m: tuple[float, float]) -> int:
         """Plan the joint action at node ``step`` from the belief and this master's ``nav_m``; return this
         master's action and predict every master's pose at the next node."""
         shift_x, shift_y = nav_m[0] - self.x_m[self.index], nav_m[1] - self.y_m[self.index]
@@ -167,7 +167,7 @@ class MasterCore:
         self.reports_received = 0
         self.x_m, self.y_m = motion.start_m
         self.heading_rad = motion.heading_rad
-        self.nav_m = np.array(motion.start_m, dtype=float)
+        self.nav_m: tuple[float, float] = (float(motion.start_m[0]), float(motion.start_m[1]))
         self.clock_s, self.cycle = 0.0, 0
         self.received = 0
 
@@ -231,9 +231,10 @@ class MasterCore:
             self.x_m, self.y_m = self.x_m + dx, self.y_m + dy
         if self.navigation.dead_reckon and self.navigation.odometry_noise is not None:
             d_hat, psi_hat = ODOMETRY.measure(chord, self.navigation.odometry_noise[cycle - 1])
-            self.nav_m = self.nav_m + ODOMETRY.increment_m(d_hat, psi_hat)
+            u0, u1 = dead_reckoning_increment_m(d_hat, psi_hat, xp=math)  # ODOMETRY.increment_m on floats
+            self.nav_m = (self.nav_m[0] + u0, self.nav_m[1] + u1)
         else:
-            self.nav_m = np.array([self.x_m, self.y_m])
+            self.nav_m = (float(self.x_m), float(self.y_m))
 
     def turn_rate_of_rps(self, cycle: int) -> float:
         """Turn rate held over cycle ``cycle`` (the plan's, or the one decided online)."""
@@ -246,7 +247,7 @@ class MasterCore:
         x, y, _ = advance_pose(
             self.x_m, self.y_m, self.heading_rad, self.motion.speed_mps, omega, tau, xp=math
         )
-        nav = (float(self.nav_m[0] + x - self.x_m), float(self.nav_m[1] + y - self.y_m))
+        nav = (self.nav_m[0] + x - self.x_m, self.nav_m[1] + y - self.y_m)
         if not self.still:
             dx, dy = drift_m(self.current, self.clock_s, self.clock_s + tau, (self.x_m, self.y_m))
             x, y = x + dx, y + dy
@@ -262,7 +263,7 @@ class MasterCore:
             cycle=self.cycle,
             time_s=self.clock_s,
             true_m=(self.x_m, self.y_m),
-            nav_m=(float(self.nav_m[0]), float(self.nav_m[1])),
-            dr_m=(float(self.nav_m[0]), float(self.nav_m[1])),
+            nav_m=self.nav_m,
+            dr_m=self.nav_m,
             action=action,
         )
