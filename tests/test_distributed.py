@@ -209,8 +209,8 @@ def test_distributed_equals_inproc_closed_loop_ce_from_the_masters_beliefs(
         ("channel.kind", "acoustic"),
         ("channel.loss.model", "bernoulli"),
         ("channel.loss.probability", 0.2),
-        ("channel.loss.report_probability", 0.3),
         ("reports.enabled", True),
+        ("channel.loss.report_probability", 0.3),
         ("planner.state_from", "reports"),
         ("guidance.mode", "estimate"),
     ):
