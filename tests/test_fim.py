@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Callable
@@ -431,3 +432,95 @@ def test_the_planner_table_reaches_fim_and_rejects_bad_values() -> None:
     for key, bad in (("hold_cycles", 0), ("tail_cycles", -1), ("criterion", "volume")):
         with pytest.raises(BadInput, match=f"planner.{key}"):
             with_override(paper, f"planner.{key}", bad)
+
+
+def _brute_leaves(
+    problem: PlanningProblem, step: int, poses: np.ndarray, information: list[np.ndarray], horizon: int
+) -> dict[tuple[tuple[int, ...], ...], tuple[np.ndarray, float]]:
+    """Every joint sequence by itertools.product: each slave's Σ trace J⁻¹ over the look-ahead (np.linalg)
+    and the metres outside the range window (no delivery model, no hold, no tail)."""
+    sensing = problem.sensing
+    assert sensing is not None
+    m, actions = len(problem.master_names), range(len(problem.actions_rps))
+    depth = min(horizon, problem.steps - step)
+    out: dict[tuple[tuple[int, ...], ...], tuple[np.ndarray, float]] = {}
+    for seq in itertools.product(itertools.product(actions, repeat=m), repeat=depth):
+        pose, js = poses.copy(), [j.copy() for j in information]
+        per_slave, excess = np.zeros(len(js)), 0.0
+        for h, joint in enumerate(seq):
+            k = step + h
+            for i in range(m):
+                rate = problem.actions_rps[joint[i]]
+                pose[i] = advance_pose(
+                    pose[i, 0], pose[i, 1], pose[i, 2], problem.master_speeds_mps[i], rate, problem.dt_s
+                )
+            for s, nodes in enumerate(problem.slave_nodes_m):
+                d = nodes[k + 1] - nodes[k]
+                q = odometry_covariance_m2(
+                    math.hypot(*d), math.atan2(d[1], d[0]), sensing.distance_std_m, sensing.heading_std_rad
+                )
+                js[s] = np.linalg.inv(q + np.linalg.inv(js[s]))
+                for i in range(m):
+                    r = math.hypot(*(nodes[k + 1] - pose[i, :2]))
+                    hv = range_jacobian(nodes[k + 1], pose[i, :2])
+                    js[s] = js[s] + (hv.T @ hv) / sensing.range_std_m**2
+                    lo, hi = sensing.range_window_m
+                    excess += max(0.0, lo - r) + max(0.0, r - hi)
+                per_slave[s] += float(np.trace(np.linalg.inv(js[s])))
+        out[seq] = (per_slave, excess)
+    return out
+
+
+def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent() -> None:
+    from agents.estimation import information as info
+
+    problem = _problem(2, 3, steps=6)
+    planner = FimPlanner(horizon=2, penalty=1.0)
+    mission = planner.prepare(problem)
+    assert mission.incumbent is not None
+    assert np.array_equal(mission.incumbent, planner.plan(problem, np.random.default_rng(0)))
+    offsets_m = np.array([[40.0, -25.0], [-60.0, 10.0], [15.0, 55.0]])  # the belief's shift of each slave
+    moved = dataclasses.replace(problem, slave_nodes_m=problem.slave_nodes_m + offsets_m[:, None])
+    shifted = dataclasses.replace(mission, slave_nodes_m=mission.slave_nodes_m + offsets_m[:, None])
+    poses, js = _start(problem)
+    poses = poses + np.array([[30.0, -20.0, 0.3], [-45.0, 35.0, -0.4]])  # masters off their plan
+    information = [j * 0.05 for j in js]
+    width = 3**2
+
+    def ravel(joint: tuple[int, ...]) -> int:
+        return int(np.ravel_multi_index(joint, (3, 3)))
+
+    deviated = refused = 0
+    for step in range(problem.steps - 1):
+        x, y, heading = (poses[:, c].copy() for c in range(3))
+        leaves = _brute_leaves(moved, step, poses, information, horizon=2)
+        per_slave, total, roots = planner.leaf_costs(
+            shifted, step, x, y, heading, info.sym2(np.stack(information))
+        )
+        for (d0, d1), (costs, excess) in leaves.items():  # leaf d0 + d1·Aᴹ (joint actions ravelled)
+            leaf = ravel(d0) + width * ravel(d1)
+            assert np.allclose(per_slave[:, leaf], costs, rtol=1e-10)
+            assert total[leaf] == pytest.approx(costs.sum() + excess, rel=1e-10)
+            assert tuple(np.unravel_index(roots[leaf], (3, 3))) == d0
+        # the incumbent: what the last decision committed to (none before the first), then the plan
+        incumbent = tuple(
+            tuple(int(v) for v in np.unravel_index(mission.committed[k], (3, 3)))
+            if k in mission.committed
+            else tuple(int(v) for v in mission.incumbent[k])
+            for k in (step, step + 1)
+        )
+        assert planner.incumbent_leaf(mission, step) == ravel(incumbent[0]) + width * ravel(incumbent[1])
+        floor = leaves[incumbent][0]
+        pareto = {seq: c for seq, c in leaves.items() if np.all(c[0] <= floor * (1.0 + 1e-12))}
+        best = min(pareto, key=lambda seq: (round(pareto[seq][0].sum() + pareto[seq][1], 6), seq[0]))
+        unguarded = min(leaves, key=lambda seq: (round(leaves[seq][0].sum() + leaves[seq][1], 6), seq[0]))
+        joint = planner.decide_from_belief(
+            mission, step, x, y, heading, offsets_m, info.sym2(np.stack(information))
+        )
+        assert tuple(int(v) for v in joint) == best[0]  # the cheapest leaf that no slave finds worse
+        assert mission.committed == {step: ravel(best[0]), step + 1: ravel(best[1])}
+        assert np.all(leaves[best][0] <= floor * (1.0 + 1e-12))
+        deviated += best[0] != incumbent[0]
+        refused += unguarded[0] != best[0] and bool(np.any(leaves[unguarded][0] > floor))
+    # of the 5 nodes it leaves its incumbent at one, and at one refuses a cheaper leaf that trades a slave
+    assert (deviated, refused) == (1, 1)

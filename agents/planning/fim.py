@@ -24,13 +24,22 @@ penalty are computed once per own action sequence (Aˡ per master at depth l) an
 node that contains that sequence; a joint node adds its masters' terms by broadcasting.  The search is
 exhaustive while the tree has at most ``max_leaves`` leaves; a larger tree keeps, at each level, only the
 cheapest parents that fit the budget (a beam: then the result may differ from the exhaustive optimum).
+
+Closed loop (``decide_from_belief``): a master replans every cycle from its belief of the slaves, guarded by
+an incumbent sequence: the joint actions it committed to at its previous decision (the held levels of the
+leaf it chose), and beyond them the open-loop plan of the same planner (``prepare``; before the first
+decision, the open-loop plan alone).  At node k the planner scores every leaf (exhaustively) per slave,
+c_s = Σ_h criterion_s(J_{k+h}) along the believed paths, and keeps only the leaves with c_s ≤ c_s^inc for
+every slave, c^inc the incumbent leaf's (a Pareto improvement on the incumbent, which always qualifies); of
+those it takes the cheapest by the cost above, and that leaf becomes the next incumbent.  A tree of more
+than ``max_leaves`` leaves is replanned unguarded.
 """
 
 from __future__ import annotations
 
 import pickle
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -51,6 +60,7 @@ BOUND_ABOVE_LEAVES = 16384  # fewer leaves than this are all scored (no branch a
 LEAF_CHUNK = 2048  # leaves scored per chunk (the chunk's arrays stay in cache)
 DELIVERY_GRID_STEP_M = 5.0  # the loss model's delivery probability is tabulated at this spacing ...
 DELIVERY_GRID_MAX_M = 50_000.0  # ... up to this range (held constant beyond)
+_OPEN_LOOP: list[tuple[bytes, np.ndarray]] = []  # the last open-loop plan of ``prepare`` and its key
 
 
 def delivery_probability(channel: ChannelConfig, master_count: int) -> DeliveryFn | None:
@@ -175,8 +185,25 @@ class FimPlanner:
     # -- planning from a belief (closed loop) ---------------------------------------------------------
 
     def prepare(self, problem: PlanningProblem) -> _Mission:
-        """The mission data every decision of ``problem`` shares (``decide``, ``decide_from_belief``)."""
-        return _Mission.of(problem)
+        """The mission data every decision of ``problem`` shares (``decide``, ``decide_from_belief``),
+        with this planner's open-loop plan of ``problem`` as the incumbent of the guarded replanning.
+
+        One master's decisions from a belief go through one prepared mission, node after node (it holds
+        the sequence the master committed to at its last decision).
+        """
+        return replace(_Mission.of(problem), incumbent=self._open_loop(problem), committed={})
+
+    def _open_loop(self, problem: PlanningProblem) -> np.ndarray:
+        """This planner's open-loop plan (N, M) of ``problem``, once per process for equal problems and
+        options (every master of every seed of a study replans against the same plan)."""
+        options = (self.horizon, self.criterion, self.penalty, self.max_leaves, self.hold_cycles)
+        key = pickle.dumps((problem, options, self.tail_cycles), protocol=pickle.HIGHEST_PROTOCOL)
+        if _OPEN_LOOP and _OPEN_LOOP[0][0] == key:
+            return _OPEN_LOOP[0][1]
+        plan = self._plan(problem)
+        plan.flags.writeable = False
+        _OPEN_LOOP[:] = [(key, plan)]
+        return plan
 
     def decide_from_belief(
         self,
@@ -192,9 +219,88 @@ class FimPlanner:
 
         The belief moves each slave's planned path by ``offsets_m`` (S, 2) (its latest report's shift) and
         starts the recursion from ``information`` (every slave's J_k = Σ_k⁻¹), ``agents.planning.belief``.
+        With the incumbent of ``prepare`` the choice is guarded: of the leaves that predict no slave worse
+        than the incumbent leaf (``incumbent_leaf``, ``guarded_leaf``), the cheapest; its held joint
+        actions become the committed sequence of the next decision.
         """
         shifted = replace(mission, slave_nodes_m=mission.slave_nodes_m + offsets_m[:, None, :])
-        return self.decide(shifted, step, x_m, y_m, heading_rad, information)[0]
+        cycles = self.level_cycles(mission.steps - step)
+        width = mission.actions**mission.masters
+        if mission.incumbent is None or width ** len(cycles) > self.max_leaves:
+            mission.committed.clear()
+            return self.decide(shifted, step, x_m, y_m, heading_rad, information)[0]
+        per_slave, total, roots = self.leaf_costs(shifted, step, x_m, y_m, heading_rad, information)
+        leaf = guarded_leaf(per_slave, total, roots, self.incumbent_leaf(mission, step))
+        mission.committed.clear()
+        node = step
+        for count in cycles:  # the leaf's joint action of each level, over the cycles it is held
+            for held in range(node, node + min(count, self.hold_cycles)):
+                mission.committed[held] = leaf % width
+            leaf //= width
+            node += count
+        return np.array(np.unravel_index(mission.committed[step], (mission.actions,) * mission.masters))
+
+    def incumbent_leaf(self, mission: _Mission, step: int) -> int:
+        """The leaf of the tree at node ``step`` that follows the incumbent (``leaf_costs``' index
+        Σ_l d_l·(Aᴹ)^l): level l, from node n_l, takes the joint action committed for n_l at the last
+        decision, else the open-loop plan's joint action at n_l."""
+        assert mission.incumbent is not None
+        width = mission.actions**mission.masters
+        leaf, node = 0, step
+        for level, count in enumerate(self.level_cycles(mission.steps - step)):
+            planned = np.ravel_multi_index(
+                tuple(mission.incumbent[node]), (mission.actions,) * mission.masters
+            )
+            leaf += mission.committed.get(node, int(planned)) * width**level
+            node += count
+        return leaf
+
+    def leaf_costs(
+        self,
+        mission: _Mission,
+        step: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
+        information: info.Sym2,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every leaf of the tree at node ``step``, exhaustively (no beam, no bound).
+
+        Leaf Σ_l d_l·(Aᴹ)^l takes joint action d_l at level l.
+
+        Returns:
+            The criterion of every slave summed over the look-ahead's cycles, (S, L); every leaf's cost
+            as ``decide`` scores it (the criterion summed over slaves and cycles plus the weighted window
+            excess), (L,); every leaf's first joint action, (L,).
+        """
+        cycles = self.level_cycles(mission.steps - step)
+        levels = mission.levels(step, cycles, self.hold_cycles, x_m, y_m, heading_rad)
+        m, a = mission.masters, mission.actions
+        width = a**m
+        digits = np.array(np.unravel_index(np.arange(width), (a,) * m), dtype=np.int64).T  # (Aᴹ, M)
+        seqs = np.zeros((1, m), dtype=np.int64)
+        j = info.Sym2(*(c[:, None] for c in information))
+        slaves = j[0].shape[0]
+        per_slave = np.zeros((slaves, 1))
+        penalty = np.zeros(1)
+        roots = np.zeros(1, dtype=np.int64)
+        cycle = step
+        for level in range(len(cycles)):
+            n = len(seqs)
+            js = _children(mission, cycle, j, levels.terms[level], seqs, a)
+            summed = self._criterion(js[0])
+            for jc in js[1:]:
+                summed = summed + self._criterion(jc)
+            per_slave = (summed.reshape(slaves, width, n) + per_slave[:, None, :]).reshape(slaves, -1)
+            excess = np.zeros((a,) * m + (n,))
+            for i in range(m):
+                excess = excess + _own(levels.penalty[level][i][None, :], seqs[:, i], m, i, a)[0]
+            penalty = (self.penalty * excess.reshape(width, n) + penalty[None, :]).reshape(-1)
+            seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
+            roots = np.arange(width) if level == 0 else np.tile(roots, width)
+            j = js[-1]
+            cycle += len(levels.terms[level])
+        return per_slave, per_slave.sum(axis=0) + penalty, roots
 
     # -- one decision ---------------------------------------------------------------------------------
 
@@ -345,6 +451,19 @@ class FimPlanner:
         return total.reshape(actions**m, n)
 
 
+def guarded_leaf(per_slave: np.ndarray, total: np.ndarray, roots: np.ndarray, incumbent: int) -> int:
+    """The guarded choice among the leaves of ``FimPlanner.leaf_costs``: of the leaves whose criterion
+    c_s ≤ c_s^inc for every slave s (the incumbent leaf's; a Pareto improvement on it, the incumbent
+    itself included), the cheapest by ``total``.  Ties: the lowest first joint action, then the lowest leaf.
+    """
+    floor = per_slave[:, incumbent : incumbent + 1]
+    allowed = (per_slave <= floor + 1e-12 * np.abs(floor)).all(axis=0)
+    allowed[incumbent] = True
+    cost = np.where(allowed, total, np.inf)
+    cheapest = np.flatnonzero(cost == cost.min())
+    return int(cheapest[roots[cheapest] == roots[cheapest].min()].min())
+
+
 def _children(
     mission: _Mission, cycle: int, parents: info.Sym2, terms: list[info.Sym2], seqs: np.ndarray, actions: int
 ) -> list[info.Sym2]:
@@ -411,6 +530,8 @@ class _Mission:
     range_std_m: float
     window_m: tuple[float, float]
     delivery: DeliveryFn | None
+    incumbent: np.ndarray | None = None  # the open-loop plan (N, M) the closed loop guards (``prepare``)
+    committed: dict[int, int] = field(default_factory=dict)  # node -> joint action of the last decision
 
     @classmethod
     def of(cls, problem: PlanningProblem) -> _Mission:
