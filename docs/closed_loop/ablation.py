@@ -3,9 +3,12 @@
 Usage: python docs/closed_loop/ablation.py SCENARIO.toml SEEDS CURRENT_EAST_MPS [REPORT_LOSS]
 
 Runs, on the same seeds, open-loop ``fim`` and closed-loop ``fim`` variants that change one thing each, by
-replacing one function for the run (these are measurements, not product options):
+replacing one function for the run (these are measurements, not product options).  The product's replanning
+is guarded by its incumbent (``guarded``); the diagnosis of the unguarded replanning that led to it changes
+one thing each from ``unguarded``:
 
-* ``closed``: the product (belief with the pings credited);
+* ``guarded``: the product (belief with the pings credited; no slave predicted worse than the incumbent);
+* ``unguarded``: every cycle's cheapest leaf from the belief (``FimPlanner.decide``), no incumbent;
 * ``no ping credit``: the belief Σ_k = P_r + ΣQ (no ``PingModel``);
 * ``planned slaves``: the belief offsets m_r − p_r forced to 0 (the reports' covariance and the masters'
   own poses only);
@@ -23,6 +26,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -81,6 +85,21 @@ def _true_offsets(self: SlaveBelief) -> np.ndarray:
     return np.array(out)
 
 
+def _unguarded(
+    self: FimPlanner,
+    mission: Any,
+    step: int,
+    x_m: np.ndarray,
+    y_m: np.ndarray,
+    heading_rad: np.ndarray,
+    offsets_m: np.ndarray,
+    information: info.Sym2,
+) -> np.ndarray:
+    """Every cycle's cheapest leaf from the belief, with no incumbent."""
+    shifted = replace(mission, slave_nodes_m=mission.slave_nodes_m + offsets_m[:, None, :])
+    return self.decide(shifted, step, x_m, y_m, heading_rad, information)[0]
+
+
 def _trace_squared(self: FimPlanner, j: info.Sym2) -> np.ndarray:
     t = info.trace_of_inverse_m2(j)
     return t * (t / 200.0)
@@ -94,21 +113,23 @@ def main() -> None:
     opened = with_override(opened, "channel.loss.report_probability", report_loss)
     closed = with_override(opened, "planner.state_from", "reports")
     eval_mission.build_mission_cores = _keep_cores(eval_mission.build_mission_cores)  # type: ignore[assignment]
-    runs: dict[str, np.ndarray] = {"open": errors(opened, seeds), "closed": errors(closed, seeds)}
-    with replaced(agent_mission, "ping_model", lambda mission: None):
-        runs["no ping credit"] = errors(closed, seeds)
-    with replaced(SlaveBelief, "offsets_m", lambda self: np.zeros((len(self.names), 2))):
-        runs["planned slaves"] = errors(closed, seeds)
-    with replaced(SlaveBelief, "offsets_m", _true_offsets):
-        runs["true slaves"] = errors(closed, seeds)
-    with replaced(FimPlanner, "_criterion", _trace_squared):
-        runs["open, trace²"] = errors(opened, seeds)
-        runs["closed, trace²"] = errors(closed, seeds)
+    runs: dict[str, np.ndarray] = {"open": errors(opened, seeds), "guarded": errors(closed, seeds)}
+    with replaced(FimPlanner, "decide_from_belief", _unguarded):
+        runs["unguarded"] = errors(closed, seeds)
+        with replaced(agent_mission, "ping_model", lambda mission: None):
+            runs["no ping credit"] = errors(closed, seeds)
+        with replaced(SlaveBelief, "offsets_m", lambda self: np.zeros((len(self.names), 2))):
+            runs["planned slaves"] = errors(closed, seeds)
+        with replaced(SlaveBelief, "offsets_m", _true_offsets):
+            runs["true slaves"] = errors(closed, seeds)
+        with replaced(FimPlanner, "_criterion", _trace_squared):
+            runs["open, trace²"] = errors(opened, seeds)
+            runs["unguarded, trace²"] = errors(closed, seeds)
     where = f"{seeds} seeds, {abs(current):g} m/s, report loss {report_loss:g}"
     print(f"| variant ({where}) | " + " | ".join(SLAVES) + " |")
     print("| --- " * (1 + len(SLAVES)) + "|")
     for name, err in runs.items():
-        ref = runs["open, trace²"] if name == "closed, trace²" else runs["open"]
+        ref = runs["open, trace²"] if name == "unguarded, trace²" else runs["open"]
         cells = []
         for i in range(len(SLAVES)):
             if err is ref:
