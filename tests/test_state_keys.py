@@ -304,3 +304,28 @@ def test_fleets_once_refused_train_without_memory_per_joint_state(
     visited = int(trainer.policy.index.counts[0])  # type: ignore[union-attr]
     assert 0 < visited <= 2 * job.problem.steps * cfg.elite
     assert trainer.policy.table.shape[1] <= 2 * visited + 257  # type: ignore[union-attr]
+
+
+@pytest.mark.parametrize("masters, slaves", [(3, 4), (2, 12)])
+def test_the_kernel_keys_states_as_the_numpy_agents_above_2_53(paper: Scenario, masters: int, slaves: int) -> None:
+    """One int64 word (3 masters, 4 slaves: 4.9e16 states) or two hashed (2.2e21): the kernel's keys and
+    words along sampled trajectories are the numpy encoder's of the same master poses."""
+    from agents.planning.policy import encode_features
+    from training.mdp import TorchEncoder, torch_problem
+    from training.policy import TabularPolicy
+    from training.rollout import rollout
+
+    sc = _fleet(paper, masters, slaves)
+    problem = planning_problem(sc.mission, sc.masters, sc.slaves, sc.mdp)
+    spec = state_spec(sc.mdp, masters, slaves, sc.mission.steps)
+    assert spec.size > 2**53
+    u = torch.rand((problem.steps, 1, 8, masters), generator=torch.Generator().manual_seed(4), dtype=torch.float64)
+    batch = rollout(torch_problem(problem), TorchEncoder(spec), TabularPolicy(spec, 1, 7, 3), 1, 8, u, engine=KERNEL)
+    assert batch.words is not None
+    sx, sy = problem.slave_nodes_m[:, :, 0], problem.slave_nodes_m[:, :, 1]
+    for k in range(problem.steps):
+        x, y, h = (a[k, 0].numpy() for a in (batch.x_m, batch.y_m, batch.heading_rad))
+        features = encode_features(x, y, h, sx[:, k], sy[:, k], k, spec)
+        np.testing.assert_array_equal(batch.states[k, 0].numpy(), state_keys(features, spec))
+        np.testing.assert_array_equal(batch.words[k, 0].numpy(), check_words(features, spec))
+    assert np.unique(batch.states.numpy()).size > problem.steps  # distinct states along distinct trajectories

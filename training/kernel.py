@@ -235,6 +235,9 @@ class KernelProblem(NamedTuple):
         range_edges, cos_thresholds: Range edges (Er,); |cos| thresholds (Ea,) of the angle bins.
         heading_bins: H (a float).
         weights: The place value of every feature within its word (F,) (``StateSpec.word_weights``, int64).
+        float_weights: ``weights`` in float64, for a state space below 2^53 states (its key, a sum of exact
+            integers below 2^53, is then computed in float64 and converted: int64 products vectorise into
+            emulated 64-bit multiplies, ~7 % of a paper rollout); shape (0,) otherwise.
         word_bounds: The first digit of every word, then F (W+1,) int64 (``StateSpec.word_groups``); one
             word: the key is that word, else its hash.
         phases: The phase digit of nodes 0..N-1 (N,) int64, or shape (0,) without time bins.
@@ -253,6 +256,7 @@ class KernelProblem(NamedTuple):
     cos_thresholds: Any
     heading_bins: float
     weights: Any
+    float_weights: Any
     word_bounds: Any
     phases: Any
     floor_m: float
@@ -334,7 +338,7 @@ def rollout_tabular(problem: KernelProblem, policy: KernelPolicy, cost: KernelCo
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def _rollout_tabular(
     start: Any, speed: Any, rates: Any, dt: float, slave_x: Any, slave_y: Any, pair_i: Any, pair_j: Any,
-    range_edges: Any, cos_thresholds: Any, heading_bins: float, weights: Any, word_bounds: Any, phases: Any,
+    range_edges: Any, cos_thresholds: Any, heading_bins: float, weights: Any, float_weights: Any, word_bounds: Any, phases: Any,
     floor_m: float, hash_keys: Any, hash_rows: Any, row_words: Any, rows_per_run: int, cdf: Any, greedy: Any,
     uniforms: Any, samples: int, params: Any, sine: bool, info_initial: Any, info_process: Any, info_weights: Any,
     ranges: Any, cosines: Any, states: Any, words: Any, actions: Any, track: Any, r1: Any, r2: Any,
@@ -344,7 +348,7 @@ def _rollout_tabular(
     ranges_out, cos_out, states_out, actions_out, track_out, r1_out, r2_out = ranges, cosines, states, actions, track, r1, r2
     n, t_all, m = actions_out.shape
     s, p, a_n = slave_x.shape[1], pair_i.shape[0], rates.shape[0]
-    n_words, n_stored = word_bounds.shape[0] - 1, words.shape[2]
+    n_words, n_stored, float_key = word_bounds.shape[0] - 1, words.shape[2], float_weights.shape[0] > 0
     sampled = uniforms.shape[0] > 0
     keep, keep_geometry, costed = track_out.shape[0] > 0, ranges_out.shape[0] > 0, r1_out.shape[0] > 0
     informed = costed and info_initial.shape[0] > 0
@@ -353,7 +357,8 @@ def _rollout_tabular(
         run = t // samples
         x, y, h = start[0].copy(), start[1].copy(), start[2].copy()
         dx, dy, rr, cc = np.empty((m, s)), np.empty((m, s)), np.empty((m, s)), np.empty((p, s))
-        digits = np.empty(weights.shape[0], dtype=np.int64)  # the state's features, in key order (agents.planning.state)
+        digits = np.empty(weights.shape[0])  # the state's features, in key order (agents.planning.state): small integers
+        int_digits = np.empty(0 if float_key else weights.shape[0], dtype=np.int64)
         state_words = np.empty(n_words, dtype=np.int64)
         ja, jb, jc = np.empty(s), np.empty(s), np.empty(s)  # the slaves' information (cost.kind = "information")
         if informed:
@@ -386,7 +391,7 @@ def _rollout_tabular(
             for i in range(m):  # the digits: headings, ranges, angles, phase (StateSpec.radices' order)
                 hb = _heading_bin(h[i], heading_bins)
                 valid = valid and hb == hb  # a NaN heading: NO_KEY
-                digits[i] = np.int64(hb) if hb == hb else -1
+                digits[i] = hb if hb == hb else -1.0
                 for j in range(s):
                     digits[m + i * s + j] = _range_bin(rr[i, j], range_edges)
             for q in range(p):
@@ -394,10 +399,15 @@ def _rollout_tabular(
                     digits[m + m * s + q * s + j] = _angle_bin(cc[q, j], cos_thresholds)
             if timed:
                 digits[m + m * s + p * s] = phases[k]
-            for g in range(n_words):  # the words, then the key: the word, or the words' hash
-                lo, hi = word_bounds[g], word_bounds[g + 1]
-                state_words[g] = _key(digits[lo:hi], weights[lo:hi])
-            key = state_words[0] if n_words == 1 else _hashed(state_words)
+            if float_key:  # below 2^53 states: the one word, exact in float64
+                key = int(_key(digits, float_weights))
+            else:  # int64 words, the key the one word or their hash
+                for f in range(int_digits.shape[0]):
+                    int_digits[f] = np.int64(digits[f])
+                for g in range(n_words):
+                    lo, hi = word_bounds[g], word_bounds[g + 1]
+                    state_words[g] = _key(int_digits[lo:hi], weights[lo:hi])
+                key = state_words[0] if n_words == 1 else _hashed(state_words)
             if not valid:
                 key = NO_KEY
             states_out[k, t] = key
@@ -469,21 +479,21 @@ def new_keys(
         n_new[run], clash[run] = 0, -1
         if not active[run]:
             continue
-        order = np.argsort(keys[run]) if n_stored else np.arange(keys.shape[1])
+        order = np.argsort(keys[run]) if n_stored else np.empty(0, dtype=np.int64)  # exact keys: no words to carry
         cand = keys[run][order] if n_stored else np.sort(keys[run])
         last, last_at = NO_KEY, 0
         for c in range(cand.shape[0]):
-            key, at = cand[c], order[c]
+            key, at = cand[c], (order[c] if n_stored else 0)
             if key < 0:  # as torch: NO_KEY never enters the index
                 continue
             if key == last:
-                if not _same_words(words[run, at], words[run, last_at], n_stored):
+                if n_stored and not _same_words(words[run, at], words[run, last_at], n_stored):
                     clash[run] = key
                 continue
             last, last_at = key, at
             found = _find(sorted_keys, run, counts[run], key)
             if found >= 0:
-                if not _same_words(row_words[run, sorted_rows[run, found]], words[run, at], n_stored):
+                if n_stored and not _same_words(row_words[run, sorted_rows[run, found]], words[run, at], n_stored):
                     clash[run] = key
                 continue
             out[run, n_new[run]] = key

@@ -293,6 +293,7 @@ def _kernel_problem(problem: TorchProblem, encoder: TorchEncoder, buf: RolloutBu
             cos_thresholds=v(encoder.cos_thresholds),
             heading_bins=float(encoder.spec.heading_bins),
             weights=v(encoder.weights),
+            float_weights=v(encoder.weights).astype(np.float64) if spec.size < 2**53 else np.zeros(0),
             word_bounds=np.array([lo for lo, _ in spec.word_groups] + [len(spec.radices)], dtype=np.int64),
             phases=np.array([phase(k, spec) for k in range(problem.steps)] if spec.time_bins > 1 else [], dtype=np.int64),
             floor_m=DISTANCE_FLOOR_M,
