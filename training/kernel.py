@@ -6,8 +6,8 @@ trajectory is one thread-parallel iteration that computes, per node and in scala
 
 * the geometry and the state key with the functions of ``agents.planning.state`` themselves, compiled
   (ranges sqrt(dx² + dy²), |cos| of every master pair, the bins, the int64 words — mixed-radix sums of
-  exact integers — and the key: the word itself, or the words' 63-bit hash for a state space of 2^63
-  states or more);
+  exact integers, summed in float64 below 2^53 states, where that is exact and faster — and the key: the
+  word itself, or the words' 63-bit hash for a state space of 2^63 states or more);
 * the row of the key among the run's visited states (``training.table.VisitedIndex.lookup``, row 0 when
   absent, or when a hashed key's stored words are another state's), from an open-addressing hash table
   built from the index before each rollout (one probe or two, where a binary search over 10⁴–10⁵ sorted
