@@ -54,10 +54,10 @@ class TrainingScenario(ProblemScenario, Protocol):
 def training_problem(scenario: ProblemScenario) -> tuple[PlanningProblem, StateSpec]:
     """The planning problem of a scenario, with the slaves' sensing model (what the information cost
     reads: odometry and range noise, launch std, the channel, the range window [r_min, r_fit] of
-    ``[cost]``), and its state encoding (checked to fit exact keys).
+    ``[cost]``), and its state encoding (every state feature checked to fit a 64-bit word).
 
     Raises:
-        BadInput: a state space too large for exact keys.
+        BadInput: a state feature without values (``StateSpec.check``).
     """
     window_m = (scenario.cost.r_min_m, scenario.cost.r_fit_m)
     sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m)
@@ -96,7 +96,7 @@ def training_job(
     """The ``TrainingJob`` of a scenario for ``seeds``, with the engine ``engine`` on ``device``.
 
     Raises:
-        BadInput: a state space too large for exact keys, an unknown engine, the kernel off the CPU or a
+        BadInput: a state feature without values, an unknown engine, the kernel off the CPU or a
             CUDA device torch does not see.
     """
     problem, spec = training_problem(scenario)
