@@ -74,3 +74,16 @@ def test_range_and_jacobian() -> None:
     assert range_m(np.array([3.0, 4.0]), np.array([0.0, 0.0])) == 5.0
     assert np.allclose(range_jacobian(np.array([3.0, 4.0]), np.array([0.0, 0.0])), [[0.6, 0.8]])
     assert np.allclose(range_jacobian(np.zeros(2), np.zeros(2)), 0.0)
+
+
+def test_hypot_m_is_numpy_hypot_bit_for_bit() -> None:
+    """The direct library call gives numpy's bits: random, lopsided, tiny, huge, subnormal and zero operands."""
+    from agents.models.kinematics import hypot_m
+
+    rng = np.random.default_rng(14)
+    scale = 10.0 ** rng.integers(-320, 300, size=(20_000, 2))
+    pairs = rng.normal(size=(20_000, 2)) * scale
+    edge = [(0.0, 0.0), (-0.0, 0.0), (5e-324, 5e-324), (3.0, 4.0), (1e308, 1e308), (1.0, 2.0**-60), (-7.5, 0.0)]
+    for x, y in [*pairs.tolist(), *edge]:
+        assert hypot_m(x, y) == float(np.hypot(x, y)), (x, y)
+    assert hypot_m(1.7e308, 1.7e308) == math.inf  # overflow, as numpy gives it

@@ -29,7 +29,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from agents.models.kinematics import dot2_fused
+from agents.models.kinematics import dot2_fused, hypot_m
 
 Pair = tuple[float, float]
 Matrix2 = tuple[float, float, float, float]
@@ -266,13 +266,15 @@ def ekf_range_update_split(
     x0, x1 = x
     p00, p01, p10, p11 = p
     d0, d1 = x0 - beacon[0], x1 - beacon[1]
-    norm = float(np.hypot(d0, d1))  # range_jacobian's norm (libm's hypot, not math.hypot)
+    norm = hypot_m(d0, d1)  # range_jacobian's norm (numpy's hypot, not math.hypot)
     if not norm > 0.0:
         return ekf_range_update(x, p, z_m, beacon, variance_m2)
     h0, h1 = d0 / norm, d1 / norm
-    for v in (p00, p10, p11, h0, h1):
-        if not (_LO < v < _HI or -_HI < v < -_LO):
-            return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    lo, hi = _LO, _HI
+    if not (
+        lo < abs(p00) < hi and lo < abs(p10) < hi and lo < abs(p11) < hi and lo < abs(h0) < hi and lo < abs(h1) < hi
+    ):
+        return ekf_range_update(x, p, z_m, beacon, variance_m2)
     fsum = math.fsum
     t = _SPLIT * p00
     p00h = t - (t - p00)
@@ -292,7 +294,7 @@ def ekf_range_update_split(
     # P·Hᵀ (gemv): a_i = fma(p_i0, h0, p_i1·h1)
     a0 = fsum((p00h * h0h, p00h * h0l, p00l * h0h, p00l * h0l, p01 * h1))
     a1 = fsum((p10h * h0h, p10h * h0l, p10l * h0h, p10l * h0l, p11 * h1))
-    if not (_LO < a1 < _HI or -_HI < a1 < -_LO):
+    if not lo < abs(a1) < hi:
         return ekf_range_update(x, p, z_m, beacon, variance_m2)
     t = _SPLIT * a1
     a1h = t - (t - a1)
@@ -302,9 +304,8 @@ def ekf_range_update_split(
     k0, k1 = a0 * s_inv, a1 * s_inv
     y = z_m - math.hypot(d0, d1)  # h(x): range_m, the channel's distance
     i00, i01, i10, i11 = 1.0 - k0 * h0, 0.0 - k0 * h1, 0.0 - k1 * h0, 1.0 - k1 * h1
-    for v in (i01, i11):
-        if not (_LO < v < _HI or -_HI < v < -_LO):
-            return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    if not (lo < abs(i01) < hi and lo < abs(i11) < hi):
+        return ekf_range_update(x, p, z_m, beacon, variance_m2)
     t = _SPLIT * i01
     i01h = t - (t - i01)
     i01l = i01 - i01h
@@ -316,9 +317,8 @@ def ekf_range_update_split(
     c01 = fsum((i01h * p11h, i01h * p11l, i01l * p11h, i01l * p11l, i00 * p01))
     c10 = fsum((i11h * p10h, i11h * p10l, i11l * p10h, i11l * p10l, i10 * p00))
     c11 = fsum((i11h * p11h, i11h * p11l, i11l * p11h, i11l * p11l, i10 * p01))
-    for v in (c01, c11):
-        if not (_LO < v < _HI or -_HI < v < -_LO):
-            return ekf_range_update(x, p, z_m, beacon, variance_m2)
+    if not (lo < abs(c01) < hi and lo < abs(c11) < hi):
+        return ekf_range_update(x, p, z_m, beacon, variance_m2)
     t = _SPLIT * c01
     c01h = t - (t - c01)
     c01l = c01 - c01h

@@ -6,7 +6,10 @@ step and the batched rollout share these equations instead of re-deriving them.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
 import math
+from collections.abc import Callable
 from fractions import Fraction
 from typing import Any
 
@@ -44,6 +47,43 @@ def advance_pose(
 def dead_reckoning_increment_m(distance_m: Any, heading_rad: Any, xp: Any = np) -> tuple[Any, Any]:
     """Displacement ``d·(cos ψ, sin ψ)`` dead reckoning adds for a measured distance and heading, metres."""
     return distance_m * xp.cos(heading_rad), distance_m * xp.sin(heading_rad)
+
+
+def _numpy_hypot(x: float, y: float) -> float:
+    """numpy's ``hypot`` of two floats as a Python float."""
+    return float(np.hypot(x, y))
+
+
+_HYPOT_PROBES = (
+    (3.0, 4.0), (1.0, 1.0), (0.1, 0.2), (-123.456, 78.9), (1e-300, 3e-301), (1e300, -7e299), (5e-324, 0.0),
+    (0.0, -0.0), (1.0, 1e-17), (299.99999999999994, 0.30000000000000004), (2.5e153, 1.5e-153), (-0.0, 7.25),
+)  # exact, ties, tiny, huge, subnormal, signed zero and lopsided operands
+
+
+def _libm_hypot() -> Callable[[float, float], float]:
+    """The C library's ``hypot`` called directly (what ``numpy.hypot`` computes on float64), or numpy's.
+
+    numpy's ufunc costs about 1 µs on two Python floats, a direct call through ``ctypes`` about half of
+    that.  The direct call is taken only where the library loads and gives numpy's bits on every probe;
+    ``tests/test_kinematics.py`` compares the two on many random and edge operands.
+    """
+    name = ctypes.util.find_library("m")
+    if name is None:
+        return _numpy_hypot
+    try:
+        c_hypot = ctypes.CDLL(name).hypot
+    except (OSError, AttributeError):
+        return _numpy_hypot
+    c_hypot.argtypes = (ctypes.c_double, ctypes.c_double)
+    c_hypot.restype = ctypes.c_double
+    for x, y in _HYPOT_PROBES:
+        if c_hypot(x, y) != _numpy_hypot(x, y):  # hypot is never negative: no signed zero to compare
+            return _numpy_hypot
+    return c_hypot  # type: ignore[no-any-return]
+
+
+hypot_m: Callable[[float, float], float] = _libm_hypot()
+"""``numpy.hypot`` of two Python floats, bit for bit, as a float (the library's ``hypot``, see above)."""
 
 
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two halves of at most 26 bits

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_m2
+from agents.models.kinematics import dead_reckoning_increment_m, hypot_m, odometry_covariance_m2
 
 
 @dataclass(frozen=True)
@@ -34,7 +34,7 @@ class OdometryModel:
 
     def measure(self, chord_m: Sequence[float], noise: Sequence[float] = (0.0, 0.0)) -> tuple[float, float]:
         """The measured distance d̂ (m) and heading ψ̂ (rad) of a chord Δp with noise (w_d, w_ψ)."""
-        distance_m = float(np.hypot(chord_m[0], chord_m[1])) + float(noise[0])
+        distance_m = hypot_m(float(chord_m[0]), float(chord_m[1])) + float(noise[0])
         heading_rad = math.atan2(chord_m[1], chord_m[0]) + float(noise[1])
         return distance_m, heading_rad
 
