@@ -197,3 +197,25 @@ def test_the_range_and_the_zero_turn_action_have_one_definition() -> None:
     assert range_m(np.array([3.0, 0.0]), np.array([0.0, 4.0])) == distance_m((3.0, 0.0), (0.0, 4.0)) == 5.0
     assert zero_turn_action([-0.08, -0.03, 0.03, 0.08]) == 1  # a tie: the first nearest zero
     assert zero_turn_action([-0.05, 0.0, 0.05]) == 1 and zero_turn_action([0.2]) == 0
+
+
+def test_position_floats_are_position_m_as_floats() -> None:
+    """A slave's true position as two floats: the bits of ``position_m`` at nodes, between them, with a
+    current, and the water chord as the difference of the node rows."""
+    from agents.config import CurrentConfig, SlaveConfig
+    from agents.models.guidance import PlannedMotion
+    from agents.models.paths import build_trajectory
+
+    slave = SlaveConfig(name="s", start=(12.5, -40.25), heading_deg=33.0, speed=1.7, path=SinusoidPath())
+    track = build_trajectory(slave, 200.0).sample_nodes(20, 10.0)
+    still = PlannedMotion(track, CurrentConfig())
+    drifting = PlannedMotion(track, CurrentConfig(kind="constant", east_mps=0.2, north_mps=-0.1))
+    for motion in (still, drifting):
+        for t_s, cycle in [(0.0, 0), (10.0, 1), (200.0, 20), (37.5, 3), (10.0, 4)]:
+            p = motion.position_m(t_s, cycle)
+            floats = motion.position_floats(t_s, cycle)
+            assert floats == (float(p[0]), float(p[1]))
+            assert type(floats[0]) is float and type(floats[1]) is float
+    a, b = track.position_m(20.0, 2), track.position_m(10.0, 1)
+    assert still.water_chord_m(10.0, 20.0, 1, 2) == (float(a[0] - b[0]), float(a[1] - b[1]))
+    assert drifting.position_floats(100.0, 10) != still.position_floats(100.0, 10)

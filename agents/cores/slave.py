@@ -272,22 +272,22 @@ class SlaveCore:
             estimate_time_s=self.clock_s,
             transmit_time_s=transmit_s,
         )
-        p = self.motion.position_m(transmit_s, self.cycle)
-        return Transmission(ping=report, true_position_m=(float(p[0]), float(p[1])))
+        return Transmission(ping=report, true_position_m=self.motion.position_floats(transmit_s, self.cycle))
 
     def deliver(self, delivery: Delivery) -> AgentOutput:
         """Take a ping: fuse it now if it arrived at the current node time, else keep it for the next tick.
 
         Nothing handed over after a node changes that node's record: what the vehicle knew at the time.
         """
-        if isinstance(delivery.ping, Report):
+        ping = delivery.ping
+        if isinstance(ping, Report):
             self.reports_heard += 1  # another slave's report: no range is taken from it
-        elif delivery.ping.sender not in self.noise.ranges_m:
+        elif ping.sender not in self._range_noise_m:
             self.rejected += 1
         elif delivery.arrival_time_s > self.clock_s + TIME_EPS_S:
             self.pending.append(delivery)
         elif self.measurement_time_s(delivery) >= self.clock_s - TIME_EPS_S:
-            self._fuse_now(self._measurement(delivery, self.clock_s))
+            self._fuse_now(delivery)
         else:
             self._fuse_late([self._measurement(delivery, self.measurement_time_s(delivery))])
         return _NOTHING
@@ -298,8 +298,8 @@ class SlaveCore:
 
     def true_state(self) -> KinematicState:
         """True kinematics now."""
-        p = self.motion.position_m(self.clock_s, self.cycle)
-        return KinematicState(self.clock_s, (float(p[0]), float(p[1])), self.motion.velocity_mps(self.clock_s, self.cycle))
+        motion, t_s, cycle = self.motion, self.clock_s, self.cycle
+        return KinematicState(t_s, motion.position_floats(t_s, cycle), motion.velocity_mps(t_s, cycle))
 
     def measured_range_m(self, delivery: Delivery) -> float:
         """The range this slave measures from a delivery, metres (c·time of flight + noise)."""
@@ -321,16 +321,19 @@ class SlaveCore:
         beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
         return RangeMeasurement(time_s, ping.sender, ping.cycle, self.measured_range_m(delivery), beacon)
 
-    def _fuse_now(self, m: RangeMeasurement) -> None:
-        """A range taken at the current node: fuse it into the current estimate."""
+    def _fuse_now(self, delivery: Delivery) -> None:
+        """The range of a delivery taken at the current node: fuse it into the current estimate."""
+        ping = delivery.ping
+        range_m = self.measured_range_m(delivery)
+        beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
         update_floats = getattr(self.filter, "update_range_floats", None)
         if update_floats is not None:
-            update_floats(m.range_m, m.beacon_m, self._range_var_m2)
+            update_floats(range_m, beacon, self._range_var_m2)
         else:
-            self.filter.update_range(m.range_m, np.asarray(m.beacon_m, dtype=float), self._range_var_m2)
+            self.filter.update_range(range_m, np.asarray(beacon, dtype=float), self._range_var_m2)
         if self.history:
-            self.history[-1].ranges.append(m)
-        self.applied_from.append(m.sender)
+            self.history[-1].ranges.append(RangeMeasurement(self.clock_s, ping.sender, ping.cycle, range_m, beacon))
+        self.applied_from.append(ping.sender)
 
     def _fuse_late(self, late: list[RangeMeasurement]) -> None:
         """Ranges taken in closed cycles: put them into the history and re-run the filter from the earliest
@@ -388,13 +391,12 @@ class SlaveCore:
         return u, q
 
     def _record(self) -> NodeRecord:
-        p = self.motion.position_m(self.clock_s, self.cycle)
         x, cov = self._state()
         return NodeRecord(
             agent=self.name,
             cycle=self.cycle,
             time_s=self.clock_s,
-            true_m=(float(p[0]), float(p[1])),
+            true_m=self.motion.position_floats(self.clock_s, self.cycle),
             nav_m=x,
             dr_m=self.dr_m,
             covariance_m2=cov,

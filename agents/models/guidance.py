@@ -125,6 +125,13 @@ class PlannedMotion:
         dx, dy = drift_m(self.current, 0.0, time_s, (float(p[0]), float(p[1])))
         return p + np.array([dx, dy])
 
+    def position_floats(self, time_s: float, cycle: int) -> Vec2:
+        """``position_m`` as two floats (the same float64 values), metres."""
+        if self.still:
+            return self.track.position_floats(time_s, cycle)
+        p = self.position_m(time_s, cycle)
+        return float(p[0]), float(p[1])
+
     def velocity_mps(self, time_s: float, cycle: int) -> Vec2:
         """True velocity over the ground at ``time_s``, m/s."""
         v = self.track.velocity_mps(time_s, cycle)
@@ -135,8 +142,9 @@ class PlannedMotion:
 
     def water_chord_m(self, t0_s: float, t1_s: float, node0: int, cycle: int) -> Vec2:
         """Displacement through the water from node ``node0`` to node ``cycle`` (what odometry measures)."""
-        a, b = self.track.position_m(t1_s, cycle), self.track.position_m(t0_s, node0)
-        return float(a[0]) - float(b[0]), float(a[1]) - float(b[1])  # the float64 difference, without an array
+        a0, a1 = self.track.position_floats(t1_s, cycle)
+        b0, b1 = self.track.position_floats(t0_s, node0)
+        return a0 - b0, a1 - b1  # the float64 difference, without an array
 
 
 class GuidedMotion:
@@ -216,6 +224,11 @@ class GuidedMotion:
         t0, t1 = self.times_s[i], self.times_s[i + 1]
         f = (time_s - t0) / (t1 - t0)
         return self.positions_m[i] + f * (self.positions_m[i + 1] - self.positions_m[i])
+
+    def position_floats(self, time_s: float, cycle: int) -> Vec2:
+        """``position_m`` as two floats (the same float64 values), metres."""
+        p = self.position_m(time_s, cycle)
+        return float(p[0]), float(p[1])
 
     def velocity_mps(self, time_s: float, cycle: int) -> Vec2:
         """True velocity over the ground at ``time_s`` (through the water along the held heading, plus the

@@ -100,6 +100,7 @@ class NodeSamples:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_rows", list(self.positions_m))  # the node rows (views), for a fast lookup
+        object.__setattr__(self, "_pairs", [(x, y) for x, y in self.positions_m.tolist()])  # as floats
 
     def _node(self, time_s: float, cycle: int) -> bool:
         return 0 <= cycle < len(self.times_s) and self.times_s[cycle] == time_s
@@ -110,6 +111,14 @@ class NodeSamples:
         if 0 <= cycle < len(times) and times[cycle] == time_s:
             return self._rows[cycle]  # type: ignore[attr-defined,no-any-return]
         return self.trajectory.position_at(time_s)
+
+    def position_floats(self, time_s: float, cycle: int) -> tuple[float, float]:
+        """``position_m`` as two floats (the same float64 values, no array), metres."""
+        times = self.times_s
+        if 0 <= cycle < len(times) and times[cycle] == time_s:
+            return self._pairs[cycle]  # type: ignore[attr-defined,no-any-return]
+        p = self.trajectory.position_at(time_s)
+        return float(p[0]), float(p[1])
 
     def velocity_mps(self, time_s: float, cycle: int) -> tuple[float, float]:
         """True velocity at ``time_s``, the time of node ``cycle`` (else computed), m/s."""
