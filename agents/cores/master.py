@@ -162,8 +162,8 @@ class MasterCore:
         self.current = current or CurrentConfig()
         self.still = is_still(self.current)
         self.replanner = replanner
-        self.actions = np.array(motion.actions, dtype=np.int64)
-        self.turn_rates_rps = np.array(motion.turn_rates_rps, dtype=float)
+        self.actions: list[int] = np.asarray(motion.actions, dtype=np.int64).tolist()  # Python ints and floats:
+        self.turn_rates_rps: list[float] = np.asarray(motion.turn_rates_rps, dtype=float).tolist()  # no scalars
         self.reports_received = 0
         self.x_m, self.y_m = motion.start_m
         self.heading_rad = motion.heading_rad
@@ -184,7 +184,7 @@ class MasterCore:
         if self.replanner is not None and cycle < self.steps:
             action = self.replanner.decide(cycle, self.nav_m)
             self.actions[cycle] = action
-            self.turn_rates_rps[cycle] = self.replanner.actions_rps[action]
+            self.turn_rates_rps[cycle] = float(self.replanner.actions_rps[action])
         tx = (self._ping(),) if cycle > 0 else ()
         return AgentOutput(state=self.true_state(), transmissions=tx, records=(self._record(),))
 
@@ -206,7 +206,7 @@ class MasterCore:
 
     def turn_rate_now_rps(self) -> float:
         """Turn rate held over the cycle that starts now (0 after the last cycle)."""
-        return float(self.turn_rates_rps[self.cycle]) if self.cycle < self.steps else 0.0
+        return self.turn_rates_rps[self.cycle] if self.cycle < self.steps else 0.0
 
     def true_state(self) -> KinematicState:
         """True kinematics now."""
@@ -220,7 +220,7 @@ class MasterCore:
 
     def _move(self, cycle: int, time_s: float) -> None:
         """Move through cycle ``cycle - 1`` (ending at ``time_s``): turn and run through the water, drift."""
-        omega = float(self.turn_rate_of_rps(cycle - 1))
+        omega = self.turn_rate_of_rps(cycle - 1)
         x0, y0, h0 = self.x_m, self.y_m, self.heading_rad
         self.x_m, self.y_m, self.heading_rad = advance_pose(
             x0, y0, h0, self.motion.speed_mps, omega, self.dt_s, xp=math
@@ -238,7 +238,7 @@ class MasterCore:
 
     def turn_rate_of_rps(self, cycle: int) -> float:
         """Turn rate held over cycle ``cycle`` (the plan's, or the one decided online)."""
-        return float(self.turn_rates_rps[cycle])
+        return self.turn_rates_rps[cycle]
 
     def _ping(self) -> Transmission:
         """Ping at ``t_k + transmit_offset_s`` with the true and the navigation position at that instant."""
@@ -257,7 +257,7 @@ class MasterCore:
         return Transmission(ping=ping, true_position_m=(float(x), float(y)))
 
     def _record(self) -> NodeRecord:
-        action = int(self.actions[self.cycle]) if self.cycle < self.steps else -1
+        action = self.actions[self.cycle] if self.cycle < self.steps else -1
         return NodeRecord(
             agent=self.name,
             cycle=self.cycle,

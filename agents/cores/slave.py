@@ -210,6 +210,7 @@ class SlaveCore:
             m: np.asarray(v, dtype=float).tolist() for m, v in noise.ranges_m.items()
         }
         self._range_var_m2 = sensors.range_std_m**2
+        self._steps = len(noise.odometry)
         self.clock_s = 0.0
         self.cycle = 0
         self.track = trajectory.sample_nodes(len(noise.odometry), dt_s)
@@ -253,8 +254,8 @@ class SlaveCore:
                 self._fuse_late([self._measurement(d, self.measurement_time_s(d)) for d in late])
             self._close_cycle(self.clock_s, time_s, cycle)
         self.clock_s, self.cycle = time_s, cycle
-        steps = len(self.noise.odometry)
-        if 0 < cycle < steps:
+        steps = self._steps
+        if 0 < cycle < steps and self.motion.steers:  # a planned motion decides nothing
             self.motion.start_cycle(time_s, cycle, self._estimate())
         tx = (self._report(),) if self.reports is not None and self.reports.due(cycle, steps) else ()
         return AgentOutput(state=self.true_state(), transmissions=tx, records=records)

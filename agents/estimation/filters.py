@@ -270,9 +270,13 @@ def ekf_range_update_split(
     if not norm > 0.0:
         return ekf_range_update(x, p, z_m, beacon, variance_m2)
     h0, h1 = d0 / norm, d1 / norm
-    lo, hi = _LO, _HI
+    lo, hi = _LO, _HI  # each operand in lo < |v| < hi, tested without abs (a call each)
     if not (
-        lo < abs(p00) < hi and lo < abs(p10) < hi and lo < abs(p11) < hi and lo < abs(h0) < hi and lo < abs(h1) < hi
+        (lo < p00 < hi or -hi < p00 < -lo)
+        and (lo < p10 < hi or -hi < p10 < -lo)
+        and (lo < p11 < hi or -hi < p11 < -lo)
+        and (lo < h0 < hi or -hi < h0 < -lo)
+        and (lo < h1 < hi or -hi < h1 < -lo)
     ):
         return ekf_range_update(x, p, z_m, beacon, variance_m2)
     fsum = math.fsum
@@ -294,7 +298,7 @@ def ekf_range_update_split(
     # P·Hᵀ (gemv): a_i = fma(p_i0, h0, p_i1·h1)
     a0 = fsum((p00h * h0h, p00h * h0l, p00l * h0h, p00l * h0l, p01 * h1))
     a1 = fsum((p10h * h0h, p10h * h0l, p10l * h0h, p10l * h0l, p11 * h1))
-    if not lo < abs(a1) < hi:
+    if not (lo < a1 < hi or -hi < a1 < -lo):
         return ekf_range_update(x, p, z_m, beacon, variance_m2)
     t = _SPLIT * a1
     a1h = t - (t - a1)
@@ -304,7 +308,7 @@ def ekf_range_update_split(
     k0, k1 = a0 * s_inv, a1 * s_inv
     y = z_m - math.hypot(d0, d1)  # h(x): range_m, the channel's distance
     i00, i01, i10, i11 = 1.0 - k0 * h0, 0.0 - k0 * h1, 0.0 - k1 * h0, 1.0 - k1 * h1
-    if not (lo < abs(i01) < hi and lo < abs(i11) < hi):
+    if not ((lo < i01 < hi or -hi < i01 < -lo) and (lo < i11 < hi or -hi < i11 < -lo)):
         return ekf_range_update(x, p, z_m, beacon, variance_m2)
     t = _SPLIT * i01
     i01h = t - (t - i01)
@@ -317,7 +321,7 @@ def ekf_range_update_split(
     c01 = fsum((i01h * p11h, i01h * p11l, i01l * p11h, i01l * p11l, i00 * p01))
     c10 = fsum((i11h * p10h, i11h * p10l, i11l * p10h, i11l * p10l, i10 * p00))
     c11 = fsum((i11h * p11h, i11h * p11l, i11l * p11h, i11l * p11l, i10 * p01))
-    if not (lo < abs(c01) < hi and lo < abs(c11) < hi):
+    if not ((lo < c01 < hi or -hi < c01 < -lo) and (lo < c11 < hi or -hi < c11 < -lo)):
         return ekf_range_update(x, p, z_m, beacon, variance_m2)
     t = _SPLIT * c01
     c01h = t - (t - c01)

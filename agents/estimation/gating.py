@@ -136,6 +136,7 @@ class GatedRangeEkf:
     ) -> None:
         self._ekf = RangeEkf(start_m, initial_covariance_m2)
         self.gate = RangeGate(gate_probability)
+        self._open = self.gate.is_open  # the threshold is fixed: asked once, not once a range
 
     @classmethod
     def from_config(
@@ -187,7 +188,7 @@ class GatedRangeEkf:
 
     def update_range_floats(self, range_m: float, beacon_m: Pair, variance_m2: float) -> None:
         """``update_range`` with the beacon as floats and no offset."""
-        if self.gate.is_open:
+        if self._open:
             self.gate.admit(0.0)  # every range passes: no innovation to compute
             self._ekf.update_range_floats(range_m, beacon_m, variance_m2)
         else:

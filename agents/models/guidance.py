@@ -110,6 +110,9 @@ class PlannedMotion:
     exactly the planned path (the same samples, so traces are unchanged).
     """
 
+    steers = False
+    """Whether ``start_cycle`` uses the estimate (a vehicle may skip computing it when not)."""
+
     def __init__(self, track: NodeSamples, current: CurrentConfig) -> None:
         self.track, self.current = track, current
         self.still = is_still(current)
@@ -165,6 +168,9 @@ class GuidedMotion:
         current: The ocean current.
         step_s: Integration (control) step, seconds.
     """
+
+    steers = True
+    """``start_cycle`` steers by the estimate."""
 
     def __init__(
         self,

@@ -152,7 +152,12 @@ def odometry_covariance_terms_m2(
     jd00, jd01 = j00 * var_d + j01 * 0.0, j01 * var_psi + j00 * 0.0
     jd10, jd11 = j10 * var_d + j11 * 0.0, j11 * var_psi + j10 * 0.0
     lo, hi = _SAFE_LO, _SAFE_HI
-    if lo < abs(jd01) < hi and lo < abs(jd11) < hi and lo < abs(j01) < hi and lo < abs(j11) < hi:
+    if (
+        (lo < jd01 < hi or -hi < jd01 < -lo)
+        and (lo < jd11 < hi or -hi < jd11 < -lo)
+        and (lo < j01 < hi or -hi < j01 < -lo)
+        and (lo < j11 < hi or -hi < j11 < -lo)
+    ):  # lo < |v| < hi for each, without abs (a call each)
         # the four fused operands split once each (dot2_fused written out; the same bits)
         t = _SPLIT * jd01
         a_hi = t - (t - jd01)
