@@ -229,12 +229,25 @@ class SlaveCore:
         )
         self.motion.start_cycle(0.0, 0, self._estimate())
 
+    @property
+    def filter(self) -> SlaveFilter:
+        """The slave's estimator."""
+        return self._filter
+
+    @filter.setter
+    def filter(self, filt: SlaveFilter) -> None:
+        """Set the estimator and look its float entry points up once (``None`` where it has none)."""
+        self._filter = filt
+        self._update_floats = getattr(filt, "update_range_floats", None)
+        self._predict_floats = getattr(filt, "predict_floats", None)
+        self._state_floats = getattr(filt, "state_floats", None)
+
     def _estimate(self) -> tuple[float, float]:
         return self._state()[0]
 
     def _state(self) -> EkfState:
         """The filter's position and covariance (row by row) as floats."""
-        state_floats = getattr(self.filter, "state_floats", None)
+        state_floats = self._state_floats
         if state_floats is not None:
             return state_floats()  # type: ignore[no-any-return]
         x, cov = self.filter.position_m, self.filter.covariance_m2
@@ -327,7 +340,7 @@ class SlaveCore:
         ping = delivery.ping
         range_m = self.measured_range_m(delivery)
         beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
-        update_floats = getattr(self.filter, "update_range_floats", None)
+        update_floats = self._update_floats
         if update_floats is not None:
             update_floats(range_m, beacon, self._range_var_m2)
         else:
@@ -364,7 +377,7 @@ class SlaveCore:
         u, q_terms = self._dead_reckon(t0_s, t1_s, self.cycle, cycle)
         keep = self.sensors.keeps_history
         if not self.pending and not keep:  # run_cycle without ranges: one prediction with u and Q
-            predict_floats = getattr(self.filter, "predict_floats", None)
+            predict_floats = self._predict_floats
             if predict_floats is not None:
                 predict_floats(u, q_terms)
             else:
