@@ -219,3 +219,18 @@ def test_position_floats_are_position_m_as_floats() -> None:
     a, b = track.position_m(20.0, 2), track.position_m(10.0, 1)
     assert still.water_chord_m(10.0, 20.0, 1, 2) == (float(a[0] - b[0]), float(a[1] - b[1]))
     assert drifting.position_floats(100.0, 10) != still.position_floats(100.0, 10)
+
+
+def test_slave_filter_entry_points_follow_the_filter_set() -> None:
+    """The float entry points are looked up when the filter is set: a filter set later (a re-filter's
+    copy) is the one a range, a prediction and a record reach."""
+    import copy
+
+    core = slave_core(start_m=(5.0, -3.0))
+    old = core.filter
+    new = copy.deepcopy(old)
+    core.filter = new
+    core.deliver(scripted_delivery("master1", 0, (105.0, -3.0), 100.0, 0.0))
+    assert core.filter is new
+    assert new.state_floats() != old.state_floats()  # the range reached the filter set, not the old one
+    assert core._state() == new.state_floats()
