@@ -59,15 +59,16 @@ class IdealChannel:
         env, deliver = self._env, self._deliver
         assert env is not None and deliver is not None, "bind() the channel first"
         ping = tx.ping
-        t_s = ping.transmit_time_s
+        sender, cycle, t_s = ping.sender, ping.cycle, ping.transmit_time_s
+        tx_m, sound_speed_mps, log = tx.true_position_m, self.sound_speed_mps, self.log
         deliveries: list[tuple[str, Delivery]] = []
         for receiver in sorted(states):
-            if receiver == ping.sender:
+            if receiver == sender:
                 continue
             rx_m = extrapolate_position_m(states[receiver], t_s)
-            tof_s = travel_time_s(distance_m(tx.true_position_m, rx_m), self.sound_speed_mps)
-            deliveries.append((receiver, Delivery(ping=ping, arrival_time_s=t_s, time_of_flight_s=tof_s)))
-            self.log.append(DeliveryLogEntry(ping.sender, receiver, ping.cycle, t_s, t_s, "delivered"))
+            tof_s = travel_time_s(distance_m(tx_m, rx_m), sound_speed_mps)
+            deliveries.append((receiver, Delivery(ping, t_s, tof_s)))  # (ping, arrival, time of flight)
+            log.append(DeliveryLogEntry(sender, receiver, cycle, t_s, t_s, "delivered"))
 
         def hand_over(_event: simpy.events.Event) -> None:
             for receiver, delivery in deliveries:
