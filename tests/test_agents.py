@@ -226,8 +226,11 @@ def test_slave_filter_entry_points_follow_the_filter_set() -> None:
     copy) is the one a range, a prediction and a record reach."""
     import copy
 
+    from agents.estimation.gating import GatedRangeEkf
+
     core = slave_core(start_m=(5.0, -3.0))
     old = core.filter
+    assert isinstance(old, GatedRangeEkf)
     new = copy.deepcopy(old)
     core.filter = new
     core.deliver(scripted_delivery("master1", 0, (105.0, -3.0), 100.0, 0.0))
