@@ -533,7 +533,11 @@ def run_coordinator(
             status, message = "failed", message or "interrupted (the coordinator was asked to stop)"
         with contextlib.suppress(KeyboardInterrupt):
             endpoint.close()
-    return _result(status, message, coordinator, link, channel, timing)
+    while True:  # the one interrupt a stop signal raises may land here too: build the result again
+        try:
+            return _result(status, message, coordinator, link, channel, timing)
+        except KeyboardInterrupt:
+            status, message = "failed", message or "interrupted (the coordinator was asked to stop)"
 
 
 def _processes(link: ZenohLink) -> dict[str, dict[str, Any]]:

@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     emit = _json_events if args.json_events else _human_events
     result = run_coordinator(settings, spec, make_channel(scenario.channel, seed), emit)
     if args.out is not None:
-        _write(result, scenario, args.out, msgspec.msgpack.encode(result))
+        _write_kept(result, scenario, args.out, msgspec.msgpack.encode(result))
         if result.status == "ok" and args.json_events is False:
             _write_metrics(result, scenario, spec, seed, args.out)
     foreign = describe_foreign_traffic(foreign_traffic(result.rejected))
@@ -88,6 +88,15 @@ def run(args: argparse.Namespace) -> int:
     if result.status != "ok":
         raise RunFailed(result.message)
     return 0
+
+
+def _write_kept(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
+    """``_write``, once more if the one interrupt a stop signal raises lands during it (the result is kept)."""
+    try:
+        _write(result, scenario, out, encoded)
+    except KeyboardInterrupt:
+        _write(result, scenario, out, encoded)
+        raise
 
 
 def _write(result: Any, scenario: Any, out: Path, encoded: bytes) -> None:
