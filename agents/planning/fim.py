@@ -60,7 +60,7 @@ BOUND_ABOVE_LEAVES = 16384  # fewer leaves than this are all scored (no branch a
 LEAF_CHUNK = 2048  # leaves scored per chunk (the chunk's arrays stay in cache)
 DELIVERY_GRID_STEP_M = 5.0  # the loss model's delivery probability is tabulated at this spacing ...
 DELIVERY_GRID_MAX_M = 50_000.0  # ... up to this range (held constant beyond)
-_OPEN_LOOP: list[tuple[bytes, np.ndarray]] = []  # the last open-loop plan of ``prepare`` and its key
+_PLANNED: list[tuple[bytes, np.ndarray]] = []  # the last plan of any FimPlanner (read-only), keyed by options and problem
 
 
 def delivery_probability(channel: ChannelConfig, master_count: int) -> DeliveryFn | None:
@@ -152,20 +152,16 @@ class FimPlanner:
         self.horizon, self.criterion = int(horizon), criterion
         self.penalty, self.max_leaves = float(penalty), int(max_leaves)
         self.hold_cycles, self.tail_cycles = int(hold_cycles), int(tail_cycles)
-        self._last: tuple[bytes, np.ndarray] | None = None
 
     # -- mission --------------------------------------------------------------------------------------
 
     def plan(self, problem: PlanningProblem, rng: np.random.Generator) -> np.ndarray:
         """The joint plan (N, M): the first action of the best sequence, replanned every cycle.
 
-        The plan depends on ``problem`` alone (``rng`` is unused), so the last plan is kept and returned
-        again, as a copy, for an equal problem: a Monte Carlo study plans once, not once per seed.
+        The plan depends on ``problem`` and the options alone (``rng`` is unused), so it is computed once per
+        process for equal ones (``_open_loop``) and returned as a copy: a Monte Carlo study plans once.
         """
-        key = pickle.dumps(problem, protocol=pickle.HIGHEST_PROTOCOL)
-        if self._last is None or self._last[0] != key:
-            self._last = (key, self._plan(problem))
-        return self._last[1].copy()
+        return self._open_loop(problem).copy()
 
     def _plan(self, problem: PlanningProblem) -> np.ndarray:
         mission = _Mission.of(problem)
@@ -194,16 +190,15 @@ class FimPlanner:
         return replace(_Mission.of(problem), incumbent=self._open_loop(problem), committed={})
 
     def _open_loop(self, problem: PlanningProblem) -> np.ndarray:
-        """This planner's open-loop plan (N, M) of ``problem``, once per process for equal problems and
-        options (every master of every seed of a study replans against the same plan)."""
-        options = (self.horizon, self.criterion, self.penalty, self.max_leaves, self.hold_cycles)
-        key = pickle.dumps((problem, options, self.tail_cycles), protocol=pickle.HIGHEST_PROTOCOL)
-        if _OPEN_LOOP and _OPEN_LOOP[0][0] == key:
-            return _OPEN_LOOP[0][1]
-        plan = self._plan(problem)
-        plan.flags.writeable = False
-        _OPEN_LOOP[:] = [(key, plan)]
-        return plan
+        """This planner's open-loop plan (N, M) of ``problem``, read-only, once per process for equal problems
+        and options (every seed of a study, and every master replanning against it, share it)."""
+        options = (self.horizon, self.criterion, self.penalty, self.max_leaves, self.hold_cycles, self.tail_cycles)
+        key = pickle.dumps((problem, options), protocol=pickle.HIGHEST_PROTOCOL)
+        if not (_PLANNED and _PLANNED[0][0] == key):
+            plan = self._plan(problem)
+            plan.flags.writeable = False
+            _PLANNED[:] = [(key, plan)]
+        return _PLANNED[0][1]
 
     def decide_from_belief(
         self,
