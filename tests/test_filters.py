@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import shutil
+import sysconfig
 from fractions import Fraction
 
 import numpy as np
@@ -12,11 +14,13 @@ from hypothesis import strategies as st
 
 from agents.config import FilterConfig
 from agents.cores.factory import make_filter
+from agents.estimation import filters
 from agents.estimation.filters import DeadReckoningFilter, RangeEkf, ekf_range_update, ekf_range_update_split
 from agents.estimation.gating import GatedRangeEkf
 from agents.models.kinematics import (
     dot2_fused,
     fused_multiply_add,
+    hypot_is_libm,
     odometry_covariance_m2,
     range_jacobian,
     range_m,
@@ -230,9 +234,10 @@ def test_the_scalar_ekf_follows_filterpy_through_a_mission() -> None:
     assert same_bits(np.concatenate([replay.position_m, replay.covariance_m2.ravel()]), trail[60])
 
 
-def test_the_split_update_is_the_defining_update_bit_for_bit() -> None:
-    """``ekf_range_update_split`` against ``ekf_range_update``: random states, and the operands that send
-    it back to the definition (zero and tiny covariance terms, a beacon on the estimate, huge values)."""
+def update_cases() -> list[tuple]:
+    """3,000 random (x, P, z, beacon, R) updates, and the operands that send the split and compiled
+    updates back to the definition (zero and tiny covariance terms, a beacon on the estimate, huge
+    values, signed zeros, values that are not finite)."""
     rng = np.random.default_rng(25)
     cases = []
     for _ in range(3000):
@@ -246,10 +251,61 @@ def test_the_split_update_is_the_defining_update_bit_for_bit() -> None:
         ((5.0, 5.0), (4.0, 0.5, 0.5, 4.0), 10.0, (5.0, 5.0), 1.0),  # beacon on the estimate: H = 0
         ((1e3, -2e3), (1e160, 3.0, 3.0, 1e155), 2e3, (0.0, 0.0), 1e150),  # huge variances
         ((-0.0, 0.0), (2.0, -0.0, -0.0, 2.0), 50.0, (30.0, 40.0), 4.0),  # signed zeros
+        ((5.0, 5.0), (4.0, 0.5, 0.5, 4.0), math.inf, (50.0, 5.0), 1.0),  # a range that is not finite
+        ((5.0, 5.0), (4.0, 0.5, 0.5, 4.0), math.nan, (50.0, 5.0), 1.0),
+        ((5.0, 5.0), (4.0, 0.5, 0.5, 4.0), 45.0, (50.0, 5.0), 0.0),  # R = 0
     ]
-    for x, p, z, b, var in cases:
+    return cases
+
+
+def same_update(got: tuple, want: tuple) -> bool:
+    """Two updates' (x, P) bit for bit (NaNs included)."""
+    return np.array(got[0] + got[1]).tobytes() == np.array(want[0] + want[1]).tobytes()
+
+
+def test_the_split_update_is_the_defining_update_bit_for_bit() -> None:
+    """``ekf_range_update_split`` against ``ekf_range_update`` on ``update_cases``."""
+    for x, p, z, b, var in update_cases():
         got, want = ekf_range_update_split(x, p, z, b, var), ekf_range_update(x, p, z, b, var)
-        assert np.array(got[0] + got[1]).tobytes() == np.array(want[0] + want[1]).tobytes(), (x, p, z, b)
+        assert same_update(got, want), (x, p, z, b)
+
+
+@pytest.mark.skipif(not filters.COMPILED, reason="the compiled EKF update is not built here")
+def test_the_compiled_update_is_the_defining_update_bit_for_bit() -> None:
+    """The C update against ``ekf_range_update`` on ``update_cases``: where it answers, the same bits;
+    where it declines (None), the operands are those the split version hands to the definition."""
+    compiled = filters._COMPILED_UPDATE
+    assert compiled is not None
+    answered = 0
+    for x, p, z, b, var in update_cases():
+        got = compiled(x, p, z, b, var)
+        want = ekf_range_update(x, p, z, b, var)
+        answered += got is not None
+        assert same_update(got if got is not None else want, want), (x, p, z, b)
+        assert same_update(filters.ekf_range_update_fast(x, p, z, b, var), want), (x, p, z, b)
+    assert answered >= 2990  # the random cases; the edge cases decline
+
+
+def test_the_compiled_update_is_built_where_a_compiler_is() -> None:
+    """An install on a machine with the C compiler Python was built with has the compiled update (the
+    build marks the extension optional, so a failed build would otherwise pass unseen)."""
+    compiler = (sysconfig.get_config_var("CC") or "").split()
+    if not compiler or shutil.which(compiler[0]) is None or not hypot_is_libm:
+        pytest.skip("no C compiler here, or the C library's hypot is not numpy's: the update runs in Python")
+    assert filters.COMPILED
+
+
+def test_a_mission_without_the_compiled_update_keeps_its_bits(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The paper mission's records with the EKF's update in Python equal those with it compiled."""
+    from eval.methods import make_method
+    from eval.mission import run_inproc
+    from eval.scenario import load_scenario
+
+    scenario = load_scenario("paper")
+    method = make_method("random", scenario, None)
+    first = repr(run_inproc(scenario, method, 3).records)  # repr: every float's bits, signed zeros too
+    monkeypatch.setattr(filters, "_COMPILED_UPDATE", None)
+    assert repr(run_inproc(scenario, method, 3).records) == first
 
 
 @pytest.mark.parametrize("kind", [RangeEkf, GatedRangeEkf, DeadReckoningFilter])

@@ -25,11 +25,12 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
 
-from agents.models.kinematics import dot2_fused, hypot_m
+from agents.models.kinematics import dot2_fused, hypot_is_libm, hypot_m
 
 Pair = tuple[float, float]
 Matrix2 = tuple[float, float, float, float]
@@ -339,6 +340,36 @@ def ekf_range_update_split(
     )
 
 
+def _compiled_update() -> Callable[[Pair, Matrix2, float, Pair, float], tuple[Pair, Matrix2] | None] | None:
+    """The compiled ``ekf_range_update_split`` (``agents/estimation/_ekf.c``), or None.
+
+    None where the extension was not built (no C compiler at install time), or where the C library's
+    ``hypot``, which it calls for the Jacobian's norm, is not numpy's (see ``hypot_m``).
+    """
+    if not hypot_is_libm:
+        return None
+    try:
+        from agents.estimation import _ekf
+    except ImportError:
+        return None
+    return _ekf.range_update
+
+
+_COMPILED_UPDATE = _compiled_update()
+COMPILED = _COMPILED_UPDATE is not None
+"""Whether the EKF's range update runs compiled (the same bits either way)."""
+
+
+def ekf_range_update_fast(x: Pair, p: Matrix2, z_m: float, beacon: Pair, variance_m2: float) -> tuple[Pair, Matrix2]:
+    """``ekf_range_update_split``, compiled where the extension is built: the same bits."""
+    compiled = _COMPILED_UPDATE
+    if compiled is not None:
+        updated = compiled(x, p, z_m, beacon, variance_m2)
+        if updated is not None:
+            return updated
+    return ekf_range_update_split(x, p, z_m, beacon, variance_m2)
+
+
 class RangeEkf:
     """EKF on (x, y) with range updates: filterpy's ``ExtendedKalmanFilter`` (Joseph form) on scalars.
 
@@ -387,7 +418,7 @@ class RangeEkf:
         if offset_m is not None:
             s0, s1 = _floats(offset_m)
             b0, b1 = b0 - s0, b1 - s1
-        self._x, self._p = ekf_range_update_split(self._x, self._p, float(range_m), (b0, b1), float(variance_m2))
+        self._x, self._p = ekf_range_update_fast(self._x, self._p, float(range_m), (b0, b1), float(variance_m2))
 
     def predict_floats(self, increment_m: Pair, process_covariance_m2: Matrix2) -> None:
         """``predict`` with u and Q as floats."""
@@ -395,7 +426,11 @@ class RangeEkf:
 
     def update_range_floats(self, range_m: float, beacon_m: Pair, variance_m2: float) -> None:
         """``update_range`` with the beacon as floats and no offset."""
-        self._x, self._p = ekf_range_update_split(self._x, self._p, range_m, beacon_m, variance_m2)
+        compiled = _COMPILED_UPDATE
+        updated = compiled(self._x, self._p, range_m, beacon_m, variance_m2) if compiled is not None else None
+        self._x, self._p = (
+            updated if updated is not None else ekf_range_update_split(self._x, self._p, range_m, beacon_m, variance_m2)
+        )
 
     def state_floats(self) -> EkfState:
         """(x, P) as tuples of floats."""

@@ -84,6 +84,8 @@ def _libm_hypot() -> Callable[[float, float], float]:
 
 hypot_m: Callable[[float, float], float] = _libm_hypot()
 """``numpy.hypot`` of two Python floats, bit for bit, as a float (the library's ``hypot``, see above)."""
+hypot_is_libm = hypot_m is not _numpy_hypot
+"""Whether the C library's ``hypot`` gives numpy's bits here (compiled code may then call it)."""
 
 
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's split of a double into two halves of at most 26 bits
