@@ -186,6 +186,9 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         particles: Particle count of the ``pf`` filter.
         assumed_sound_speed_mps: Sound speed the slaves assume to turn time of flight into range, m/s;
             0 (the default) assumes the channel's ``sound_speed_mps`` (no mismatch).
+        debias_odometry: Predict with the unbiased conversion of model A's increment, e^(σ_ψ²/2)·u, and
+            its covariance (``agents.models.odometry``) instead of u and the linearised Q; every filter
+            kind alike.  Off (the default), the filter takes u and Q as before.
     """
 
     kind: str = "ekf"
@@ -195,6 +198,7 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     gate_probability: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 1.0
     particles: Annotated[int, msgspec.Meta(ge=10, le=1_000_000)] = 2000
     assumed_sound_speed_mps: Annotated[float, msgspec.Meta(ge=0.0, le=1e5)] = 0.0
+    debias_odometry: bool = False
 
     def __post_init__(self) -> None:
         from agents.registry import check_filter_name  # the registry imports no config: no cycle

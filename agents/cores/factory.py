@@ -138,6 +138,7 @@ def build_slave(
         delay_aware=filter_config.delay_aware,
         max_lag_cycles=filter_config.max_lag_cycles,
         late_ranges=channel.kind != "ideal",  # the ideal channel hands every ping over at its transmit time
+        debias_odometry=filter_config.debias_odometry,
     )
     draws = slave_noise(seed, slave.name, master_names, mission.steps, noise, draw_noise)
     water = current or CurrentConfig()

@@ -50,7 +50,7 @@ from agents.estimation.filters import (
 )
 from agents.models.guidance import GuidedMotion, PlannedMotion
 from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_terms_m2
-from agents.models.odometry import OdometryModel
+from agents.models.odometry import OdometryModel, debiased_covariance_terms_m2, debiased_increment_m
 from agents.models.paths import Trajectory
 from channel.common.messages import AgentOutput, Delivery, KinematicState, NodeRecord, Report, Transmission
 
@@ -71,6 +71,9 @@ class SlaveSensors:
         max_lag_cycles: Cycles of history kept for re-filtering late ranges (delay-aware only).
         late_ranges: Whether a range can reach the slave after the node that closes its cycle (not on
             the ``ideal`` channel, where every range arrives when it is taken); off, no history is kept.
+        debias_odometry: Hand the filter the debiased increment λ⁻¹·u and its covariance Q̃
+            (``agents.models.odometry``) instead of u and the linearised Q; the dead-reckoning track
+            (``dr_m``) stays model A's own.
     """
 
     distance_std_m: float
@@ -80,6 +83,7 @@ class SlaveSensors:
     delay_aware: bool = True
     max_lag_cycles: int = 10
     late_ranges: bool = True
+    debias_odometry: bool = False
 
     @property
     def keeps_history(self) -> bool:
@@ -395,13 +399,18 @@ class SlaveCore:
 
     def _dead_reckon(self, t0_s: float, t1_s: float, node0: int, cycle: int) -> tuple[Pair, Matrix2]:
         """Model-A odometry of cycle ``cycle`` (node ``node0`` at ``t0_s`` to node ``cycle`` at ``t1_s``):
-        update the DR track, return the increment and its covariance (row by row) as floats."""
+        update the DR track, return the filter's increment and its covariance (row by row) as floats
+        (debiased where ``sensors.debias_odometry``)."""
         chord = self.motion.water_chord_m(t0_s, t1_s, node0, cycle)
         d_hat, psi_hat = self.odometry.measure(chord, self._odometry_noise[cycle - 1])
         u = dead_reckoning_increment_m(d_hat, psi_hat, xp=math)
         odo = self.odometry
-        q = odometry_covariance_terms_m2(d_hat, psi_hat, odo.distance_std_m, odo.heading_std_rad)
         self.dr_m = (self.dr_m[0] + u[0], self.dr_m[1] + u[1])
+        if self.sensors.debias_odometry:
+            u_filter = debiased_increment_m(d_hat, psi_hat, odo.heading_std_rad)
+            q = debiased_covariance_terms_m2(d_hat, psi_hat, odo.distance_std_m, odo.heading_std_rad)
+            return u_filter, q
+        q = odometry_covariance_terms_m2(d_hat, psi_hat, odo.distance_std_m, odo.heading_std_rad)
         return u, q
 
     def _record(self) -> NodeRecord:
