@@ -435,10 +435,16 @@ def test_the_planner_table_reaches_fim_and_rejects_bad_values() -> None:
 
 
 def _brute_leaves(
-    problem: PlanningProblem, step: int, poses: np.ndarray, information: list[np.ndarray], horizon: int
+    problem: PlanningProblem,
+    step: int,
+    poses: np.ndarray,
+    information: list[np.ndarray],
+    horizon: int,
+    then: tuple[tuple[int, ...], ...] = (),
 ) -> dict[tuple[tuple[int, ...], ...], tuple[np.ndarray, float]]:
     """Every joint sequence by itertools.product: each slave's Σ trace J⁻¹ over the look-ahead (np.linalg)
-    and the metres outside the range window (no delivery model, no hold, no tail)."""
+    and the metres outside the range window (no delivery model, no hold, no tail).  Each sequence is
+    continued by the joint actions ``then``, whose cycles add to each slave's sum but not to the metres."""
     sensing = problem.sensing
     assert sensing is not None
     m, actions = len(problem.master_names), range(len(problem.actions_rps))
@@ -447,7 +453,7 @@ def _brute_leaves(
     for seq in itertools.product(itertools.product(actions, repeat=m), repeat=depth):
         pose, js = poses.copy(), [j.copy() for j in information]
         per_slave, excess = np.zeros(len(js)), 0.0
-        for h, joint in enumerate(seq):
+        for h, joint in enumerate(seq + then):
             k = step + h
             for i in range(m):
                 rate = problem.actions_rps[joint[i]]
@@ -465,17 +471,21 @@ def _brute_leaves(
                     hv = range_jacobian(nodes[k + 1], pose[i, :2])
                     js[s] = js[s] + (hv.T @ hv) / sensing.range_std_m**2
                     lo, hi = sensing.range_window_m
-                    excess += max(0.0, lo - r) + max(0.0, r - hi)
+                    if h < depth:
+                        excess += max(0.0, lo - r) + max(0.0, r - hi)
                 per_slave[s] += float(np.trace(np.linalg.inv(js[s])))
         out[seq] = (per_slave, excess)
     return out
 
 
-def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent() -> None:
+@pytest.mark.parametrize(("guard_cycles", "counts"), [(0, (1, 2, 0)), (3, (2, 3, 2))])
+def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
+    guard_cycles: int, counts: tuple[int, int, int] | None
+) -> None:
     from agents.estimation import information as info
 
-    problem = _problem(2, 3, steps=6)
-    planner = FimPlanner(horizon=2, penalty=1.0)
+    problem = _problem(2, 3, steps=8)
+    planner = FimPlanner(horizon=2, penalty=1.0, guard_cycles=guard_cycles)
     mission = planner.prepare(problem)
     assert mission.incumbent is not None
     assert np.array_equal(mission.incumbent, planner.plan(problem, np.random.default_rng(0)))
@@ -490,37 +500,48 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
     def ravel(joint: tuple[int, ...]) -> int:
         return int(np.ravel_multi_index(joint, (3, 3)))
 
-    deviated = refused = 0
+    def incumbent_at(k: int) -> tuple[int, ...]:
+        """What the last decision committed to for node k (none before the first), else the plan."""
+        assert mission.incumbent is not None
+        if k in mission.committed:
+            return tuple(int(v) for v in np.unravel_index(mission.committed[k], (3, 3)))
+        return tuple(int(v) for v in mission.incumbent[k])
+
+    def guarded(leaves: dict, floor: np.ndarray, tree: dict) -> tuple[tuple[int, ...], ...]:
+        """The cheapest leaf by the tree's cost of those no slave finds worse than ``floor``."""
+        pareto = [seq for seq, c in leaves.items() if np.all(c[0] <= floor * (1.0 + 1e-12))]
+        return min(pareto, key=lambda seq: (round(tree[seq][0].sum() + tree[seq][1], 6), seq[0]))
+
+    deviated = refused = by_continuation = 0
     for step in range(problem.steps - 1):
         x, y, heading = (poses[:, c].copy() for c in range(3))
-        leaves = _brute_leaves(moved, step, poses, information, horizon=2)
-        per_slave, total, roots = planner.leaf_costs(
-            shifted, step, x, y, heading, info.sym2(np.stack(information))
-        )
-        for (d0, d1), (costs, excess) in leaves.items():  # leaf d0 + d1·Aᴹ (joint actions ravelled)
-            leaf = ravel(d0) + width * ravel(d1)
+        j0 = info.sym2(np.stack(information))
+        tree = _brute_leaves(moved, step, poses, information, horizon=2)
+        after = tuple(incumbent_at(k) for k in range(step + 2, min(problem.steps, step + 2 + guard_cycles)))
+        leaves = _brute_leaves(moved, step, poses, information, horizon=2, then=after)
+        per_slave, total, roots = planner.leaf_costs(shifted, step, x, y, heading, j0)
+        guard, guard_total, guard_roots = planner.guard_costs(shifted, step, x, y, heading, j0)
+        assert np.array_equal(guard_total, total) and np.array_equal(guard_roots, roots)
+        for (d0, *rest), (costs, excess) in tree.items():  # leaf d0 + d1·Aᴹ (joint actions ravelled)
+            leaf = ravel(d0) + (width * ravel(rest[0]) if rest else 0)
             assert np.allclose(per_slave[:, leaf], costs, rtol=1e-10)
+            assert np.allclose(guard[:, leaf], leaves[(d0, *rest)][0], rtol=1e-10)
             assert total[leaf] == pytest.approx(costs.sum() + excess, rel=1e-10)
             assert tuple(np.unravel_index(roots[leaf], (3, 3))) == d0
-        # the incumbent: what the last decision committed to (none before the first), then the plan
-        incumbent = tuple(
-            tuple(int(v) for v in np.unravel_index(mission.committed[k], (3, 3)))
-            if k in mission.committed
-            else tuple(int(v) for v in mission.incumbent[k])
-            for k in (step, step + 1)
-        )
-        assert planner.incumbent_leaf(mission, step) == ravel(incumbent[0]) + width * ravel(incumbent[1])
+        incumbent = tuple(incumbent_at(k) for k in range(step, min(problem.steps, step + 2)))
+        assert planner.incumbent_leaf(mission, step) == sum(ravel(d) * width**i for i, d in enumerate(incumbent))
         floor = leaves[incumbent][0]
-        pareto = {seq: c for seq, c in leaves.items() if np.all(c[0] <= floor * (1.0 + 1e-12))}
-        best = min(pareto, key=lambda seq: (round(pareto[seq][0].sum() + pareto[seq][1], 6), seq[0]))
-        unguarded = min(leaves, key=lambda seq: (round(leaves[seq][0].sum() + leaves[seq][1], 6), seq[0]))
-        joint = planner.decide_from_belief(
-            mission, step, x, y, heading, offsets_m, info.sym2(np.stack(information))
-        )
+        best = guarded(leaves, floor, tree)
+        unguarded = min(tree, key=lambda seq: (round(tree[seq][0].sum() + tree[seq][1], 6), seq[0]))
+        joint = planner.decide_from_belief(mission, step, x, y, heading, offsets_m, j0)
         assert tuple(int(v) for v in joint) == best[0]  # the cheapest leaf that no slave finds worse
-        assert mission.committed == {step: ravel(best[0]), step + 1: ravel(best[1])}
+        assert mission.committed == {step + i: ravel(d) for i, d in enumerate(best)}
         assert np.all(leaves[best][0] <= floor * (1.0 + 1e-12))
         deviated += best[0] != incumbent[0]
         refused += unguarded[0] != best[0] and bool(np.any(leaves[unguarded][0] > floor))
-    # of the 5 nodes it leaves its incumbent at one, and at one refuses a cheaper leaf that trades a slave
-    assert (deviated, refused) == (1, 1)
+        by_continuation += guarded(tree, tree[incumbent][0], tree)[0] != best[0]
+    # of the 7 nodes: how often it leaves its incumbent, refuses a cheaper leaf that trades a slave, and
+    # decides otherwise than the same guard over the tree alone would (never, with no continuation)
+    assert (deviated, refused, by_continuation) == counts
+    with pytest.raises(BadInput, match=r"planner\.guard_cycles"):
+        FimPlanner(guard_cycles=-1)

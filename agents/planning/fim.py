@@ -29,10 +29,12 @@ Closed loop (``decide_from_belief``): a master replans every cycle from its beli
 an incumbent sequence: the joint actions it committed to at its previous decision (the held levels of the
 leaf it chose), and beyond them the open-loop plan of the same planner (``prepare``; before the first
 decision, the open-loop plan alone).  At node k the planner scores every leaf (exhaustively) per slave,
-c_s = Σ_h criterion_s(J_{k+h}) along the believed paths, and keeps only the leaves with c_s ≤ c_s^inc for
-every slave, c^inc the incumbent leaf's (a Pareto improvement on the incumbent, which always qualifies); of
-those it takes the cheapest by the cost above, and that leaf becomes the next incumbent.  A tree of more
-than ``max_leaves`` leaves is replanned unguarded.
+c_s = Σ_h criterion_s(J_{k+h}) along the believed paths, over the tree's cycles and then ``guard_cycles``
+more in which every leaf is continued by the incumbent's own joint actions (what a turn leaves behind shows
+long after the tree's cycles), and keeps only the leaves with c_s ≤ c_s^inc for every slave, c^inc the
+incumbent leaf's (a Pareto improvement on the incumbent, which always qualifies); of those it takes the
+cheapest by the tree's cost above, and that leaf becomes the next incumbent.  A tree of more than
+``max_leaves`` leaves is replanned unguarded.
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ DeliveryFn = Callable[[np.ndarray], np.ndarray]
 
 BOUND_ABOVE_LEAVES = 16384  # fewer leaves than this are all scored (no branch and bound)
 LEAF_CHUNK = 2048  # leaves scored per chunk (the chunk's arrays stay in cache)
+GUARD_CYCLES = 12  # cycles after the tree over which the guarded replanning compares each slave (docs/closed_loop.md)
 DELIVERY_GRID_STEP_M = 5.0  # the loss model's delivery probability is tabulated at this spacing ...
 DELIVERY_GRID_MAX_M = 50_000.0  # ... up to this range (held constant beyond)
 _PLANNED: list[tuple[bytes, np.ndarray]] = []  # the last plan of any FimPlanner (read-only), keyed by options and problem
@@ -100,13 +103,15 @@ class _Levels:
     shape (M, A^(l+1)).  Sequence indices are prefix-major (index = prefix·A + last action).
     ``ceiling[c]`` (components (M, S, A^(H−1)), only for H > 1) bounds, in the Loewner order, the range
     information at cycle c of the last level of the A sequences that extend each own prefix of depth H−1;
-    ``least_penalty`` (M, A^(H−1)) is their least penalty.
+    ``least_penalty`` (M, A^(H−1)) is their least penalty.  ``end_poses``: x, y (m) and heading (rad) of
+    every own sequence of depth H at the end of the last level, each (M, A^H).
     """
 
     terms: list[list[info.Sym2]]
     penalty: list[np.ndarray]
     ceiling: list[info.Sym2]
     least_penalty: list[np.ndarray]
+    end_poses: tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 class FimPlanner:
@@ -126,6 +131,9 @@ class FimPlanner:
             best sequence is executed and the plan is redone every cycle.
         tail_cycles: Cycles after the tree's last level in which every master holds its course (turn rate
             0), scored like the others: the leaf's value of the geometry it leaves behind.
+        guard_cycles: Closed loop only: cycles after the tree over which the guard compares each slave's
+            criterion, every leaf continued by the incumbent's own joint actions (``guard_costs``); 0 compares
+            over the tree alone.
     """
 
     def __init__(
@@ -136,6 +144,7 @@ class FimPlanner:
         max_leaves: int = 250_000,
         hold_cycles: int = 1,
         tail_cycles: int = 0,
+        guard_cycles: int = GUARD_CYCLES,
     ) -> None:
         if int(horizon) < 1:
             raise BadInput(f"planner.horizon: {horizon} (must be at least 1)")
@@ -149,9 +158,12 @@ class FimPlanner:
             raise BadInput(f"planner.hold_cycles: {hold_cycles} (must be at least 1)")
         if int(tail_cycles) < 0:
             raise BadInput(f"planner.tail_cycles: {tail_cycles} (must be non-negative)")
+        if int(guard_cycles) < 0:
+            raise BadInput(f"planner.guard_cycles: {guard_cycles} (must be non-negative)")
         self.horizon, self.criterion = int(horizon), criterion
         self.penalty, self.max_leaves = float(penalty), int(max_leaves)
         self.hold_cycles, self.tail_cycles = int(hold_cycles), int(tail_cycles)
+        self.guard_cycles = int(guard_cycles)
 
     # -- mission --------------------------------------------------------------------------------------
 
@@ -215,8 +227,9 @@ class FimPlanner:
         The belief moves each slave's planned path by ``offsets_m`` (S, 2) (its latest report's shift) and
         starts the recursion from ``information`` (every slave's J_k = Σ_k⁻¹), ``agents.planning.belief``.
         With the incumbent of ``prepare`` the choice is guarded: of the leaves that predict no slave worse
-        than the incumbent leaf (``incumbent_leaf``, ``guarded_leaf``), the cheapest; its held joint
-        actions become the committed sequence of the next decision.
+        than the incumbent leaf over the tree and the ``guard_cycles`` after it (``guard_costs``,
+        ``incumbent_leaf``, ``guarded_leaf``), the cheapest by the tree's cost; its held joint actions
+        become the committed sequence of the next decision.
         """
         shifted = replace(mission, slave_nodes_m=mission.slave_nodes_m + offsets_m[:, None, :])
         cycles = self.level_cycles(mission.steps - step)
@@ -224,7 +237,7 @@ class FimPlanner:
         if mission.incumbent is None or width ** len(cycles) > self.max_leaves:
             mission.committed.clear()
             return self.decide(shifted, step, x_m, y_m, heading_rad, information)[0]
-        per_slave, total, roots = self.leaf_costs(shifted, step, x_m, y_m, heading_rad, information)
+        per_slave, total, roots = self.guard_costs(shifted, step, x_m, y_m, heading_rad, information)
         leaf = guarded_leaf(per_slave, total, roots, self.incumbent_leaf(mission, step))
         mission.committed.clear()
         node = step
@@ -239,14 +252,10 @@ class FimPlanner:
         """The leaf of the tree at node ``step`` that follows the incumbent (``leaf_costs``' index
         Σ_l d_l·(Aᴹ)^l): level l, from node n_l, takes the joint action committed for n_l at the last
         decision, else the open-loop plan's joint action at n_l."""
-        assert mission.incumbent is not None
         width = mission.actions**mission.masters
         leaf, node = 0, step
         for level, count in enumerate(self.level_cycles(mission.steps - step)):
-            planned = np.ravel_multi_index(
-                tuple(mission.incumbent[node]), (mission.actions,) * mission.masters
-            )
-            leaf += mission.committed.get(node, int(planned)) * width**level
+            leaf += mission.incumbent_joint(node) * width**level
             node += count
         return leaf
 
@@ -268,6 +277,89 @@ class FimPlanner:
             as ``decide`` scores it (the criterion summed over slaves and cycles plus the weighted window
             excess), (L,); every leaf's first joint action, (L,).
         """
+        return self._tree(mission, step, x_m, y_m, heading_rad, information)[:3]
+
+    def guard_costs(
+        self,
+        mission: _Mission,
+        step: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
+        information: info.Sym2,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``leaf_costs`` with each slave's criterion continued past the tree: what the guard compares.
+
+        After the tree's last node n_L, every leaf is continued through the cycles n_L .. n_L + G − 1 (G =
+        ``guard_cycles``, cut at the mission's end) by the incumbent's joint action of each of those nodes
+        (``_Mission.incumbent_joint``), from the masters' poses the leaf left them in, and every slave's
+        criterion of those cycles is added to its tree criterion.  A turn costs a slave little within the
+        tree's cycles but moves the masters for long after; the continuation prices what the leaf leaves
+        behind against what the incumbent leaves behind (the incumbent leaf continued is the incumbent
+        itself).  The cost (second value) stays the tree's.
+
+        Returns:
+            As ``leaf_costs``, with the continuation in every slave's criterion.
+        """
+        per_slave, total, roots, last, seqs, levels = self._tree(mission, step, x_m, y_m, heading_rad, information)
+        node = step + sum(self.level_cycles(mission.steps - step))
+        end = min(mission.steps, node + self.guard_cycles)
+        if node >= end:
+            return per_slave, total, roots
+        return per_slave + self._continuation(mission, node, end, last, seqs, levels.end_poses), total, roots
+
+    def _continuation(
+        self,
+        mission: _Mission,
+        node: int,
+        end: int,
+        information: info.Sym2,
+        seqs: np.ndarray,
+        poses: tuple[np.ndarray, np.ndarray, np.ndarray],
+    ) -> np.ndarray:
+        """Every slave's criterion summed over cycles ``node`` .. ``end`` − 1, (S, L): leaf l's J at ``node``
+        (``information``, components (S, L)) carried through each cycle by the incumbent's joint action,
+        each master from its pose of the leaf's own sequence (``poses``, each (M, A^H); ``seqs`` (L, M)
+        the leaves' own sequence indices)."""
+        x, y, heading = poses
+        m, own = mission.masters, poses[0].shape[1]
+        # every leaf is one combination of the masters' own sequences: on their grid (S, A^H, .., A^H),
+        # flattened, each master's terms add by broadcasting
+        grid = np.ravel_multi_index(tuple(seqs.T), (own,) * m)  # leaf -> grid index (a permutation)
+        slaves = information[0].shape[0]
+        j = info.Sym2(*(np.empty_like(c) for c in information))
+        for part, leaf in zip(j, information, strict=True):
+            part[:, grid] = leaf
+        summed = np.zeros(information[0].shape)
+        speeds = mission.speeds_mps[:, None]
+        for n in range(node, end):
+            joint = np.unravel_index(mission.incumbent_joint(n), (mission.actions,) * m)
+            rates = mission.turn_rates_rps[np.array(joint)][:, None]  # (M, 1): every own sequence alike
+            x, y, heading = advance_pose(x, y, heading, speeds, rates, mission.dt_s)
+            terms = mission.sensed(n + 1, x, y)[0]  # (M, S, A^H)
+            added = []
+            for part in terms:
+                total = np.zeros((slaves,) + (1,) * m)
+                for i in range(m):
+                    shape = [slaves] + [1] * m
+                    shape[1 + i] = own
+                    total = total + part[i].reshape(shape)
+                added.append(total.reshape(slaves, -1))
+            j = mission.predicted(n, j) + info.Sym2(*added)
+            summed = summed + self._criterion(j)
+        return summed[:, grid]
+
+    def _tree(
+        self,
+        mission: _Mission,
+        step: int,
+        x_m: np.ndarray,
+        y_m: np.ndarray,
+        heading_rad: np.ndarray,
+        information: info.Sym2,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, info.Sym2, np.ndarray, _Levels]:
+        """``leaf_costs``' three values, then every leaf's J at the tree's last node (S, L), its own
+        sequence index per master (L, M) and the tree's levels."""
         cycles = self.level_cycles(mission.steps - step)
         levels = mission.levels(step, cycles, self.hold_cycles, x_m, y_m, heading_rad)
         m, a = mission.masters, mission.actions
@@ -295,7 +387,7 @@ class FimPlanner:
             roots = np.arange(width) if level == 0 else np.tile(roots, width)
             j = js[-1]
             cycle += len(levels.terms[level])
-        return per_slave, per_slave.sum(axis=0) + penalty, roots
+        return per_slave, per_slave.sum(axis=0) + penalty, roots, j, seqs, levels
 
     # -- one decision ---------------------------------------------------------------------------------
 
@@ -553,10 +645,36 @@ class _Mission:
             delivery=delivery_probability(sensing.channel, len(problem.master_names)),
         )
 
+    def incumbent_joint(self, node: int) -> int:
+        """The incumbent's joint action (ravelled) at ``node``: the one committed for it at the last
+        decision, else the open-loop plan's."""
+        assert self.incumbent is not None
+        if node in self.committed:
+            return self.committed[node]
+        return int(np.ravel_multi_index(tuple(self.incumbent[node]), (self.actions,) * self.masters))
+
     def predicted(self, step: int, information: info.Sym2) -> info.Sym2:
         """(Q_k + J⁻¹)⁻¹ over cycle ``step`` → ``step`` + 1 of every node's J (S, n)."""
         q = info.Sym2(*(c[step][:, None] for c in self.process))
         return info.predict(information, q)
+
+    def sensed(
+        self, node: int, x_m: np.ndarray, y_m: np.ndarray
+    ) -> tuple[info.Sym2, np.ndarray, np.ndarray, np.ndarray, np.ndarray | float]:
+        """What the masters' pings at positions (``x_m``, ``y_m``) (M, n) tell every slave at node ``node``.
+
+        Returns:
+            The range information p·h hᵀ/σ_r² of every (master, slave, position), components (M, S, n),
+            m⁻²; the master-minus-slave offsets dx, dy and ranges, each (M, S, n), metres; the delivery
+            probability p (M, S, n), or 1.0 without a loss model.
+        """
+        slaves = self.slave_nodes_m[:, node][None, :, None, :]  # (1, S, 1, 2)
+        master_m = np.stack([x_m, y_m], axis=-1)[:, None, :, :]  # (M, 1, n, 2)
+        dx = master_m[..., 0] - slaves[..., 0]
+        dy = master_m[..., 1] - slaves[..., 1]
+        ranges = np.sqrt(dx * dx + dy * dy)  # (M, S, n)
+        p = 1.0 if self.delivery is None else self.delivery(ranges)
+        return info.range_information(slaves, master_m, self.range_std_m, p), dx, dy, ranges, p
 
     def levels(
         self,
@@ -602,13 +720,8 @@ class _Mission:
                         x, y, h, self.speeds_mps[:, None], np.tile(rate, x.shape[1] // a)[None, :], self.dt_s
                     )
                 node += 1
-                slaves = self.slave_nodes_m[:, node][None, :, None, :]  # (1, S, 1, 2)
-                master_m = np.stack([x, y], axis=-1)[:, None, :, :]  # (M, 1, A^(l+1), 2)
-                dx = master_m[..., 0] - slaves[..., 0]
-                dy = master_m[..., 1] - slaves[..., 1]
-                ranges = np.sqrt(dx * dx + dy * dy)  # (M, S, A^(l+1))
-                p = 1.0 if self.delivery is None else self.delivery(ranges)
-                level_terms.append(info.range_information(slaves, master_m, self.range_std_m, p))
+                cycle_terms, dx, dy, ranges, p = self.sensed(node, x, y)
+                level_terms.append(cycle_terms)
                 excess = (np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)).sum(axis=1)
                 level_penalty = excess if c == 0 else level_penalty + excess
                 if leaves:
@@ -619,7 +732,7 @@ class _Mission:
             penalty.append(level_penalty)
             if leaves:
                 least_penalty.append(level_penalty.reshape(m, -1, a).min(axis=-1))
-        return _Levels(terms, penalty, ceiling, least_penalty)
+        return _Levels(terms, penalty, ceiling, least_penalty, (x, y, h))
 
 
 def _process_covariances(slave_nodes_m: np.ndarray, sensing: SensingModel) -> info.Sym2:
