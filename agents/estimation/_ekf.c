@@ -22,24 +22,13 @@ static int in_split_range(double v) { /* lo < |v| < hi, as the Python guard test
     return (LO < v && v < HI) || (-HI < v && v < -LO);
 }
 
-static int read_pair(PyObject *tuple, double out[2]) {
-    if (!PyTuple_CheckExact(tuple) || PyTuple_GET_SIZE(tuple) != 2) {
-        PyErr_SetString(PyExc_TypeError, "expected a tuple of 2 floats");
+/* The n floats of a tuple of exactly n entries into out; -1 with an exception set otherwise. */
+static int read_doubles(PyObject *tuple, double *out, Py_ssize_t n) {
+    if (!PyTuple_CheckExact(tuple) || PyTuple_GET_SIZE(tuple) != n) {
+        PyErr_Format(PyExc_TypeError, "expected a tuple of %zd floats", n);
         return -1;
     }
-    for (Py_ssize_t i = 0; i < 2; i++) {
-        out[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(tuple, i));
-        if (out[i] == -1.0 && PyErr_Occurred()) return -1;
-    }
-    return 0;
-}
-
-static int read_matrix(PyObject *tuple, double out[4]) {
-    if (!PyTuple_CheckExact(tuple) || PyTuple_GET_SIZE(tuple) != 4) {
-        PyErr_SetString(PyExc_TypeError, "expected a tuple of 4 floats");
-        return -1;
-    }
-    for (Py_ssize_t i = 0; i < 4; i++) {
+    for (Py_ssize_t i = 0; i < n; i++) {
         out[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(tuple, i));
         if (out[i] == -1.0 && PyErr_Occurred()) return -1;
     }
@@ -76,7 +65,8 @@ static PyObject *range_update(PyObject *module, PyObject *const *args, Py_ssize_
         return NULL;
     }
     double x[2], p[4], b[2];
-    if (read_pair(args[0], x) < 0 || read_matrix(args[1], p) < 0 || read_pair(args[3], b) < 0) return NULL;
+    if (read_doubles(args[0], x, 2) < 0 || read_doubles(args[1], p, 4) < 0 || read_doubles(args[3], b, 2) < 0)
+        return NULL;
     double z = PyFloat_AsDouble(args[2]);
     if (z == -1.0 && PyErr_Occurred()) return NULL;
     double var = PyFloat_AsDouble(args[4]);
