@@ -7,7 +7,9 @@ replacing one function for the run (these are measurements, not product options)
 is guarded by its incumbent (``guarded``); the diagnosis of the unguarded replanning that led to it changes
 one thing each from ``unguarded``:
 
-* ``guarded``: the product (belief with the pings credited; no slave predicted worse than the incumbent);
+* ``guarded``: the product (belief with the pings credited; no slave predicted worse than the incumbent over
+  the tree and the ``guard_cycles`` after it);
+* ``guarded, tree only``: the same guard compared over the tree's cycles alone (``guard_cycles = 0``);
 * ``unguarded``: every cycle's cheapest leaf from the belief (``FimPlanner.decide``), no incumbent;
 * ``no ping credit``: the belief Σ_k = P_r + ΣQ (no ``PingModel``);
 * ``planned slaves``: the belief offsets m_r − p_r forced to 0 (the reports' covariance and the masters'
@@ -32,6 +34,7 @@ from typing import Any
 import numpy as np
 
 import agents.cores.mission as agent_mission
+import agents.planning.fim as fim
 import eval.mission as eval_mission
 from agents.estimation import information as info
 from agents.planning.belief import SlaveBelief
@@ -114,6 +117,8 @@ def main() -> None:
     closed = with_override(opened, "planner.state_from", "reports")
     eval_mission.build_mission_cores = _keep_cores(eval_mission.build_mission_cores)  # type: ignore[assignment]
     runs: dict[str, np.ndarray] = {"open": errors(opened, seeds), "guarded": errors(closed, seeds)}
+    with replaced(FimPlanner, "guard_costs", FimPlanner.leaf_costs):
+        runs["guarded, tree only"] = errors(closed, seeds)
     with replaced(FimPlanner, "decide_from_belief", _unguarded):
         runs["unguarded"] = errors(closed, seeds)
         with replaced(agent_mission, "ping_model", lambda mission: None):
@@ -123,8 +128,10 @@ def main() -> None:
         with replaced(SlaveBelief, "offsets_m", _true_offsets):
             runs["true slaves"] = errors(closed, seeds)
         with replaced(FimPlanner, "_criterion", _trace_squared):
+            fim._PLANNED.clear()  # the open-loop plan is kept once per process: plan it with this criterion
             runs["open, trace²"] = errors(opened, seeds)
             runs["unguarded, trace²"] = errors(closed, seeds)
+        fim._PLANNED.clear()
     where = f"{seeds} seeds, {abs(current):g} m/s, report loss {report_loss:g}"
     print(f"| variant ({where}) | " + " | ".join(SLAVES) + " |")
     print("| --- " * (1 + len(SLAVES)) + "|")
