@@ -166,3 +166,27 @@ def test_default_leaves_the_filter_on_model_a_and_the_option_scales_its_incremen
 def test_a_non_boolean_value_names_the_field(value: str) -> None:
     with pytest.raises(BadInput, match=r"^bad\.toml: filter\.debias_odometry: Expected `bool`"):
         parse_scenario(f'name = "x"\n[filter]\ndebias_odometry = {value}\n', "bad.toml")
+
+
+def test_the_particle_filter_takes_the_debiased_covariance_as_it_is() -> None:
+    """With the debiased odometry the PF draws with Q̃ itself (it already holds the heading-distance
+    product term); by default it completes the linearised Q with that term: the same draws either way
+    once the covariances agree."""
+    from agents.config import FilterConfig
+    from agents.estimation.particle import RangeParticleFilter
+    from agents.estimation.process_noise import completed_covariance_m2
+
+    start, p0 = np.array([10.0, -5.0]), np.diag([4.0, 9.0])
+    u, q = np.array([14.0, 6.0]), odometry_covariance_m2(15.2, 0.4, 1.5, 0.3)
+    plain = RangeParticleFilter.from_config(start, p0, FilterConfig(kind="pf"), np.random.default_rng(5))
+    debiased = RangeParticleFilter.from_config(
+        start, p0, FilterConfig(kind="pf", debias_odometry=True), np.random.default_rng(5)
+    )
+    plain.predict(u, q)
+    debiased.predict(u, completed_covariance_m2(u, q))
+    assert np.array_equal(plain.particles_m, debiased.particles_m)
+    again = RangeParticleFilter.from_config(
+        start, p0, FilterConfig(kind="pf", debias_odometry=True), np.random.default_rng(5)
+    )
+    again.predict(u, q)
+    assert not np.allclose(again.particles_m, plain.particles_m)  # Q alone: a narrower draw

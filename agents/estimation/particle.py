@@ -119,6 +119,7 @@ class RangeParticleFilter:
         particles: int = DEFAULT_PARTICLES,
         resample_fraction: float = DEFAULT_RESAMPLE_FRACTION,
         roughening: float = DEFAULT_ROUGHENING,
+        complete_q: bool = True,
     ) -> None:
         if particles < 2:
             raise ValueError(f"a particle filter needs at least 2 particles, got {particles}")
@@ -129,6 +130,7 @@ class RangeParticleFilter:
         self._xy = start + _correlated(rng, np.asarray(initial_covariance_m2, dtype=float), particles)
         self.weights = np.full(particles, 1.0 / particles)
         self.resamples = 0
+        self._complete_q = complete_q
 
     @classmethod
     def from_config(
@@ -139,7 +141,9 @@ class RangeParticleFilter:
         rng: np.random.Generator,
     ) -> RangeParticleFilter:
         """The filter of a scenario's ``[filter]`` table, drawing from the slave's filter generator ``rng``."""
-        return cls(start_m, initial_covariance_m2, rng=rng, particles=config.particles)
+        # the debiased odometry's covariance already holds the heading-distance product term
+        complete_q = not config.debias_odometry
+        return cls(start_m, initial_covariance_m2, rng=rng, particles=config.particles, complete_q=complete_q)
 
     def snapshot(self) -> tuple[np.ndarray, np.ndarray, Mapping[str, Any], int]:
         """Copies of the particles, the weights and the generator's state, and the resample count."""
@@ -170,11 +174,16 @@ class RangeParticleFilter:
     def predict(self, increment_m: np.ndarray, process_covariance_m2: np.ndarray) -> None:
         """Resample if the weights have degenerated, then pᵢ ← pᵢ + u + Lεᵢ with L Lᵀ = Q⁺ (+ h²Σ).
 
-        Q⁺ is Q with the heading-distance product term (``process_noise``).  After a resampling the
-        roughening h²Σ joins the same draw: one normal pair per particle and cycle.
+        Q⁺ is Q with the heading-distance product term (``process_noise``); with ``complete_q`` off
+        (the debiased odometry, whose covariance already holds that term) it is Q itself.  After a
+        resampling the roughening h²Σ joins the same draw: one normal pair per particle and cycle.
         """
         u = np.asarray(increment_m, dtype=float)
-        q = completed_covariance_m2(u, process_covariance_m2)
+        q = (
+            completed_covariance_m2(u, process_covariance_m2)
+            if self._complete_q
+            else np.asarray(process_covariance_m2, dtype=float)
+        )
         if effective_sample_size(self.weights) < self._resample_below:
             q = q + self._resample()
         self._xy += u.reshape(2, 1) + _correlated(self._rng, q, self._xy.shape[1])
