@@ -261,6 +261,9 @@ class PlannerConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
             of the best sequence is executed and the plan is redone every cycle.
         tail_cycles: Cycles after the tree's last level in which every master holds its course, scored
             like the others.
+        guard_cycles: Closed loop only: cycles after the tree over which a replanning master compares each
+            slave's predicted criterion with the incumbent plan's, every candidate continued by the
+            incumbent's own actions (``docs/closed_loop.md``, "The guard's horizon"); 0: over the tree alone.
         state_from: What the masters plan from: ``"planned"`` (the slaves' planned paths, one plan before
             the mission) or ``"reports"`` (each master replans every cycle from its belief of the slaves,
             corrected by their acoustic reports; needs ``reports.enabled``; ``docs/closed_loop.md``).
@@ -272,6 +275,7 @@ class PlannerConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     max_leaves: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] = 250_000
     hold_cycles: Annotated[int, msgspec.Meta(ge=1, le=100)] = 1
     tail_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 0
+    guard_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 12  # agents.planning.fim.GUARD_CYCLES
     state_from: Literal["planned", "reports"] = "planned"
 
 

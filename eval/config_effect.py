@@ -26,6 +26,7 @@ from agents.config import (
     GuidanceConfig,
     MasterConfig,
     NoiseConfig,
+    PlannerConfig,
     ReportsConfig,
 )
 from channel.acoustic.config import ChannelConfig, ModemConfig
@@ -50,6 +51,8 @@ class Scenario(Protocol):
     def masters(self) -> list[MasterConfig]: ...
     @property
     def noise(self) -> NoiseConfig: ...
+    @property
+    def planner(self) -> PlannerConfig: ...
     @property
     def reports(self) -> ReportsConfig: ...
     @property
@@ -130,6 +133,9 @@ RULES: tuple[Inert, ...] = (
           "set training.update = 'counting' or remove the key"),
     Inert(("reports.period_cycles", "channel.loss.report_probability"), lambda s: not s.reports.enabled,
           "with reports.enabled = false", "enable the reports or remove the key"),
+    Inert(("planner.guard_cycles",), lambda s: s.planner.state_from == "planned",
+          "with planner.state_from = 'planned' (only a master replanning from reports guards its choice)",
+          "set planner.state_from = 'reports' or remove the key"),
     Inert(("guidance.lookahead_m", "guidance.max_turn_rate_rps"), lambda s: s.guidance.mode == "plan",
           "with guidance.mode = 'plan' (the slaves move on their planned paths)",
           "set guidance.mode = 'estimate' or remove the key"),

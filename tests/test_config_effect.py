@@ -57,6 +57,7 @@ CASES: list[tuple[Scenario, dict[str, Any], str, Any, dict[str, Any]]] = [
     (TWO, {"training.update": "gradient"}, "training.smoothing_floor", 0.1, {}),
     (TWO, {}, "reports.period_cycles", 2, {**ACOUSTIC, "reports.enabled": True}),
     (TWO, ACOUSTIC, "channel.loss.report_probability", 0.3, {**ACOUSTIC, "reports.enabled": True}),
+    (TWO, {}, "planner.guard_cycles", 5, {"reports.enabled": True, "planner.state_from": "reports"}),
     (TWO, {}, "guidance.lookahead_m", 75.0, {"guidance.mode": "estimate"}),
     (TWO, {}, "guidance.max_turn_rate_rps", 0.2, {"guidance.mode": "estimate"}),
     (TWO, {}, f"{CURRENT}.east_mps", 0.1, {f"{CURRENT}.kind": "constant"}),

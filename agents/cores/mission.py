@@ -136,7 +136,7 @@ def make_method(name: str, mission: AgentMission, policy: Path | None = None) ->
     if name == "fim":
         o = mission.planner
         planner = resolve_planner("fim")(
-            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles
+            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles, o.guard_cycles
         )
         return Method(name, planner, mission.filter.kind)
     return Method(name, resolve_planner(name)(), mission.filter.kind)
@@ -225,7 +225,7 @@ def closed_loop_replanner(
     else:
         o = mission.planner
         planner = resolve_planner("fim")(
-            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles
+            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles, o.guard_cycles
         )
     odometry = OdometryModel(mission.noise.slave_distance_std_m, mission.noise.slave_heading_std_rad)
     pings = ping_model(mission)
