@@ -426,11 +426,7 @@ class RangeEkf:
 
     def update_range_floats(self, range_m: float, beacon_m: Pair, variance_m2: float) -> None:
         """``update_range`` with the beacon as floats and no offset."""
-        compiled = _COMPILED_UPDATE
-        updated = compiled(self._x, self._p, range_m, beacon_m, variance_m2) if compiled is not None else None
-        self._x, self._p = (
-            updated if updated is not None else ekf_range_update_split(self._x, self._p, range_m, beacon_m, variance_m2)
-        )
+        self._x, self._p = ekf_range_update_fast(self._x, self._p, range_m, beacon_m, variance_m2)
 
     def state_floats(self) -> EkfState:
         """(x, P) as tuples of floats."""
