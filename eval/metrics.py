@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from channel.common.memo import BoundedMemo
 from channel.common.messages import NodeRecord
 from eval.bound import pcrlb_position_std_m
 from eval.scenario import Scenario
@@ -70,7 +71,8 @@ def slave_bound_m(
     n = scenario.noise
     params = (scenario.filter.initial_std_m, n.slave_distance_std_m, n.slave_heading_std_rad, n.range_std_m)
     key = _bound_key(true, beacons, params)
-    if key not in _BOUNDS:
+    bound = _BOUNDS.get(key)
+    if bound is None:
         std = pcrlb_position_std_m(
             true,
             beacons,
@@ -79,14 +81,12 @@ def slave_bound_m(
             heading_std_rad=params[2],
             range_std_m=params[3],
         )
-        if len(_BOUNDS) >= _BOUND_CACHE:
-            _BOUNDS.pop(next(iter(_BOUNDS)))
-        _BOUNDS[key] = float(np.sqrt(np.mean(std**2))) if std.size else float("nan")
-    return _BOUNDS[key]
+        bound = float(np.sqrt(np.mean(std**2))) if std.size else float("nan")
+        _BOUNDS.put(key, bound)
+    return bound
 
 
-_BOUND_CACHE = 256
-_BOUNDS: dict[bytes, float] = {}
+_BOUNDS: BoundedMemo[bytes, float] = BoundedMemo(256)
 """Bounds already computed in this process, by the digest of their inputs: a deterministic plan repeats
 the same trajectories and ranges on every seed, and the bound depends on nothing else."""
 

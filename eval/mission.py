@@ -22,6 +22,7 @@ from agents.cores.inproc import InProcessLink
 from agents.cores.mission import AgentMission, Method, build_mission_cores, mission_problem
 from agents.planning.planners import Planner, PlanningProblem
 from channel.acoustic.factory import make_channel
+from channel.common.memo import BoundedMemo
 from channel.common.messages import DeliveryLogEntry, NodeRecord
 from channel.coordinator import Coordinator
 from eval.scenario import Scenario
@@ -84,8 +85,7 @@ class _DrawWatch:
         return plan
 
 
-_PLAN_CACHE = 64
-_PLANS: dict[tuple[int, bytes], tuple[Planner, np.ndarray]] = {}
+_PLANS: BoundedMemo[tuple[int, bytes], tuple[Planner, np.ndarray]] = BoundedMemo(64)
 """Seed-free plans by (planner, mission): the planner is kept with its plan, so its id is not reused."""
 
 
@@ -99,9 +99,7 @@ def plan_for(mission: AgentMission, method: Method, seed: int) -> np.ndarray:
     watch = _DrawWatch(method.planner)
     plan = compute_plan(watch, mission_problem(mission), seed)
     if not watch.drew:
-        if len(_PLANS) >= _PLAN_CACHE:
-            _PLANS.pop(next(iter(_PLANS)))
-        _PLANS[key] = (method.planner, plan.copy())
+        _PLANS.put(key, (method.planner, plan.copy()))
     return plan
 
 

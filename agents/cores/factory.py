@@ -34,6 +34,7 @@ from agents.models.paths import Trajectory, build_trajectory
 from agents.planning.planners import Planner, PlanningProblem
 from agents.registry import resolve_filter
 from channel.acoustic.config import ChannelConfig, transmit_offset_s
+from channel.common.memo import BoundedMemo
 from channel.common.seeding import child_rng
 
 
@@ -84,8 +85,7 @@ def make_filter(
     return cls(start_m, initial_covariance_m2)  # type: ignore[no-any-return]
 
 
-_TRAJECTORY_CACHE = 64
-_TRAJECTORIES: dict[tuple[bytes, float], Trajectory] = {}
+_TRAJECTORIES: BoundedMemo[tuple[bytes, float], Trajectory] = BoundedMemo(64)
 """Planned paths by (slave config, duration): a path draws nothing, so every seed shares it (read-only)."""
 
 
@@ -98,9 +98,7 @@ def planned_trajectory(slave: SlaveConfig, duration_s: float) -> Trajectory:
         trajectory = build_trajectory(slave, duration_s)
         for array in (trajectory.times_s, trajectory.positions_m, trajectory.headings_rad):
             array.setflags(write=False)
-        if len(_TRAJECTORIES) >= _TRAJECTORY_CACHE:
-            _TRAJECTORIES.pop(next(iter(_TRAJECTORIES)))
-        _TRAJECTORIES[key] = trajectory
+        _TRAJECTORIES.put(key, trajectory)
     return trajectory
 
 
