@@ -486,6 +486,7 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
 
     problem = _problem(2, 3, steps=8)
     planner = FimPlanner(horizon=2, penalty=1.0, guard_cycles=guard_cycles)
+    tree_only = FimPlanner(horizon=2, penalty=1.0, guard_cycles=0)  # the tree's own costs
     mission = planner.prepare(problem)
     assert mission.incumbent is not None
     assert np.array_equal(mission.incumbent, planner.plan(problem, np.random.default_rng(0)))
@@ -519,8 +520,8 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
         tree = _brute_leaves(moved, step, poses, information, horizon=2)
         after = tuple(incumbent_at(k) for k in range(step + 2, min(problem.steps, step + 2 + guard_cycles)))
         leaves = _brute_leaves(moved, step, poses, information, horizon=2, then=after)
-        per_slave, total, roots = planner.leaf_costs(shifted, step, x, y, heading, j0)
-        guard, guard_total, guard_roots = planner.guard_costs(shifted, step, x, y, heading, j0)
+        per_slave, total, roots = tree_only.leaf_costs(shifted, step, x, y, heading, j0)
+        guard, guard_total, guard_roots = planner.leaf_costs(shifted, step, x, y, heading, j0)
         assert np.array_equal(guard_total, total) and np.array_equal(guard_roots, roots)
         for (d0, *rest), (costs, excess) in tree.items():  # leaf d0 + d1·Aᴹ (joint actions ravelled)
             leaf = ravel(d0) + (width * ravel(rest[0]) if rest else 0)

@@ -53,6 +53,7 @@ from agents.planning.planners import PlanningProblem, SensingModel
 from channel.acoustic.config import ChannelConfig, packet_duration_s
 from channel.acoustic.model import success_probability
 from channel.common.errors import BadInput
+from channel.common.memo import BoundedMemo
 
 Criterion = Literal["trace", "logdet", "max-eig"]
 CRITERIA: tuple[Criterion, ...] = ("trace", "logdet", "max-eig")
@@ -63,7 +64,7 @@ LEAF_CHUNK = 2048  # leaves scored per chunk (the chunk's arrays stay in cache)
 GUARD_CYCLES = 12  # cycles after the tree over which the guarded replanning compares each slave (docs/closed_loop.md)
 DELIVERY_GRID_STEP_M = 5.0  # the loss model's delivery probability is tabulated at this spacing ...
 DELIVERY_GRID_MAX_M = 50_000.0  # ... up to this range (held constant beyond)
-_PLANNED: list[tuple[bytes, np.ndarray]] = []  # the last plan of any FimPlanner (read-only), keyed by options and problem
+_PLANNED: BoundedMemo[bytes, np.ndarray] = BoundedMemo(1)  # the last plan of any FimPlanner (read-only), by options and problem
 
 
 def delivery_probability(channel: ChannelConfig, master_count: int) -> DeliveryFn | None:
@@ -132,7 +133,7 @@ class FimPlanner:
         tail_cycles: Cycles after the tree's last level in which every master holds its course (turn rate
             0), scored like the others: the leaf's value of the geometry it leaves behind.
         guard_cycles: Closed loop only: cycles after the tree over which the guard compares each slave's
-            criterion, every leaf continued by the incumbent's own joint actions (``guard_costs``); 0 compares
+            criterion, every leaf continued by the incumbent's own joint actions (``leaf_costs``); 0 compares
             over the tree alone.
     """
 
@@ -206,11 +207,12 @@ class FimPlanner:
         and options (every seed of a study, and every master replanning against it, share it)."""
         options = (self.horizon, self.criterion, self.penalty, self.max_leaves, self.hold_cycles, self.tail_cycles)
         key = pickle.dumps((problem, options), protocol=pickle.HIGHEST_PROTOCOL)
-        if not (_PLANNED and _PLANNED[0][0] == key):
+        plan = _PLANNED.get(key)
+        if plan is None:
             plan = self._plan(problem)
             plan.flags.writeable = False
-            _PLANNED[:] = [(key, plan)]
-        return _PLANNED[0][1]
+            _PLANNED.put(key, plan)
+        return plan
 
     def decide_from_belief(
         self,
@@ -227,7 +229,7 @@ class FimPlanner:
         The belief moves each slave's planned path by ``offsets_m`` (S, 2) (its latest report's shift) and
         starts the recursion from ``information`` (every slave's J_k = Σ_k⁻¹), ``agents.planning.belief``.
         With the incumbent of ``prepare`` the choice is guarded: of the leaves that predict no slave worse
-        than the incumbent leaf over the tree and the ``guard_cycles`` after it (``guard_costs``,
+        than the incumbent leaf over the tree and the ``guard_cycles`` after it (``leaf_costs``,
         ``incumbent_leaf``, ``guarded_leaf``), the cheapest by the tree's cost; its held joint actions
         become the committed sequence of the next decision.
         """
@@ -237,7 +239,7 @@ class FimPlanner:
         if mission.incumbent is None or width ** len(cycles) > self.max_leaves:
             mission.committed.clear()
             return self.decide(shifted, step, x_m, y_m, heading_rad, information)[0]
-        per_slave, total, roots = self.guard_costs(shifted, step, x_m, y_m, heading_rad, information)
+        per_slave, total, roots = self.leaf_costs(shifted, step, x_m, y_m, heading_rad, information)
         leaf = guarded_leaf(per_slave, total, roots, self.incumbent_leaf(mission, step))
         mission.committed.clear()
         node = step
@@ -268,27 +270,9 @@ class FimPlanner:
         heading_rad: np.ndarray,
         information: info.Sym2,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every leaf of the tree at node ``step``, exhaustively (no beam, no bound).
-
-        Leaf Σ_l d_l·(Aᴹ)^l takes joint action d_l at level l.
-
-        Returns:
-            The criterion of every slave summed over the look-ahead's cycles, (S, L); every leaf's cost
-            as ``decide`` scores it (the criterion summed over slaves and cycles plus the weighted window
-            excess), (L,); every leaf's first joint action, (L,).
-        """
-        return self._tree(mission, step, x_m, y_m, heading_rad, information)[:3]
-
-    def guard_costs(
-        self,
-        mission: _Mission,
-        step: int,
-        x_m: np.ndarray,
-        y_m: np.ndarray,
-        heading_rad: np.ndarray,
-        information: info.Sym2,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``leaf_costs`` with each slave's criterion continued past the tree: what the guard compares.
+        """Every leaf of the tree at node ``step``, exhaustively (no beam, no bound), leaf Σ_l d_l·(Aᴹ)^l
+        taking joint action d_l at level l, with each slave's criterion continued past the tree: what the
+        guard compares.
 
         After the tree's last node n_L, every leaf is continued through the cycles n_L .. n_L + G − 1 (G =
         ``guard_cycles``, cut at the mission's end) by the incumbent's joint action of each of those nodes
@@ -299,7 +283,10 @@ class FimPlanner:
         itself).  The cost (second value) stays the tree's.
 
         Returns:
-            As ``leaf_costs``, with the continuation in every slave's criterion.
+            The criterion of every slave summed over the tree's cycles and the continuation's, (S, L) (the
+            tree's alone with ``guard_cycles`` 0); every leaf's cost as ``decide`` scores it (the criterion
+            summed over slaves and the tree's cycles plus the weighted window excess), (L,); every leaf's
+            first joint action, (L,).
         """
         per_slave, total, roots, last, seqs, levels = self._tree(mission, step, x_m, y_m, heading_rad, information)
         node = step + sum(self.level_cycles(mission.steps - step))

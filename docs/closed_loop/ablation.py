@@ -117,8 +117,7 @@ def main() -> None:
     closed = with_override(opened, "planner.state_from", "reports")
     eval_mission.build_mission_cores = _keep_cores(eval_mission.build_mission_cores)  # type: ignore[assignment]
     runs: dict[str, np.ndarray] = {"open": errors(opened, seeds), "guarded": errors(closed, seeds)}
-    with replaced(FimPlanner, "guard_costs", FimPlanner.leaf_costs):
-        runs["guarded, tree only"] = errors(closed, seeds)
+    runs["guarded, tree only"] = errors(with_override(closed, "planner.guard_cycles", 0), seeds)
     with replaced(FimPlanner, "decide_from_belief", _unguarded):
         runs["unguarded"] = errors(closed, seeds)
         with replaced(agent_mission, "ping_model", lambda mission: None):
