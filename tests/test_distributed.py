@@ -28,7 +28,7 @@ from channel.transport.zenoh_config import loopback_endpoint
 from eval.distributed import run_distributed
 from eval.methods import make_method
 from eval.mission import run_inproc
-from eval.scenario import Scenario, with_override
+from eval.scenario import Scenario, with_override, with_overrides
 from tests.conftest import run_cli
 
 pytestmark = pytest.mark.slow
@@ -161,14 +161,15 @@ def test_distributed_equals_inproc_and_leaves_nothing_running(paper: Scenario, t
     assert all(counts == {} for counts in summary["rejected"].values())
 
 
+def _lossy(paper: Scenario, steps: int, loss: float, *more: tuple[str, Any]) -> Scenario:
+    """``paper`` for ``steps`` cycles on the acoustic channel, losing each ping with probability ``loss``,
+    with the further overrides ``more``."""
+    lossy = [("channel.kind", "acoustic"), ("channel.loss.model", "bernoulli"), ("channel.loss.probability", loss)]
+    return with_overrides(paper, [("mission.steps", steps), *lossy, *more])
+
+
 def test_distributed_equals_inproc_with_the_acoustic_channel(paper: Scenario, tmp_path: Path) -> None:
-    scenario = with_override(paper, "mission.steps", 40)
-    for key, value in (
-        ("channel.kind", "acoustic"),
-        ("channel.loss.model", "bernoulli"),
-        ("channel.loss.probability", 0.3),
-    ):
-        scenario = with_override(scenario, key, value)
+    scenario = _lossy(paper, 40, 0.3)
     result = run_distributed(scenario, "random", 11, tmp_path)
     expected = run_inproc(scenario, make_method("random", scenario), 11)
     assert {d.outcome for d in expected.deliveries} >= {"delivered", "loss"}
@@ -179,18 +180,14 @@ def test_distributed_equals_inproc_with_the_acoustic_channel(paper: Scenario, tm
 def test_distributed_equals_inproc_closed_loop_with_reports_guidance_and_current(
     paper: Scenario, tmp_path: Path
 ) -> None:
-    scenario = with_override(paper, "mission.steps", 30)
-    for key, value in (
-        ("channel.kind", "acoustic"),
-        ("channel.loss.model", "bernoulli"),
-        ("channel.loss.probability", 0.3),
+    scenario = _lossy(
+        paper, 30, 0.3,
         ("reports.enabled", True),
         ("planner.state_from", "reports"),
         ("guidance.mode", "estimate"),
         ("environment.current.kind", "constant"),
         ("environment.current.east_mps", -0.2),
-    ):
-        scenario = with_override(scenario, key, value)
+    )
     result = run_distributed(scenario, "fim", 6, tmp_path)
     expected = run_inproc(scenario, make_method("fim", scenario), 6)
     assert any(d.sender == "slave1" and d.outcome == "delivered" for d in expected.deliveries)
@@ -204,17 +201,13 @@ def test_distributed_equals_inproc_closed_loop_ce_from_the_masters_beliefs(
 
     from agents.planning.policy import FactoredPolicy, feature_offsets, state_spec, write_policy_npz
 
-    scenario = with_override(paper, "mission.steps", 30)
-    for key, value in (
-        ("channel.kind", "acoustic"),
-        ("channel.loss.model", "bernoulli"),
-        ("channel.loss.probability", 0.2),
+    scenario = _lossy(
+        paper, 30, 0.2,
         ("reports.enabled", True),
         ("channel.loss.report_probability", 0.3),
         ("planner.state_from", "reports"),
         ("guidance.mode", "estimate"),
-    ):
-        scenario = with_override(scenario, key, value)
+    )
     spec = state_spec(scenario.mdp, 2, 3, 30)
     weights = np.random.default_rng(1).normal(0.0, 1.0, (sum(spec.radices), 2, 7))
     policy = tmp_path / "policy.npz"
