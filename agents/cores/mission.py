@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import msgspec
 import numpy as np
@@ -101,6 +101,20 @@ CLOSED_LOOP_METHODS = ("fim", "ce", "ce-sampled")
 """The methods that can plan from the masters' belief of the slaves (``planner.state_from = "reports"``)."""
 
 
+def fim_planner(options: PlannerConfig) -> Any:
+    """The ``fim`` planner with a scenario's ``[planner]`` options."""
+    return resolve_planner("fim")(
+        horizon=options.horizon,
+        criterion=options.criterion,
+        penalty=options.penalty,
+        max_leaves=options.max_leaves,
+        hold_cycles=options.hold_cycles,
+        tail_cycles=options.tail_cycles,
+        guard_cycles=options.guard_cycles,
+        range_curvature=options.range_curvature,
+    )
+
+
 def make_method(name: str, mission: AgentMission, policy: Path | None = None) -> Method:
     """Build the method ``name`` for ``mission`` (``policy`` is the checkpoint ``ce`` needs).
 
@@ -134,10 +148,7 @@ def make_method(name: str, mission: AgentMission, policy: Path | None = None) ->
         planner = resolve_planner("ce")(policy=policy, sampled=name == "ce-sampled")
         return Method(name, planner, mission.filter.kind)
     if name == "fim":
-        o = mission.planner
-        planner = resolve_planner("fim")(
-            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles, o.guard_cycles
-        )
+        planner = fim_planner(mission.planner)
         return Method(name, planner, mission.filter.kind)
     return Method(name, resolve_planner(name)(), mission.filter.kind)
 
@@ -223,10 +234,7 @@ def closed_loop_replanner(
         rng = child_rng(seed, "planner") if method.planner.sampled else None
         planner = PolicyFromBelief(method.planner.policy, rng)
     else:
-        o = mission.planner
-        planner = resolve_planner("fim")(
-            o.horizon, o.criterion, o.penalty, o.max_leaves, o.hold_cycles, o.tail_cycles, o.guard_cycles
-        )
+        planner = fim_planner(mission.planner)
     odometry = OdometryModel(mission.noise.slave_distance_std_m, mission.noise.slave_heading_std_rad)
     pings = ping_model(mission)
     belief = SlaveBelief(

@@ -85,6 +85,31 @@ def range_information(
     return Sym2(scale * dx * dx, scale * dx * dy, scale * dy * dy)
 
 
+def curvature_factor(dx_m: np.ndarray, dy_m: np.ndarray, covariance_m2: Sym2, range_std_m: float) -> np.ndarray:
+    """The share σ_r² / (σ_r² + σ⊥⁴ / (2 r²)) of a range's information left when its curvature is noise.
+
+    A range r(x + δ) = r + hᵀδ + δ⊥² / (2r) + O(‖δ‖³ / r²) of a slave whose position error δ has covariance
+    P: the linear term is what the information h hᵀ / σ_r² counts, and the second-order term, with
+    δ⊥ = h⊥ᵀδ ~ N(0, σ⊥²) across the line of sight (σ⊥² = h⊥ᵀ P h⊥), has variance σ⊥⁴ / (2 r²).  Counting
+    it as extra range noise scales the information by this factor: 1 where the slave is well known or far,
+    small where the master passes closer than the slave's uncertainty across the line of sight.
+
+    Args:
+        dx_m, dy_m: Master-minus-slave offsets (any broadcastable shape), metres.
+        covariance_m2: The slave's position covariance P (components broadcast against the offsets), m².
+        range_std_m: Range noise σ_r, metres (0 is read as 1e-6 m).
+
+    Returns:
+        The factor in (0, 1]; 1 where master and slave coincide (no direction, no information either).
+    """
+    r2 = dx_m * dx_m + dy_m * dy_m
+    across = covariance_m2.a * dy_m * dy_m - 2.0 * covariance_m2.b * dx_m * dy_m + covariance_m2.c * dx_m * dx_m
+    var_m2 = range_std_m**2 if range_std_m > 0.0 else 1e-12
+    # σ⊥⁴ / (2 r²) with σ⊥² = across / r²: across² / (2 r⁶)
+    curvature = np.divide(across * across, 2.0 * r2 * r2 * r2, out=np.zeros(np.shape(r2)), where=r2 > 0.0)
+    return var_m2 / (var_m2 + curvature)
+
+
 def information_step(information: Sym2, process_covariance_m2: Sym2, ranges: Sym2 | None) -> Sym2:
     """One recursion step: J⁺ = (Q + J⁻¹)⁻¹ + Σ_i p_i h_i h_iᵀ / σ_r² (``ranges`` the summed range terms)."""
     predicted = predict(information, process_covariance_m2)

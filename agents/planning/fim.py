@@ -19,6 +19,13 @@ the first joint action of the cheapest sequence, carries the J of that action fo
 Like the paper's policy it plans from planned (noise-free) positions, so the plan is a deterministic
 function of the planning problem.
 
+With ``range_curvature`` each range term is scaled by ``information.curvature_factor``: the range's
+second-order error, of variance σ⊥⁴ / (2 r²) with σ⊥² the slave's variance across the line of sight, counts
+as extra noise.  σ⊥² is read from the slave's covariance at the decision node, J_k⁻¹, predicted through the
+look-ahead's cycles by the odometry alone (P_n = J_k⁻¹ + Σ_{j=k}^{n−1} Q_j, the same for every candidate), so
+a pass closer than the slave's uncertainty across the line of sight is worth less than the bound says.  The
+recursion is then no longer the bound of ``eval/bound.py``; without the option it is.
+
 The search expands the tree level by level: each master's own positions, range information and range
 penalty are computed once per own action sequence (Aˡ per master at depth l) and shared by every joint
 node that contains that sequence; a joint node adds its masters' terms by broadcasting.  The search is
@@ -135,6 +142,8 @@ class FimPlanner:
         guard_cycles: Closed loop only: cycles after the tree over which the guard compares each slave's
             criterion, every leaf continued by the incumbent's own joint actions (``leaf_costs``); 0 compares
             over the tree alone.
+        range_curvature: Scale every range term by ``information.curvature_factor`` at the slave's
+            odometry-predicted covariance (see the module docstring); False: the bound's recursion.
     """
 
     def __init__(
@@ -146,6 +155,7 @@ class FimPlanner:
         hold_cycles: int = 1,
         tail_cycles: int = 0,
         guard_cycles: int = GUARD_CYCLES,
+        range_curvature: bool = False,
     ) -> None:
         if int(horizon) < 1:
             raise BadInput(f"planner.horizon: {horizon} (must be at least 1)")
@@ -165,6 +175,7 @@ class FimPlanner:
         self.penalty, self.max_leaves = float(penalty), int(max_leaves)
         self.hold_cycles, self.tail_cycles = int(hold_cycles), int(tail_cycles)
         self.guard_cycles = int(guard_cycles)
+        self.range_curvature = bool(range_curvature)
 
     # -- mission --------------------------------------------------------------------------------------
 
@@ -205,7 +216,10 @@ class FimPlanner:
     def _open_loop(self, problem: PlanningProblem) -> np.ndarray:
         """This planner's open-loop plan (N, M) of ``problem``, read-only, once per process for equal problems
         and options (every seed of a study, and every master replanning against it, share it)."""
-        options = (self.horizon, self.criterion, self.penalty, self.max_leaves, self.hold_cycles, self.tail_cycles)
+        options = (
+            self.horizon, self.criterion, self.penalty, self.max_leaves, self.hold_cycles, self.tail_cycles,
+            self.range_curvature,
+        )
         key = pickle.dumps((problem, options), protocol=pickle.HIGHEST_PROTOCOL)
         plan = _PLANNED.get(key)
         if plan is None:
@@ -288,6 +302,7 @@ class FimPlanner:
             summed over slaves and the tree's cycles plus the weighted window excess), (L,); every leaf's
             first joint action, (L,).
         """
+        mission = self._referenced(mission, step, information)
         per_slave, total, roots, last, seqs, levels = self._tree(mission, step, x_m, y_m, heading_rad, information)
         node = step + sum(self.level_cycles(mission.steps - step))
         end = min(mission.steps, node + self.guard_cycles)
@@ -395,6 +410,7 @@ class FimPlanner:
             x_m, y_m, heading_rad: The masters' planned poses at node k, shape (M,).
             information: Every slave's J_k, components of shape (S,).
         """
+        mission = self._referenced(mission, step, information)
         cycles = self.level_cycles(mission.steps - step)
         depth = len(cycles)
         levels = mission.levels(step, cycles, self.hold_cycles, x_m, y_m, heading_rad)
@@ -425,6 +441,13 @@ class FimPlanner:
             cycle += len(levels.terms[level])
         best = int(roots[cost == cost.min()].min())  # ties: the lowest first joint action
         return digits[best], info.Sym2(*(c[:, best] for c in first))
+
+    def _referenced(self, mission: _Mission, step: int, information: info.Sym2) -> _Mission:
+        """``mission`` with the covariance J_k⁻¹ (S,) at decision node ``step`` as the reference of the
+        curvature factor (``range_curvature``), else ``mission`` itself."""
+        if not self.range_curvature:
+            return mission
+        return replace(mission, reference=(step, info.inverse(information)))
 
     def level_cycles(self, remaining: int) -> list[int]:
         """Cycles of each level of the tree with ``remaining`` cycles left in the mission (the last level
@@ -600,12 +623,14 @@ class _Mission:
     turn_rates_rps: np.ndarray
     slave_nodes_m: np.ndarray  # (S, N+1, 2)
     process: info.Sym2  # Q_k per slave, components (N, S)
+    drift: info.Sym2  # Σ_{j<n} Q_j per slave, components (N+1, S)
     initial: info.Sym2  # J_0 per slave, components (S,)
     range_std_m: float
     window_m: tuple[float, float]
     delivery: DeliveryFn | None
     incumbent: np.ndarray | None = None  # the open-loop plan (N, M) the closed loop guards (``prepare``)
     committed: dict[int, int] = field(default_factory=dict)  # node -> joint action of the last decision
+    reference: tuple[int, info.Sym2] | None = None  # (node k, J_k⁻¹ (S,)): the curvature factor's covariance
 
     @classmethod
     def of(cls, problem: PlanningProblem) -> _Mission:
@@ -615,6 +640,7 @@ class _Mission:
             raise BadInput(
                 "planner fim: the planning problem carries no sensing model (noise, channel, window)"
             )
+        process = _process_covariances(problem.slave_nodes_m, sensing)
         return cls(
             steps=problem.steps,
             masters=len(problem.master_names),
@@ -623,7 +649,8 @@ class _Mission:
             speeds_mps=np.asarray(problem.master_speeds_mps, dtype=float),
             turn_rates_rps=np.asarray(problem.actions_rps, dtype=float),
             slave_nodes_m=np.asarray(problem.slave_nodes_m, dtype=float),
-            process=_process_covariances(problem.slave_nodes_m, sensing),
+            process=process,
+            drift=info.Sym2(*(np.concatenate([np.zeros((1, c.shape[1])), np.cumsum(c, axis=0)]) for c in process)),
             initial=info.sym2(
                 np.broadcast_to(np.eye(2) / sensing.initial_std_m**2, (len(problem.slave_names), 2, 2))
             ),
@@ -661,7 +688,18 @@ class _Mission:
         dy = master_m[..., 1] - slaves[..., 1]
         ranges = np.sqrt(dx * dx + dy * dy)  # (M, S, n)
         p = 1.0 if self.delivery is None else self.delivery(ranges)
+        if self.reference is not None:
+            p = p * info.curvature_factor(dx, dy, self.covariance_at(node), self.range_std_m)
         return info.range_information(slaves, master_m, self.range_std_m, p), dx, dy, ranges, p
+
+    def covariance_at(self, node: int) -> info.Sym2:
+        """The reference covariance predicted to ``node`` by the odometry alone, P_k + Σ_{j=k}^{node−1} Q_j,
+        components (1, S, 1) (to broadcast against the (M, S, n) offsets of ``sensed``), m²."""
+        assert self.reference is not None
+        start, covariance = self.reference
+        return info.Sym2(
+            *((p + d[node] - d[start])[None, :, None] for p, d in zip(covariance, self.drift, strict=True))
+        )
 
     def levels(
         self,
