@@ -48,6 +48,17 @@ def _problem(
     )
 
 
+def _curvature_weight(
+    covariance: np.ndarray, slave: np.ndarray, master: np.ndarray, range_std_m: float
+) -> float:
+    """σ_r² / (σ_r² + σ⊥⁴ / (2 r²)), σ⊥² = h⊥ᵀ P h⊥ across the line of sight (written with vectors)."""
+    d = slave - master
+    r = float(np.linalg.norm(d))
+    across = np.array([-d[1], d[0]]) / r
+    variance = float(across @ covariance @ across)
+    return range_std_m**2 / (range_std_m**2 + variance**2 / (2.0 * r * r))
+
+
 def _brute_decision(
     problem: PlanningProblem,
     step: int,
@@ -59,11 +70,14 @@ def _brute_decision(
     delivery: Delivery,
     hold: int = 1,
     tail: int = 0,
+    curvature: bool = False,
 ) -> tuple[tuple[int, ...], list[np.ndarray]]:
     """Every joint sequence by itertools.product, scored with np.linalg; the first action (lowest on ties).
 
     Each joint action of a sequence is held ``hold`` cycles, then every master holds its course ``tail``
-    cycles, all cut at the mission's end; the J returned is the one after the first cycle.
+    cycles, all cut at the mission's end; the J returned is the one after the first cycle.  With
+    ``curvature`` every range term is weighted by ``_curvature_weight`` at the slave's covariance at
+    ``step`` plus the odometry covariances since.
     """
     sensing = problem.sensing
     assert sensing is not None
@@ -75,6 +89,7 @@ def _brute_decision(
     for seq in itertools.product(itertools.product(actions, repeat=m), repeat=depth):
         pose = poses.copy()
         js = [j.copy() for j in information]
+        drift = [np.linalg.inv(j) for j in information]
         total = 0.0
         rates = [problem.actions_rps[list(joint)] for joint in seq for _ in range(hold)]
         rates = (rates + [np.zeros(m)] * tail)[:remaining]
@@ -91,9 +106,12 @@ def _brute_decision(
                     math.hypot(*d), math.atan2(d[1], d[0]), sensing.distance_std_m, sensing.heading_std_rad
                 )
                 j = np.linalg.inv(q + np.linalg.inv(js[s]))
+                drift[s] = drift[s] + q
                 for i in range(m):
                     r = math.hypot(*(nodes[k + 1] - pose[i, :2]))
                     p = 1.0 if delivery is None else float(delivery(np.array(r)))
+                    if curvature:
+                        p *= _curvature_weight(drift[s], nodes[k + 1], pose[i, :2], sensing.range_std_m)
                     hv = range_jacobian(nodes[k + 1], pose[i, :2])
                     j = j + p * (hv.T @ hv) / sensing.range_std_m**2
                     lo, hi = sensing.range_window_m
@@ -424,12 +442,17 @@ def test_the_planner_table_reaches_fim_and_rejects_bad_values() -> None:
 
     paper = load_scenario("paper")
     tuned = paper
-    for key, value in (("horizon", 3), ("criterion", "max-eig"), ("hold_cycles", 2), ("tail_cycles", 4)):
+    options = (
+        ("horizon", 3), ("criterion", "max-eig"), ("hold_cycles", 2), ("tail_cycles", 4), ("range_curvature", True)
+    )
+    for key, value in options:
         tuned = with_override(tuned, f"planner.{key}", value)
     planner = make_method("fim", tuned).planner
     assert isinstance(planner, FimPlanner)
-    assert (planner.hold_cycles, planner.tail_cycles) == (2, 4)
-    for key, bad in (("hold_cycles", 0), ("tail_cycles", -1), ("criterion", "volume")):
+    assert (planner.hold_cycles, planner.tail_cycles, planner.range_curvature) == (2, 4, True)
+    assert make_method("fim", paper).planner.range_curvature is False
+    bad_values = (("hold_cycles", 0), ("tail_cycles", -1), ("criterion", "volume"), ("range_curvature", "yes"))
+    for key, bad in bad_values:
         with pytest.raises(BadInput, match=f"planner.{key}"):
             with_override(paper, f"planner.{key}", bad)
 
@@ -441,6 +464,7 @@ def _brute_leaves(
     information: list[np.ndarray],
     horizon: int,
     then: tuple[tuple[int, ...], ...] = (),
+    curvature: bool = False,
 ) -> dict[tuple[tuple[int, ...], ...], tuple[np.ndarray, float]]:
     """Every joint sequence by itertools.product: each slave's Σ trace J⁻¹ over the look-ahead (np.linalg)
     and the metres outside the range window (no delivery model, no hold, no tail).  Each sequence is
@@ -452,6 +476,7 @@ def _brute_leaves(
     out: dict[tuple[tuple[int, ...], ...], tuple[np.ndarray, float]] = {}
     for seq in itertools.product(itertools.product(actions, repeat=m), repeat=depth):
         pose, js = poses.copy(), [j.copy() for j in information]
+        drift = [np.linalg.inv(j) for j in information]
         per_slave, excess = np.zeros(len(js)), 0.0
         for h, joint in enumerate(seq + then):
             k = step + h
@@ -466,10 +491,14 @@ def _brute_leaves(
                     math.hypot(*d), math.atan2(d[1], d[0]), sensing.distance_std_m, sensing.heading_std_rad
                 )
                 js[s] = np.linalg.inv(q + np.linalg.inv(js[s]))
+                drift[s] = drift[s] + q
                 for i in range(m):
                     r = math.hypot(*(nodes[k + 1] - pose[i, :2]))
                     hv = range_jacobian(nodes[k + 1], pose[i, :2])
-                    js[s] = js[s] + (hv.T @ hv) / sensing.range_std_m**2
+                    w = 1.0
+                    if curvature:
+                        w = _curvature_weight(drift[s], nodes[k + 1], pose[i, :2], sensing.range_std_m)
+                    js[s] = js[s] + w * (hv.T @ hv) / sensing.range_std_m**2
                     lo, hi = sensing.range_window_m
                     if h < depth:
                         excess += max(0.0, lo - r) + max(0.0, r - hi)
@@ -546,3 +575,57 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
     assert (deviated, refused, by_continuation) == counts
     with pytest.raises(BadInput, match=r"planner\.guard_cycles"):
         FimPlanner(guard_cycles=-1)
+
+
+@pytest.mark.parametrize(
+    ("masters", "horizon", "hold", "tail"), [(1, 3, 1, 0), (2, 2, 1, 0), (1, 2, 2, 3), (2, 1, 1, 2)]
+)
+@pytest.mark.parametrize("bounded", [False, True])
+def test_range_curvature_decisions_equal_the_exhaustive_search(
+    masters: int, horizon: int, hold: int, tail: int, bounded: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With ``range_curvature`` every range term weighted by σ_r²/(σ_r² + σ⊥⁴/(2r²)) at the slave's
+    covariance at the decision plus the odometry since: the brute force's choice and J at every node, from slaves
+    uncertain by 60 m, where the weight matters (it changes at least one decision of the plain planner)."""
+    if bounded:
+        monkeypatch.setattr("agents.planning.fim.BOUND_ABOVE_LEAVES", 0)
+        monkeypatch.setattr("agents.planning.fim.LEAF_CHUNK", 2 * 3**masters)
+    problem = _problem(masters, 3, steps=8)
+    near = problem.slave_nodes_m[:masters, 0] + np.array([[90.0, -40.0], [-70.0, 60.0]])[:masters]
+    problem = dataclasses.replace(problem, master_starts_m=near)  # masters close to uncertain slaves
+    plain = FimPlanner(horizon=horizon, penalty=1.0, hold_cycles=hold, tail_cycles=tail)
+    curved = FimPlanner(horizon=horizon, penalty=1.0, hold_cycles=hold, tail_cycles=tail, range_curvature=True)
+    poses, _ = _start(problem)
+    uncertain = [np.eye(2) / 60.0**2 for _ in problem.slave_names]
+    changed = 0
+    for step in (0, 2, 5, 7):
+        expected, after = _brute_decision(
+            problem, step, poses, uncertain, horizon, "trace", 1.0, None, hold, tail, curvature=True
+        )
+        joint, j = _fim_decision(curved, problem, step, poses, uncertain)
+        assert joint == expected
+        assert np.allclose(j, np.stack(after), rtol=1e-10)
+        changed += _fim_decision(plain, problem, step, poses, uncertain)[0] != joint
+    assert changed >= 1
+
+
+def test_range_curvature_reaches_the_guarded_costs() -> None:
+    """The closed loop's per-slave leaf costs (tree and continuation) carry the curvature weight too."""
+    from agents.estimation import information as info
+
+    problem = _problem(2, 3, steps=8)
+    planner = FimPlanner(horizon=2, penalty=1.0, guard_cycles=3, range_curvature=True)
+    mission = planner.prepare(problem)
+    assert mission.incumbent is not None
+    poses, _ = _start(problem)
+    information = [np.eye(2) / 50.0**2 for _ in problem.slave_names]
+    step = 1
+    then = tuple(tuple(int(v) for v in mission.incumbent[k]) for k in range(step + 2, step + 5))
+    leaves = _brute_leaves(problem, step, poses, information, horizon=2, then=then, curvature=True)
+    plain = _brute_leaves(problem, step, poses, information, horizon=2, then=then)
+    x, y, heading = (poses[:, c].copy() for c in range(3))
+    per_slave, _, _ = planner.leaf_costs(mission, step, x, y, heading, info.sym2(np.stack(information)))
+    for (d0, d1), (costs, _) in leaves.items():
+        leaf = int(np.ravel_multi_index(d0, (3, 3))) + 9 * int(np.ravel_multi_index(d1, (3, 3)))
+        assert np.allclose(per_slave[:, leaf], costs, rtol=1e-10)
+    assert any(not np.allclose(leaves[seq][0], plain[seq][0], rtol=1e-6) for seq in leaves)

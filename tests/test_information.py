@@ -134,3 +134,26 @@ def test_a_delivery_probability_weights_the_range_term() -> None:
     half = info.range_information(slave, master, 8.0, 0.5)
     assert float(half.a) == pytest.approx(0.5 * float(full.a)) == pytest.approx(0.5 / 64.0)
     assert float(info.range_information(slave, master, 8.0, 0.0).a) == 0.0
+
+
+def test_the_curvature_factor_counts_the_second_order_range_error_as_noise() -> None:
+    """σ⊥⁴/(2r²) is the variance of ‖x + δ − m‖ − r − hᵀδ for δ ~ N(0, P) (10⁵ draws, within 5 %), and the
+    factor is σ_r²/(σ_r² + that): 1 with no uncertainty across the line of sight, tending to 1 with range."""
+    rng = np.random.default_rng(3)
+    covariance = np.array([[900.0, 300.0], [300.0, 1600.0]])  # m²: 30 m by 40 m, correlated
+    slave = np.array([10.0, -20.0])
+    for master in (np.array([410.0, 280.0]), np.array([-350.0, -20.0])):
+        d = slave - master
+        r = float(np.linalg.norm(d))
+        h = d / r
+        across = float(np.array([-h[1], h[0]]) @ covariance @ np.array([-h[1], h[0]]))
+        delta = rng.multivariate_normal(np.zeros(2), covariance, size=100_000)
+        residual = np.linalg.norm(slave + delta - master, axis=1) - r - delta @ h
+        assert residual.var() == pytest.approx(across**2 / (2.0 * r * r), rel=0.05)
+        factor = info.curvature_factor(-d[0], -d[1], info.sym2(covariance), 8.0)
+        assert float(factor) == pytest.approx(64.0 / (64.0 + across**2 / (2.0 * r * r)), rel=1e-12)
+    along = np.outer([0.6, 0.8], [0.6, 0.8]) * 2500.0  # uncertain only along the line of sight
+    assert float(info.curvature_factor(np.array(-60.0), np.array(-80.0), info.sym2(along), 8.0)) == 1.0
+    p = info.sym2(covariance)
+    near, far = (info.curvature_factor(np.array(x), np.array(0.0), p, 8.0) for x in (100.0, 1e4))
+    assert float(near) == pytest.approx(1.0 / 3.0) and 0.99 < float(far) <= 1.0  # 64 / (64 + 1600² / 2e4)

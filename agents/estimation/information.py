@@ -85,7 +85,9 @@ def range_information(
     return Sym2(scale * dx * dx, scale * dx * dy, scale * dy * dy)
 
 
-def curvature_factor(dx_m: np.ndarray, dy_m: np.ndarray, covariance_m2: Sym2, range_std_m: float) -> np.ndarray:
+def curvature_factor(
+    dx_m: np.ndarray, dy_m: np.ndarray, covariance_m2: Sym2, range_std_m: float
+) -> np.ndarray:
     """The share σ_r² / (σ_r² + σ⊥⁴ / (2 r²)) of a range's information left when its curvature is noise.
 
     A range r(x + δ) = r + hᵀδ + δ⊥² / (2r) + O(‖δ‖³ / r²) of a slave whose position error δ has covariance
@@ -103,7 +105,8 @@ def curvature_factor(dx_m: np.ndarray, dy_m: np.ndarray, covariance_m2: Sym2, ra
         The factor in (0, 1]; 1 where master and slave coincide (no direction, no information either).
     """
     r2 = dx_m * dx_m + dy_m * dy_m
-    across = covariance_m2.a * dy_m * dy_m - 2.0 * covariance_m2.b * dx_m * dy_m + covariance_m2.c * dx_m * dx_m
+    p = covariance_m2
+    across = p.a * dy_m * dy_m - 2.0 * p.b * dx_m * dy_m + p.c * dx_m * dx_m  # σ⊥² · r²
     var_m2 = range_std_m**2 if range_std_m > 0.0 else 1e-12
     # σ⊥⁴ / (2 r²) with σ⊥² = across / r²: across² / (2 r⁶)
     curvature = np.divide(across * across, 2.0 * r2 * r2 * r2, out=np.zeros(np.shape(r2)), where=r2 > 0.0)

@@ -650,7 +650,7 @@ class _Mission:
             turn_rates_rps=np.asarray(problem.actions_rps, dtype=float),
             slave_nodes_m=np.asarray(problem.slave_nodes_m, dtype=float),
             process=process,
-            drift=info.Sym2(*(np.concatenate([np.zeros((1, c.shape[1])), np.cumsum(c, axis=0)]) for c in process)),
+            drift=info.Sym2(*(np.concatenate([np.zeros_like(c[:1]), np.cumsum(c, axis=0)]) for c in process)),
             initial=info.sym2(
                 np.broadcast_to(np.eye(2) / sensing.initial_std_m**2, (len(problem.slave_names), 2, 2))
             ),
