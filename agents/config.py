@@ -264,10 +264,10 @@ class PlannerConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         guard_cycles: Closed loop only: cycles after the tree over which a replanning master compares each
             slave's predicted criterion with the incumbent plan's, every candidate continued by the
             incumbent's own actions (``docs/closed_loop.md``, "The guard's horizon"); 0: over the tree alone.
-        range_curvature: Count each range's second-order error as noise in the planned information (its
-            information scaled by σ_r² / (σ_r² + σ⊥⁴ / (2 r²)), σ⊥² the slave's predicted variance across
-            the line of sight): a master passing closer than the slave's uncertainty is worth less
-            (``docs/planning.md``, "Range curvature"); false: the Cramér–Rao bound's recursion.
+        range_curvature: κ ≥ 0: count each range's second-order error as noise in the planned information
+            (the information scaled by σ_r² / (σ_r² + κ⁴σ⊥⁴ / (2 r²)), σ⊥² the slave's predicted variance
+            across the line of sight): a master passing closer than κ times the slave's uncertainty is
+            worth less (``docs/planning.md``, "Range curvature"); 0: the Cramér–Rao bound's recursion.
         state_from: What the masters plan from: ``"planned"`` (the slaves' planned paths, one plan before
             the mission) or ``"reports"`` (each master replans every cycle from its belief of the slaves,
             corrected by their acoustic reports; needs ``reports.enabled``; ``docs/closed_loop.md``).
@@ -280,7 +280,7 @@ class PlannerConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     hold_cycles: Annotated[int, msgspec.Meta(ge=1, le=100)] = 1
     tail_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 0
     guard_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 12  # agents.planning.fim.GUARD_CYCLES
-    range_curvature: bool = False
+    range_curvature: Annotated[float, msgspec.Meta(ge=0.0, le=10.0)] = 0.0
     state_from: Literal["planned", "reports"] = "planned"
 
 

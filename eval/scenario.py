@@ -41,6 +41,7 @@ from training.config import CostConfig, TrainingConfig
 EMBEDDED = (
     "paper",
     "one-master",
+    "one-slave",
     "three-masters",
     "straight-slaves",
     "lawnmower",

@@ -70,14 +70,14 @@ def _brute_decision(
     delivery: Delivery,
     hold: int = 1,
     tail: int = 0,
-    curvature: bool = False,
+    curvature: float = 0.0,
 ) -> tuple[tuple[int, ...], list[np.ndarray]]:
     """Every joint sequence by itertools.product, scored with np.linalg; the first action (lowest on ties).
 
     Each joint action of a sequence is held ``hold`` cycles, then every master holds its course ``tail``
     cycles, all cut at the mission's end; the J returned is the one after the first cycle.  With
-    ``curvature`` every range term is weighted by ``_curvature_weight`` at the slave's covariance at
-    ``step`` plus the odometry covariances since.
+    ``curvature`` κ > 0 every range term is weighted by ``_curvature_weight`` at κ² times the slave's
+    covariance at ``step`` plus the odometry covariances since.
     """
     sensing = problem.sensing
     assert sensing is not None
@@ -111,7 +111,7 @@ def _brute_decision(
                     r = math.hypot(*(nodes[k + 1] - pose[i, :2]))
                     p = 1.0 if delivery is None else float(delivery(np.array(r)))
                     if curvature:
-                        p *= _curvature_weight(drift[s], nodes[k + 1], pose[i, :2], sensing.range_std_m)
+                        p *= _curvature_weight(curvature**2 * drift[s], nodes[k + 1], pose[i, :2], sensing.range_std_m)
                     hv = range_jacobian(nodes[k + 1], pose[i, :2])
                     j = j + p * (hv.T @ hv) / sensing.range_std_m**2
                     lo, hi = sensing.range_window_m
@@ -443,15 +443,15 @@ def test_the_planner_table_reaches_fim_and_rejects_bad_values() -> None:
     paper = load_scenario("paper")
     tuned = paper
     options = (
-        ("horizon", 3), ("criterion", "max-eig"), ("hold_cycles", 2), ("tail_cycles", 4), ("range_curvature", True)
+        ("horizon", 3), ("criterion", "max-eig"), ("hold_cycles", 2), ("tail_cycles", 4), ("range_curvature", 1.5)
     )
     for key, value in options:
         tuned = with_override(tuned, f"planner.{key}", value)
     planner = make_method("fim", tuned).planner
     assert isinstance(planner, FimPlanner)
-    assert (planner.hold_cycles, planner.tail_cycles, planner.range_curvature) == (2, 4, True)
-    assert make_method("fim", paper).planner.range_curvature is False
-    bad_values = (("hold_cycles", 0), ("tail_cycles", -1), ("criterion", "volume"), ("range_curvature", "yes"))
+    assert (planner.hold_cycles, planner.tail_cycles, planner.range_curvature) == (2, 4, 1.5)
+    assert make_method("fim", paper).planner.range_curvature == 0.0
+    bad_values = (("hold_cycles", 0), ("tail_cycles", -1), ("criterion", "volume"), ("range_curvature", -1.0))
     for key, bad in bad_values:
         with pytest.raises(BadInput, match=f"planner.{key}"):
             with_override(paper, f"planner.{key}", bad)
@@ -464,7 +464,7 @@ def _brute_leaves(
     information: list[np.ndarray],
     horizon: int,
     then: tuple[tuple[int, ...], ...] = (),
-    curvature: bool = False,
+    curvature: float = 0.0,
 ) -> dict[tuple[tuple[int, ...], ...], tuple[np.ndarray, float]]:
     """Every joint sequence by itertools.product: each slave's Σ trace J⁻¹ over the look-ahead (np.linalg)
     and the metres outside the range window (no delivery model, no hold, no tail).  Each sequence is
@@ -497,7 +497,7 @@ def _brute_leaves(
                     hv = range_jacobian(nodes[k + 1], pose[i, :2])
                     w = 1.0
                     if curvature:
-                        w = _curvature_weight(drift[s], nodes[k + 1], pose[i, :2], sensing.range_std_m)
+                        w = _curvature_weight(curvature**2 * drift[s], nodes[k + 1], pose[i, :2], sensing.range_std_m)
                     js[s] = js[s] + w * (hv.T @ hv) / sensing.range_std_m**2
                     lo, hi = sensing.range_window_m
                     if h < depth:
@@ -578,13 +578,14 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
 
 
 @pytest.mark.parametrize(
-    ("masters", "horizon", "hold", "tail"), [(1, 3, 1, 0), (2, 2, 1, 0), (1, 2, 2, 3), (2, 1, 1, 2)]
+    ("masters", "horizon", "hold", "tail", "kappa"),
+    [(1, 3, 1, 0, 1.0), (2, 2, 1, 0, 1.0), (1, 2, 2, 3, 1.5), (2, 1, 1, 2, 0.7)],
 )
 @pytest.mark.parametrize("bounded", [False, True])
 def test_range_curvature_decisions_equal_the_exhaustive_search(
-    masters: int, horizon: int, hold: int, tail: int, bounded: bool, monkeypatch: pytest.MonkeyPatch
+    masters: int, horizon: int, hold: int, tail: int, kappa: float, bounded: bool, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """With ``range_curvature`` every range term weighted by σ_r²/(σ_r² + σ⊥⁴/(2r²)) at the slave's
+    """With ``range_curvature`` κ every range term weighted by σ_r²/(σ_r² + κ⁴σ⊥⁴/(2r²)) at the slave's
     covariance at the decision plus the odometry since: the brute force's choice and J at every node, from slaves
     uncertain by 60 m, where the weight matters (it changes at least one decision of the plain planner)."""
     if bounded:
@@ -594,13 +595,13 @@ def test_range_curvature_decisions_equal_the_exhaustive_search(
     near = problem.slave_nodes_m[:masters, 0] + np.array([[90.0, -40.0], [-70.0, 60.0]])[:masters]
     problem = dataclasses.replace(problem, master_starts_m=near)  # masters close to uncertain slaves
     plain = FimPlanner(horizon=horizon, penalty=1.0, hold_cycles=hold, tail_cycles=tail)
-    curved = FimPlanner(horizon=horizon, penalty=1.0, hold_cycles=hold, tail_cycles=tail, range_curvature=True)
+    curved = FimPlanner(horizon=horizon, penalty=1.0, hold_cycles=hold, tail_cycles=tail, range_curvature=kappa)
     poses, _ = _start(problem)
     uncertain = [np.eye(2) / 60.0**2 for _ in problem.slave_names]
     changed = 0
     for step in (0, 2, 5, 7):
         expected, after = _brute_decision(
-            problem, step, poses, uncertain, horizon, "trace", 1.0, None, hold, tail, curvature=True
+            problem, step, poses, uncertain, horizon, "trace", 1.0, None, hold, tail, curvature=kappa
         )
         joint, j = _fim_decision(curved, problem, step, poses, uncertain)
         assert joint == expected
@@ -614,14 +615,14 @@ def test_range_curvature_reaches_the_guarded_costs() -> None:
     from agents.estimation import information as info
 
     problem = _problem(2, 3, steps=8)
-    planner = FimPlanner(horizon=2, penalty=1.0, guard_cycles=3, range_curvature=True)
+    planner = FimPlanner(horizon=2, penalty=1.0, guard_cycles=3, range_curvature=1.2)
     mission = planner.prepare(problem)
     assert mission.incumbent is not None
     poses, _ = _start(problem)
     information = [np.eye(2) / 50.0**2 for _ in problem.slave_names]
     step = 1
     then = tuple(tuple(int(v) for v in mission.incumbent[k]) for k in range(step + 2, step + 5))
-    leaves = _brute_leaves(problem, step, poses, information, horizon=2, then=then, curvature=True)
+    leaves = _brute_leaves(problem, step, poses, information, horizon=2, then=then, curvature=1.2)
     plain = _brute_leaves(problem, step, poses, information, horizon=2, then=then)
     x, y, heading = (poses[:, c].copy() for c in range(3))
     per_slave, _, _ = planner.leaf_costs(mission, step, x, y, heading, info.sym2(np.stack(information)))

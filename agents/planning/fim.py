@@ -19,12 +19,13 @@ the first joint action of the cheapest sequence, carries the J of that action fo
 Like the paper's policy it plans from planned (noise-free) positions, so the plan is a deterministic
 function of the planning problem.
 
-With ``range_curvature`` each range term is scaled by ``information.curvature_factor``: the range's
-second-order error, of variance σ⊥⁴ / (2 r²) with σ⊥² the slave's variance across the line of sight, counts
-as extra noise.  σ⊥² is read from the slave's covariance at the decision node, J_k⁻¹, predicted through the
-look-ahead's cycles by the odometry alone (P_n = J_k⁻¹ + Σ_{j=k}^{n−1} Q_j, the same for every candidate), so
-a pass closer than the slave's uncertainty across the line of sight is worth less than the bound says.  The
-recursion is then no longer the bound of ``eval/bound.py``; without the option it is.
+With ``range_curvature`` κ > 0 each range term is scaled by ``information.curvature_factor``: the
+range's second-order error, of variance σ⊥⁴ / (2 r²) with σ⊥² the slave's variance across the line of sight,
+counts as extra noise, σ⊥ taken κ times over (a margin for an estimate whose error outgrows its covariance).
+σ⊥² is read from the slave's covariance at the decision node, J_k⁻¹, predicted through the look-ahead's cycles
+by the odometry alone (P_n = J_k⁻¹ + Σ_{j=k}^{n−1} Q_j, the same for every candidate), so a pass closer than
+the slave's uncertainty across the line of sight is worth less than the bound says.  The recursion is then
+no longer the bound of ``eval/bound.py``; with κ = 0 (the default) it is.
 
 The search expands the tree level by level: each master's own positions, range information and range
 penalty are computed once per own action sequence (Aˡ per master at depth l) and shared by every joint
@@ -142,8 +143,8 @@ class FimPlanner:
         guard_cycles: Closed loop only: cycles after the tree over which the guard compares each slave's
             criterion, every leaf continued by the incumbent's own joint actions (``leaf_costs``); 0 compares
             over the tree alone.
-        range_curvature: Scale every range term by ``information.curvature_factor`` at the slave's
-            odometry-predicted covariance (see the module docstring); False: the bound's recursion.
+        range_curvature: κ ≥ 0: scale every range term by ``information.curvature_factor`` at κ² times the
+            slave's odometry-predicted covariance (see the module docstring); 0: the bound's recursion.
     """
 
     def __init__(
@@ -155,7 +156,7 @@ class FimPlanner:
         hold_cycles: int = 1,
         tail_cycles: int = 0,
         guard_cycles: int = GUARD_CYCLES,
-        range_curvature: bool = False,
+        range_curvature: float = 0.0,
     ) -> None:
         if int(horizon) < 1:
             raise BadInput(f"planner.horizon: {horizon} (must be at least 1)")
@@ -171,11 +172,13 @@ class FimPlanner:
             raise BadInput(f"planner.tail_cycles: {tail_cycles} (must be non-negative)")
         if int(guard_cycles) < 0:
             raise BadInput(f"planner.guard_cycles: {guard_cycles} (must be non-negative)")
+        if not range_curvature >= 0.0:
+            raise BadInput(f"planner.range_curvature: {range_curvature} (must be non-negative)")
         self.horizon, self.criterion = int(horizon), criterion
         self.penalty, self.max_leaves = float(penalty), int(max_leaves)
         self.hold_cycles, self.tail_cycles = int(hold_cycles), int(tail_cycles)
         self.guard_cycles = int(guard_cycles)
-        self.range_curvature = bool(range_curvature)
+        self.range_curvature = float(range_curvature)
 
     # -- mission --------------------------------------------------------------------------------------
 
@@ -443,11 +446,11 @@ class FimPlanner:
         return digits[best], info.Sym2(*(c[:, best] for c in first))
 
     def _referenced(self, mission: _Mission, step: int, information: info.Sym2) -> _Mission:
-        """``mission`` with the covariance J_k⁻¹ (S,) at decision node ``step`` as the reference of the
-        curvature factor (``range_curvature``), else ``mission`` itself."""
-        if not self.range_curvature:
+        """``mission`` with κ² J_k⁻¹ (S,) at decision node ``step`` as the reference covariance of the
+        curvature factor (``range_curvature`` κ > 0), else ``mission`` itself."""
+        if self.range_curvature == 0.0:
             return mission
-        return replace(mission, reference=(step, info.inverse(information)))
+        return replace(mission, reference=(step, info.inverse(information), self.range_curvature**2))
 
     def level_cycles(self, remaining: int) -> list[int]:
         """Cycles of each level of the tree with ``remaining`` cycles left in the mission (the last level
@@ -630,7 +633,7 @@ class _Mission:
     delivery: DeliveryFn | None
     incumbent: np.ndarray | None = None  # the open-loop plan (N, M) the closed loop guards (``prepare``)
     committed: dict[int, int] = field(default_factory=dict)  # node -> joint action of the last decision
-    reference: tuple[int, info.Sym2] | None = None  # (node k, J_k⁻¹ (S,)): the curvature factor's covariance
+    reference: tuple[int, info.Sym2, float] | None = None  # the curvature factor's: (node k, J_k⁻¹ (S,), κ²)
 
     @classmethod
     def of(cls, problem: PlanningProblem) -> _Mission:
@@ -693,12 +696,12 @@ class _Mission:
         return info.range_information(slaves, master_m, self.range_std_m, p), dx, dy, ranges, p
 
     def covariance_at(self, node: int) -> info.Sym2:
-        """The reference covariance predicted to ``node`` by the odometry alone, P_k + Σ_{j=k}^{node−1} Q_j,
+        """The reference covariance predicted to ``node`` by the odometry alone, κ² (P_k + Σ_{j=k}^{node−1} Q_j),
         components (1, S, 1) (to broadcast against the (M, S, n) offsets of ``sensed``), m²."""
         assert self.reference is not None
-        start, covariance = self.reference
+        start, covariance, scale = self.reference
         return info.Sym2(
-            *((p + d[node] - d[start])[None, :, None] for p, d in zip(covariance, self.drift, strict=True))
+            *(scale * (p + d[node] - d[start])[None, :, None] for p, d in zip(covariance, self.drift, strict=True))
         )
 
     def levels(
