@@ -1,11 +1,12 @@
 """Benchmark: the ``fim`` planner's decision and mission times on the paper's slaves.
 
 Run: ``python benchmarks/bench_fim.py [--repeat 5] [--decisions 20] [--hold-cycles 1] [--tail-cycles 0]
-[--criterion trace]``.  For horizons 1, 2, 3 and one, two
+[--criterion trace] [--range-curvature 0]``.  For horizons 1, 2, 3 and one, two
 and three masters (the paper's two, the first of them alone, or a third between them), prints the time of
 one decision (wall, best and median over the repeats, and CPU) and of planning a whole 100-cycle mission.
 Targets: one decision at horizon 3 with 2 masters and 3 slaves ≤ 10 ms; a mission's planning ≤ 1 s (at the
-default ``hold_cycles`` 1 and ``tail_cycles`` 0; other values time the held look-ahead and its tail).
+default ``hold_cycles`` 1 and ``tail_cycles`` 0; other values time the held look-ahead and its tail, and a
+``range_curvature`` κ > 0 the curvature factor on every range term).
 """
 
 from __future__ import annotations
@@ -48,10 +49,11 @@ def main() -> None:
     ap.add_argument("--hold-cycles", type=int, default=1, help="planner.hold_cycles (cycles per level)")
     ap.add_argument("--tail-cycles", type=int, default=0, help="planner.tail_cycles (course-holding tail)")
     ap.add_argument("--criterion", choices=CRITERIA, default="trace", help="planner.criterion")
+    ap.add_argument("--range-curvature", type=float, default=0.0, help="planner.range_curvature (κ)")
     args = ap.parse_args()
     print(
         f"fim on the paper's 3 slaves, 7 actions, {args.criterion}, hold {args.hold_cycles}, tail {args.tail_cycles}, "
-        f"{os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
+        f"range curvature {args.range_curvature}, {os.cpu_count()} cores, load {os.getloadavg()[0]:.1f}"
     )
     print("masters | horizon | leaves | decision wall best / median ms | decision CPU ms | mission s (CPU s)")
     for masters in (1, 2, 3):
@@ -65,6 +67,7 @@ def main() -> None:
                 criterion=args.criterion,
                 hold_cycles=args.hold_cycles,
                 tail_cycles=args.tail_cycles,
+                range_curvature=args.range_curvature,
             )
             steps = [5 * i % problem.steps for i in range(args.decisions)]
             walls, cpus = [], []
