@@ -51,11 +51,6 @@ class InformationModel:
     weights_per_m2: np.ndarray
 
 
-def range_variance_m2(range_std_m: float) -> float:
-    """σ_r², with σ_r = 0 read as 1e-6 m (a near-perfect range), as ``information.range_information`` does."""
-    return range_std_m**2 if range_std_m > 0.0 else 1e-12
-
-
 def information_model(problem: PlanningProblem) -> InformationModel:
     """The model of ``problem``'s slaves from its sensing model (planned displacements, noise, launch std).
 
@@ -76,7 +71,7 @@ def information_model(problem: PlanningProblem) -> InformationModel:
     initial = np.zeros((nodes.shape[0], 3))
     initial[:, 0] = initial[:, 2] = 1.0 / sensing.initial_std_m**2
     masters = len(problem.master_names)
-    return InformationModel(initial, np.ascontiguousarray(process), np.full(masters, 1.0 / range_variance_m2(sensing.range_std_m)))
+    return InformationModel(initial, np.ascontiguousarray(process), np.full(masters, 1.0 / info.range_variance_m2(sensing.range_std_m)))
 
 
 def _components(array: Any, xp: Any) -> info.Sym2:

@@ -63,6 +63,11 @@ def predict(information: Sym2, process_covariance_m2: Sym2) -> Sym2:
     return inverse(inverse(information) + process_covariance_m2)
 
 
+def range_variance_m2(range_std_m: float) -> float:
+    """σ_r², m², with σ_r = 0 read as 1e-6 m (a near-perfect range, so that 1/σ_r² stays finite)."""
+    return range_std_m**2 if range_std_m > 0.0 else 1e-12
+
+
 def range_information(
     slave_m: np.ndarray, master_m: np.ndarray, range_std_m: float, probability: np.ndarray | float = 1.0
 ) -> Sym2:
@@ -80,7 +85,7 @@ def range_information(
     dx = slave_m[..., 0] - master_m[..., 0]
     dy = slave_m[..., 1] - master_m[..., 1]
     norm2 = dx * dx + dy * dy
-    var_m2 = range_std_m**2 if range_std_m > 0.0 else 1e-12
+    var_m2 = range_variance_m2(range_std_m)
     scale = np.divide(probability / var_m2, norm2, out=np.zeros(np.shape(norm2)), where=norm2 > 0.0)
     return Sym2(scale * dx * dx, scale * dx * dy, scale * dy * dy)
 
@@ -107,7 +112,7 @@ def curvature_factor(
     r2 = dx_m * dx_m + dy_m * dy_m
     p = covariance_m2
     across = p.a * dy_m * dy_m - 2.0 * p.b * dx_m * dy_m + p.c * dx_m * dx_m  # σ⊥² · r²
-    var_m2 = range_std_m**2 if range_std_m > 0.0 else 1e-12
+    var_m2 = range_variance_m2(range_std_m)
     # σ⊥⁴ / (2 r²) with σ⊥² = across / r²: across² / (2 r⁶)
     curvature = np.divide(across * across, 2.0 * r2 * r2 * r2, out=np.zeros(np.shape(r2)), where=r2 > 0.0)
     return var_m2 / (var_m2 + curvature)

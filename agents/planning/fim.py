@@ -753,7 +753,7 @@ class _Mission:
                 excess = (np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)).sum(axis=1)
                 level_penalty = excess if c == 0 else level_penalty + excess
                 if leaves:
-                    var_m2 = _variance_m2(self.range_std_m)
+                    var_m2 = info.range_variance_m2(self.range_std_m)
                     weight = np.broadcast_to(np.asarray(p, dtype=float), ranges.shape) / var_m2
                     ceiling.append(_rank_one_ceiling(dx, dy, ranges, weight, a))
             terms.append(level_terms)
@@ -771,11 +771,6 @@ def _process_covariances(slave_nodes_m: np.ndarray, sensing: SensingModel) -> in
         [[odometry.chord_covariance_m2(chord) for chord in slave] for slave in chords]
     )  # (S, N, 2, 2)
     return info.sym2(q.transpose(1, 0, 2, 3))
-
-
-def _variance_m2(range_std_m: float) -> float:
-    """σ_r² as ``info.range_information`` reads it (0 is a near-perfect range)."""
-    return range_std_m**2 if range_std_m > 0.0 else 1e-12
 
 
 def _rank_one_ceiling(
