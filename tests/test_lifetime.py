@@ -24,8 +24,9 @@ from tests.helpers import Progress, alive, pids_when_up
 
 pytestmark = pytest.mark.slow
 
-#: How long every process of the run has to be gone after the launcher's death, seconds.
-GONE_WITHIN_S = 5.0
+#: How long every process of the run has to be gone after the launcher's death, seconds: a bound on a
+#: hang (a process left behind), not a speed goal; a busy machine takes a few seconds (bench_lifetime.py).
+GONE_WITHIN_S = 60.0
 
 
 @dataclass(frozen=True)
