@@ -3,7 +3,8 @@
 6–7: elite angle and distance cost per CE iteration; 8: the masters' planned tracks and the slaves' paths;
 9: master–slave ranges; 10: the angle each slave subtends between the masters; 11: the probability of the
 action the greedy policy takes; 12: dead-reckoned tracks; 13: cooperative (EKF) tracks; 14: position
-errors over time, dead reckoning against cooperative navigation.
+errors over time, dead reckoning against cooperative navigation.  Where the vehicles' depths differ, the
+track figures (8, 12, 13) carry a depth-versus-time panel under the plan view.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from agents.planning.policy import PolicyTrace, StateSpec, pair_geometry_signed
 from channel.messages import NodeRecord
 from common.atomic import atomic_write_with
 from eval.metrics import by_agent
+from eval.ocean_plots import draw_depths, track_axes
+from eval.ocean_summary import DepthSeries
 from eval.plots import draw_ellipses
 
 DPI = 110
@@ -44,6 +47,8 @@ class FigureData:
         errors_m: Method → position errors, shape (seeds, S, N), metres (at least ``dr`` and ``ce``).
         slave_names: Slave names.
         master_names: Master names.
+        depths: Every vehicle's depth over the mission; where they differ, the track figures (8, 12, 13)
+            gain a depth-versus-time panel (None: no panel).
     """
 
     histories: Mapping[int, Sequence[Mapping[str, float]]]
@@ -56,6 +61,7 @@ class FigureData:
     errors_m: Mapping[str, np.ndarray]
     slave_names: Sequence[str]
     master_names: Sequence[str]
+    depths: DepthSeries | None = None
 
 
 def _finish(
@@ -93,7 +99,7 @@ def _cost_curves(data: FigureData, key: str, title: str, ylabel: str, path: Path
 def fig_tracks_planned(data: FigureData, path: Path) -> Path:
     """Fig. 8: the masters' tracks under the greedy policy and the slaves' planned paths."""
     pos, _ = master_tracks_m(data.problem, data.trace.plan)
-    fig, ax = plt.subplots(figsize=(7, 6.5))
+    fig, ax, depth_ax = track_axes(data.depths, (7, 6.5))
     for j, name in enumerate(data.slave_names):
         p = data.problem.slave_nodes_m[j]
         ax.plot(p[:, 0], p[:, 1], "-", lw=1.5, label=f"{name} (planned)")
@@ -102,6 +108,8 @@ def fig_tracks_planned(data: FigureData, path: Path) -> Path:
         ax.plot(pos[i, :, 0], pos[i, :, 1], "--", lw=1.8, label=f"{name} (CE)")
         ax.plot(*pos[i, 0], "^", color=ax.lines[-1].get_color())
     ax.set_aspect("equal", adjustable="datalim")
+    if depth_ax is not None and data.depths is not None:
+        draw_depths(depth_ax, data.depths)
     return _finish(
         fig, ax, path, "x east (m)", "y north (m)", "Fig. 8: master tracks from the trained policy"
     )
@@ -171,16 +179,20 @@ def fig_action_probabilities(data: FigureData, path: Path) -> Path:
 
 def _tracks(data: FigureData, field: str, title: str, path: Path) -> Path:
     groups = by_agent(data.records)
-    fig, ax = plt.subplots(figsize=(7, 6.5))
+    fig, ax, depth_ax = track_axes(data.depths, (7, 6.5))
+    colors = []
     for name in data.slave_names:
         rows = groups.get(name, [])
         true = np.array([r.true_m for r in rows])
         est = np.array([getattr(r, field) for r in rows])
         (line,) = ax.plot(true[:, 0], true[:, 1], "-", lw=1.8, label=f"{name} true")
+        colors.append(line.get_color())
         ax.plot(est[:, 0], est[:, 1], "--", lw=1.2, color=line.get_color(), label=f"{name} {'DR' if field == 'dr_m' else 'EKF'}")
         if field == "nav_m":
             draw_ellipses(ax, rows, line.get_color())
     ax.set_aspect("equal", adjustable="datalim")
+    if depth_ax is not None and data.depths is not None:
+        draw_depths(depth_ax, data.depths, colors)
     note = "\n2σ ellipses of the EKF covariance every few nodes" if field == "nav_m" else ""
     return _finish(
         fig, ax, path, "x east (m)", "y north (m)", f"{title} (noise seed {data.record_seed}){note}", ncol=2

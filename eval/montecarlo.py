@@ -403,8 +403,9 @@ def write_metrics_json(metrics: Mapping[str, Any], out_dir: Path) -> Path:
     return path
 
 
-def write_eval_outputs(metrics: Mapping[str, Any], out_dir: Path) -> None:
-    """Write ``metrics.json`` and ``metrics.md`` into ``out_dir`` (created if missing)."""
+def write_eval_outputs(metrics: Mapping[str, Any], out_dir: Path, more_markdown: str = "") -> None:
+    """Write ``metrics.json`` and ``metrics.md`` (ending with ``more_markdown``) into ``out_dir`` (created if
+    missing)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     write_metrics_json(metrics, out_dir)
-    atomic_write(out_dir / "metrics.md", markdown_table(metrics))
+    atomic_write(out_dir / "metrics.md", markdown_table(metrics) + more_markdown)

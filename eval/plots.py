@@ -1,5 +1,5 @@
-"""Trajectory figure of one mission (matplotlib, Agg backend, PNG), and the 2σ covariance ellipses the
-track figures draw on a slave's estimate."""
+"""Trajectory figure of one mission (matplotlib, Agg backend, PNG), with a depth-versus-time panel where
+the vehicles' depths differ, and the 2σ covariance ellipses the track figures draw on a slave's estimate."""
 
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ import numpy as np
 from channel.messages import NodeRecord
 from common.atomic import atomic_write_with
 from eval.metrics import by_agent
+from eval.ocean_plots import draw_depths, track_axes
+from eval.ocean_summary import DepthSeries
 
 ELLIPSE_SIGMA = 2.0
 """The ellipses are the 2σ contours of the slave filter's position covariance (about 86 % of the mass of a
@@ -50,12 +52,18 @@ def draw_ellipses(ax: plt.Axes, rows: Sequence[NodeRecord], color: Any, every: i
 
 
 def plot_trajectories(
-    records: Iterable[NodeRecord], masters: Sequence[str], slaves: Sequence[str], title: str, path: Path
+    records: Iterable[NodeRecord],
+    masters: Sequence[str],
+    slaves: Sequence[str],
+    title: str,
+    path: Path,
+    depths: DepthSeries | None = None,
 ) -> None:
     """True, dead-reckoned and estimated tracks of every slave (with 2σ covariance ellipses of the
-    estimate every few nodes), and the masters' tracks, to ``path``."""
+    estimate every few nodes), and the masters' tracks, to ``path``; where ``depths`` differ, a
+    depth-versus-time panel under the plan view."""
     groups = by_agent(records)
-    fig, ax = plt.subplots(figsize=(8, 7), dpi=110)
+    fig, ax, depth_ax = track_axes(depths, (8, 7), dpi=110)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, name in enumerate(slaves):
         rows = groups.get(name, [])
@@ -80,6 +88,8 @@ def plot_trajectories(
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="best")
+    if depth_ax is not None and depths is not None:
+        draw_depths(depth_ax, depths, [colors[i % len(colors)] for i in range(len(slaves))])
     fig.tight_layout()
     atomic_write_with(path, fig.savefig)
     plt.close(fig)

@@ -119,6 +119,8 @@ def reproduce(
     from agents.planning.policy import load_policy, policy_rollout, state_spec
     from eval.figures import FigureData, fig_methods, write_figures
     from eval.montecarlo import evaluate, seed_list, write_eval_outputs, write_metrics_json
+    from eval.ocean_plots import plot_sound_speed
+    from eval.ocean_summary import SOUND_SPEED_FIGURE, depth_series, has_profile
     from eval.reproduce_report import write_report, write_table3
     from eval.scenario import check_training_fits, load_scenario
 
@@ -168,9 +170,12 @@ def reproduce(
         errors_m=errors,
         slave_names=[s.name for s in base.slaves],
         master_names=[m.name for m in base.masters],
+        depths=depth_series(base),
     )
     figures = stages.timed("figures", lambda: write_figures(data, out / "figures"))
     figures["methods"] = fig_methods(metrics, out / "figures" / "methods.png")
+    if has_profile(base):
+        figures["sound_speed"] = plot_sound_speed(base, out / "figures" / SOUND_SPEED_FIGURE)
     metrics["reproduce"] = {
         "variant": {
             "name": chosen_variant.name,
@@ -197,7 +202,7 @@ def reproduce(
     }
     write_eval_outputs(metrics, out)
     write_table3(metrics, out / "table3.md")
-    write_report(metrics, figures, out)
+    write_report(metrics, figures, out, base)
     metrics["reproduce"]["total_seconds"] = time.perf_counter() - start
     write_metrics_json(metrics, out)
     return metrics

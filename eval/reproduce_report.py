@@ -9,6 +9,8 @@ from typing import Any
 from common.atomic import atomic_write
 from eval.metrics import ENSEMBLE_HEADER, ensemble_cells
 from eval.montecarlo import comparison_table
+from eval.ocean_summary import sound_speed_markdown
+from eval.scenario import Scenario
 
 # Table 3 of the paper: slave → (average DR, max DR, average cooperative, max cooperative), metres.
 PAPER_TABLE3: dict[str, tuple[float, float, float, float]] = {
@@ -154,8 +156,11 @@ def _training_table(block: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out_dir: Path) -> str:
-    """The report: what ran, training, the plan, navigation accuracy, every figure embedded."""
+def report_markdown(
+    metrics: Mapping[str, Any], figures: Mapping[str, Path], out_dir: Path, scenario: Scenario | None = None
+) -> str:
+    """The report: what ran, training, the plan, navigation accuracy, every figure embedded (the sound-speed
+    profile, figure ``sound_speed``, with ``scenario``'s ray-mean speeds where both are given)."""
     rep = metrics["reproduce"]
     train = rep["training"]
     fig = {k: Path(v).relative_to(out_dir).as_posix() for k, v in figures.items()}
@@ -228,6 +233,10 @@ def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out
         "",
         f"![Fig. 14]({fig['fig14']})",
         "",
+    ]
+    if scenario is not None and "sound_speed" in fig:
+        parts += [sound_speed_markdown(scenario, fig["sound_speed"]).strip(), ""]
+    parts += [
         "## Every method",
         "",
         _methods_table(metrics),
@@ -238,6 +247,8 @@ def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out
     return "\n".join(parts)
 
 
-def write_report(metrics: Mapping[str, Any], figures: Mapping[str, Path], out_dir: Path) -> None:
+def write_report(
+    metrics: Mapping[str, Any], figures: Mapping[str, Path], out_dir: Path, scenario: Scenario | None = None
+) -> None:
     """Write ``report.md`` into ``out_dir`` atomically."""
-    atomic_write(out_dir / "report.md", report_markdown(metrics, figures, out_dir))
+    atomic_write(out_dir / "report.md", report_markdown(metrics, figures, out_dir, scenario))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from common.errors import Interrupted
@@ -72,7 +73,21 @@ def run(args: argparse.Namespace) -> int:
         verdict = policy_feasibility(args.policy)
         for name in (m for m in methods if m.split("[")[0] in TRAINED and verdict is not None):
             metrics["methods"][name]["feasibility"] = verdict
-    write_eval_outputs(metrics, args.out)
+    write_eval_outputs(metrics, args.out, _sound_speed_section(scenario, args.out))
     print(markdown_table(metrics), end="")
     print(f"wrote {args.out / 'metrics.json'} and {args.out / 'metrics.md'}")
     return 0
+
+
+def _sound_speed_section(scenario: Any, out: Path) -> str:
+    """Where the water has a sound-speed profile: draw it into ``out`` and return metrics.md's section on it
+    (else "", and no figure: matplotlib is not imported)."""
+    from eval.ocean_summary import SOUND_SPEED_FIGURE, has_profile, sound_speed_markdown
+
+    if not has_profile(scenario):
+        return ""
+    from eval.ocean_plots import plot_sound_speed
+
+    out.mkdir(parents=True, exist_ok=True)
+    plot_sound_speed(scenario, out / SOUND_SPEED_FIGURE)
+    return sound_speed_markdown(scenario)

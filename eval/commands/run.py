@@ -48,7 +48,8 @@ def register(sub: Any) -> None:
 
 
 def _write(result: Any, out: Path, uses_ranges: bool, figure: bool = True) -> dict[str, Any]:
-    """Write trace.csv, deliveries.csv, metrics.json and (``figure``) trajectories.png, each atomically.
+    """Write trace.csv, deliveries.csv, metrics.json and (``figure``) trajectories.png (with a depth panel
+    where the depths differ) and, where the water has a sound-speed profile, sound_speed.png, each atomically.
 
     A failed or interrupted run saves its data without the figure: drawing it means importing matplotlib,
     seconds on a busy machine, between the user's Ctrl-C and the exit.
@@ -67,6 +68,8 @@ def _write(result: Any, out: Path, uses_ranges: bool, figure: bool = True) -> di
     write_json(out / "metrics.json", run_file(metrics))
     if not figure:
         return metrics
+    from eval.ocean_plots import plot_sound_speed
+    from eval.ocean_summary import SOUND_SPEED_FIGURE, depth_series, has_profile
     from eval.plots import plot_trajectories
 
     plot_trajectories(
@@ -75,7 +78,10 @@ def _write(result: Any, out: Path, uses_ranges: bool, figure: bool = True) -> di
         [s.name for s in sc.slaves],
         f"{sc.name}: {result.method}, seed {result.seed}",
         out / "trajectories.png",
+        depth_series(sc),
     )
+    if has_profile(sc):
+        plot_sound_speed(sc, out / SOUND_SPEED_FIGURE)
     return metrics
 
 
@@ -161,7 +167,11 @@ def _run(args: argparse.Namespace, scenario: Any, method: Any, name: str, seed: 
     roles = {m.name: "master" for m in scenario.masters} | {s.name: "slave" for s in scenario.slaves}
     run_data = from_result(result.records, result.deliveries, roles, f"{scenario.name}: {name}, seed {seed}")
     write_viewer(run_data, args.out / "mission.html", scenario)
-    print(f"wrote {args.out}/trace.csv, deliveries.csv, metrics.json, trajectories.png, mission.html")
+    from eval.ocean_summary import SOUND_SPEED_FIGURE, has_profile
+
+    profile = f", {SOUND_SPEED_FIGURE}" if has_profile(scenario) else ""
+    files = f"trace.csv, deliveries.csv, metrics.json, trajectories.png{profile}, mission.html"
+    print(f"wrote {args.out}/{files}")
     if args.record is not None:
         from eval.commands.export import export_mcap
 
