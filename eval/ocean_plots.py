@@ -34,11 +34,11 @@ def draw_depths(ax: plt.Axes, series: DepthSeries, slave_colors: Sequence[Any] |
         style = ("--", "-.", ":")[k % 3]
         ax.plot(series.times_s, series.depths_m[name], style, color="black", lw=1.2, alpha=0.7, label=name)
     deepest = max(float(np.max(v)) for v in series.depths_m.values())
-    ax.set_ylim(1.08 * deepest + 1.0, -0.04 * deepest - 1.0)  # inverted: down is deeper
+    ax.set_ylim(1.35 * deepest + 1.0, -0.04 * deepest - 1.0)  # inverted; room for the legend below
     ax.set_xlabel("time (s)")
     ax.set_ylabel("depth (m)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=min(6, len(series.depths_m)), loc="best")
+    ax.legend(fontsize=7, ncol=min(6, len(series.depths_m)), loc="lower center")
 
 
 def track_axes(
@@ -65,9 +65,9 @@ def plot_depth_range_m(scenario: Scenario, profile: SoundSpeedProfile) -> float:
 
 
 def plot_sound_speed(scenario: Scenario, path: Path) -> Path:
-    """The sound speed against depth: the water's profile (its table's depths marked), what the slaves
-    assume, each vehicle's depth (a yo-yo's band shaded) and the ray-mean speed c̄ from each master to each
-    slave; written to ``path``."""
+    """The sound speed against depth: the water's profile (its table's depths marked), the ray-mean speed
+    c̄ from the first master to each depth, what the slaves assume, each vehicle's depth (a yo-yo's band
+    shaded) and c̄ from each master to each slave; written to ``path``."""
     true = true_profile(scenario)
     bottom_m = plot_depth_range_m(scenario, true)
     z = np.linspace(0.0, bottom_m, 400)
@@ -76,6 +76,17 @@ def plot_sound_speed(scenario: Scenario, path: Path) -> Path:
     table = [(c, d) for c, d in zip(true.speeds_mps, true.depths_m, strict=True) if d <= bottom_m]
     if table and not true.is_constant:
         ax.plot(*zip(*table, strict=True), "o", color="black", ms=4, label="table depths")
+    top_m = scenario.masters[0].depth_m
+    ray = [true.harmonic_mean_mps(top_m, float(d)) for d in z]
+    ax.plot(
+        ray,
+        z,
+        "-",
+        color="tab:olive",
+        lw=1.0,
+        alpha=0.8,
+        label=f"c̄ along a ray from {scenario.masters[0].name}",
+    )
     _draw_assumed(ax, scenario, z)
     _draw_vehicles(ax, scenario, true)
     ax.set_ylim(bottom_m, 0.0)

@@ -6,6 +6,7 @@ longer runs against the product would go unseen.  Each runs in a fresh interpret
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -28,6 +29,7 @@ def test_the_scripts_tested_here_are_every_script_under_docs() -> None:
         "docs/closed_loop/analyse.py",
         "docs/closed_loop/departure.py",
         "docs/closed_loop/paired.py",
+        "docs/ocean/mismatch.py",
     ]
 
 
@@ -145,3 +147,24 @@ def test_analyse_writes_the_tables_and_figures_of_four_sweeps(tiny: Path, tmp_pa
     tables = (out / "tables.md").read_text(encoding="utf-8")
     assert tables.count("| slave1 |") == 4 and (out / "current.png").stat().st_size > 0
     assert (out / "loss.png").stat().st_size > 0
+
+
+def test_mismatch_compares_every_assumed_speed_with_the_matched_filter(tmp_path: Path) -> None:
+    out = tmp_path / "mismatch"
+    args = ("--seeds", "3", "--steps", "6", "--speeds", "1480,1500")
+    printed = _script("docs/ocean/mismatch.py", str(out), *args).stdout
+    rows = [line.split(" | ")[0].lstrip("| ") for line in printed.splitlines() if line.startswith("| ")]
+    errors = ["assumed c (m/s)", "---", "true profile (matched)", "1480", "1500"]
+    assert rows == [*errors, "assumed c (m/s)", "---", "1480", "1500"]  # then the range biases
+    study = json.loads((out / "mismatch.json").read_text(encoding="utf-8"))
+    matched, low = study["rows"][0], study["rows"][1]
+    assert matched["assumed_mps"] == 0.0 and matched["slaves"]["slave1"]["minus_matched_m"] == 0.0
+    assert study["seeds"] == [0, 1, 2] and study["steps"] == 6
+    # the paired difference is the difference of the means, on the same seeds
+    for slave in ("slave1", "slave2", "slave3", "mean"):
+        a, b = low["slaves"][slave]["mean_m"], matched["slaves"][slave]["mean_m"]
+        assert low["slaves"][slave]["minus_matched_m"] == pytest.approx(a - b, abs=1e-9)
+    # a 1 km range at 1480 m/s: every ray's mean above 400 m lies within the profile's 1489..1517 m/s there
+    lowest, highest = (1480.0 / 1517.0 - 1.0) * 1000.0, (1480.0 / 1489.0 - 1.0) * 1000.0
+    assert all(lowest < v < highest for v in low["range_bias_m"].values())
+    assert (out / "mismatch.png").stat().st_size > 10_000 and (out / "mismatch.md").read_text() in printed
