@@ -15,7 +15,8 @@ import pytest
 from eval.distributed import DistributedOptions, run_distributed
 from eval.methods import make_method
 from eval.mission import run_inproc
-from eval.scenario import Scenario, load_scenario, with_overrides
+from eval.scenario import Scenario, load_scenario, to_toml, with_overrides
+from tests.conftest import run_cli
 
 pytestmark = pytest.mark.slow
 
@@ -65,3 +66,17 @@ def test_distributed_equals_inproc_for_a_3d_one_way_travel_time_scenario(tmp_pat
     assert result.records == expected.records
     assert result.deliveries == expected.deliveries
     assert (result.plan == expected.plan).all()
+
+
+def test_cenav_run_distributed_writes_the_inproc_files_for_the_3d_scenario(tmp_path: Path) -> None:
+    scenario = tmp_path / "ocean.toml"
+    scenario.write_text(to_toml(_ocean(**{"mission.steps": 8})), encoding="utf-8")
+    a, b = tmp_path / "distributed", tmp_path / "inproc"
+    for out, mode in ((a, "distributed"), (b, "inproc")):
+        done = run_cli(
+            "run", str(scenario), "--method", "fim", "--seed", "5", "--mode", mode, "--out", str(out)
+        )
+        assert done.returncode == 0, done.stderr
+    for name in ("trace.csv", "deliveries.csv", "metrics.json"):
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+    assert (a / "sound_speed.png").is_file() and (b / "sound_speed.png").is_file()
