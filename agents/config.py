@@ -11,6 +11,7 @@ from typing import Annotated, Literal
 import msgspec
 
 from channel.acoustic.config import ChannelConfig, packet_duration_s, slot_offsets_s
+from channel.acoustic.link_noise import FilterRangeNoiseConfig
 from channel.acoustic.sound_speed import Depth, SoundSpeedConfig
 from common.errors import BadInput
 
@@ -180,6 +181,9 @@ class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         masters_dead_reckon: Masters broadcast their own dead-reckoned position instead of the truth.
         range_outliers: Multipath outliers added to the slaves' ranges.
         depth_std_m: Slave depth-sensor noise per reading, metres (a slave at the surface reads 0).
+        master_gps_std_m: GPS noise of a master at the surface, metres per axis (0: the master knows its
+            position); such a master broadcasts its fix and σ²·I as its covariance, even when masters
+            dead-reckon (submerged masters then dead-reckon and broadcast their growing covariance).
     """
 
     slave_distance_std_m: NonNegative = 15.0
@@ -190,10 +194,11 @@ class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     masters_dead_reckon: bool = False
     range_outliers: RangeOutlierConfig = msgspec.field(default_factory=RangeOutlierConfig)
     depth_std_m: NonNegative = 0.1
+    master_gps_std_m: NonNegative = 0.0
 
     def __post_init__(self) -> None:
         for key in ("slave_distance_std_m", "slave_heading_std_rad", "range_std_m", "master_distance_std_m",
-                    "master_heading_std_rad", "depth_std_m"):  # fmt: skip
+                    "master_heading_std_rad", "depth_std_m", "master_gps_std_m"):  # fmt: skip
             if 0.0 < getattr(self, key) < MIN_STD:  # its square underflows: 0 (noise off) or at least MIN_STD
                 raise ValueError(f"{key} = {getattr(self, key)!r}: give 0 (no noise) or at least {MIN_STD:g}")
 
@@ -226,6 +231,11 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         debias_odometry: Predict with the unbiased conversion of model A's increment, e^(σ_ψ²/2)·u, and
             its covariance (``agents.models.odometry``) instead of u and the linearised Q; every filter
             kind alike.  Off (the default), the filter takes u and Q as before.
+        range_noise: The range noise the filter assumes (``channel.acoustic.link_noise``): a fixed R of
+            ``noise.range_std_m``² (the default) or σ_r² of the link budget at each measured range.
+        master_uncertainty: Inflate each range's R by the covariance its master broadcasts, projected on
+            the line of sight (d_hᵀ P d_h / r², d_h the horizontal offset to the master, r the slant range);
+            off (the default), the broadcast position is taken as exact.
     """
 
     kind: str = "ekf"
@@ -238,6 +248,8 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     debias_odometry: bool = False
     assumed_sound_speed: SoundSpeedConfig = msgspec.field(default_factory=SoundSpeedConfig)
     slant: bool = True
+    range_noise: FilterRangeNoiseConfig = msgspec.field(default_factory=FilterRangeNoiseConfig)
+    master_uncertainty: bool = False
 
     def __post_init__(self) -> None:
         from agents.registry import check_filter_name  # the registry imports no config: no cycle

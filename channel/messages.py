@@ -24,6 +24,9 @@ class Ping(msgspec.Struct, frozen=True, tag="ping", omit_defaults=True):
         transmit_time_s: Simulated transmit time stamped by the sender, seconds.
         depth_m: The sender's depth at transmit time, metres, positive down (0, the surface, is left out
             of the encoding, so a surface ping encodes as it did before depths existed).
+        covariance_m2: Row-major 2x2 covariance of ``position_m`` (xx, xy, yx, yy), m²: the sender's own
+            navigation uncertainty (GPS at the surface, dead reckoning submerged); zeros, a master that
+            knows where it is, are left out of the encoding.
     """
 
     sender: str
@@ -31,6 +34,7 @@ class Ping(msgspec.Struct, frozen=True, tag="ping", omit_defaults=True):
     position_m: Vec2
     transmit_time_s: float
     depth_m: float = 0.0
+    covariance_m2: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 class Report(msgspec.Struct, frozen=True, tag="report"):

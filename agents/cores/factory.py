@@ -32,6 +32,7 @@ from agents.models.paths import Trajectory, build_trajectory
 from agents.planning.planners import Planner, PlanningProblem
 from agents.registry import resolve_filter
 from channel.acoustic.config import transmit_offset_s
+from channel.acoustic.link_noise import filter_budget
 from channel.acoustic.sound_speed import SoundSpeedProfile, sound_speed_profile
 from common.memo import BoundedMemo
 from common.seeding import child_rng
@@ -59,9 +60,12 @@ def slave_noise(
     noise: NoiseConfig,
     draw: bool = True,
     submerged: bool = False,
+    link_noise: bool = False,
 ) -> SlaveNoise:
     """Draw every noise sample of ``slave`` from its child generators (zeros with ``draw=False``); a
-    ``submerged`` slave's depth readings too (one at each ping, from their own generators)."""
+    ``submerged`` slave's depth readings too (one at each ping, from their own generators).  With
+    ``link_noise`` the channel times each range with its own noise (``channel.range_noise.kind = "snr"``):
+    the ranges' Gaussian draws are zeros (the outliers stay)."""
     odo_rng = child_rng(seed, "slave", slave, "odometry")
     odometry = np.column_stack(
         [
@@ -70,7 +74,9 @@ def slave_noise(
         ]
     )
     ranges = {
-        m: gaussian(draw, noise.range_std_m, (steps + 1,), child_rng(seed, "slave", slave, "range", m))
+        m: gaussian(
+            draw and not link_noise, noise.range_std_m, (steps + 1,), child_rng(seed, "slave", slave, "range", m)
+        )
         + range_outliers_m(
             noise.range_outliers, steps + 1, child_rng(seed, "slave", slave, "outlier", m), draw
         )
@@ -160,10 +166,13 @@ def build_slave(
         depth_std_m=mission.noise.depth_std_m,
         slant=config.slant,
         assumed_profile=profile,
+        range_budget=filter_budget(channel, config.range_noise),
+        master_uncertainty=config.master_uncertainty,
     )
     depth = depth_track(slave.depth_m, slave.depth_profile)
     steps, submerged = mission.mission.steps, not depth.at_surface
-    draws = slave_noise(seed, slave.name, masters, steps, mission.noise, draw_noise, submerged)
+    link = channel.kind == "acoustic" and channel.range_noise.kind == "snr"
+    draws = slave_noise(seed, slave.name, masters, steps, mission.noise, draw_noise, submerged, link)
     water = mission.environment.current
     motion = None
     if mission.guidance.mode == "estimate":
@@ -212,7 +221,20 @@ def build_master(
             gaussian(True, noise.master_heading_std_rad, (steps,), rng),
         ]
     )
-    navigation = MasterNavigation(dead_reckon=noise.masters_dead_reckon, odometry_noise=odo)
+    gps = noise.master_gps_std_m > 0.0 and master.depth_m == 0.0
+    gps_noise = (
+        gaussian(True, noise.master_gps_std_m, (steps + 1, 2), child_rng(seed, "master", master.name, "gps"))
+        if gps
+        else None
+    )
+    navigation = MasterNavigation(
+        dead_reckon=noise.masters_dead_reckon and not gps,
+        odometry_noise=odo,
+        distance_std_m=noise.master_distance_std_m,
+        heading_std_rad=noise.master_heading_std_rad,
+        gps_noise_m=gps_noise,
+        gps_std_m=noise.master_gps_std_m if gps else 0.0,
+    )
     offset_s = transmit_offset_s(mission.channel, index, plan.shape[1], mission.mission.dt)
     return MasterCore(
         name=master.name,

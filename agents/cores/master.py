@@ -1,7 +1,10 @@
 """The master AUV core: executes its column of the joint plan and pings once per cycle.
 
 No transport code.  By default the broadcast position is the true position (the paper's masters are
-references); with dead reckoning on, the master broadcasts its own DR position (Table 1 master noise).
+references); with dead reckoning on, the master broadcasts its own DR position (Table 1 master noise) and,
+in every ping, its covariance Σ Q_k (model A's odometry covariance of each cycle, from the measured
+increments); a master at the surface with GPS (``noise.master_gps_std_m``) broadcasts the truth plus one
+Gaussian fix error per node (σ per axis, from ``child_rng(seed, "master", name, "gps")``) and σ²·I.
 A master drifts with the ocean current (``agents.models.current``): its navigation sees the drift (it
 is the truth), unless it dead-reckons, whose odometry measures motion through the water only.
 
@@ -22,7 +25,7 @@ import numpy as np
 
 from agents.config import CurrentConfig
 from agents.models.current import current_velocity_mps, drift_m, is_still
-from agents.models.kinematics import advance_pose, dead_reckoning_increment_m
+from agents.models.kinematics import advance_pose, dead_reckoning_increment_m, odometry_covariance_terms_m2
 from agents.models.odometry import OdometryModel
 from agents.planning.belief import SlaveBelief
 from channel.messages import (
@@ -69,10 +72,18 @@ class MasterNavigation:
     Attributes:
         dead_reckon: Broadcast a dead-reckoned position instead of the truth.
         odometry_noise: Shape (N, 2): distance (m) and heading (rad) noise of cycles 1..N.
+        distance_std_m: σ of the distance noise (the DR covariance), metres.
+        heading_std_rad: σ of the heading noise (the DR covariance), radians.
+        gps_noise_m: Shape (N+1, 2): the GPS fix error at nodes 0..N, metres; ``None``: no GPS.
+        gps_std_m: σ of the GPS fix per axis, metres (its broadcast covariance σ²·I).
     """
 
     dead_reckon: bool = False
     odometry_noise: np.ndarray | None = None
+    distance_std_m: float = 0.0
+    heading_std_rad: float = 0.0
+    gps_noise_m: np.ndarray | None = None
+    gps_std_m: float = 0.0
 
 
 class BeliefPlanner(Protocol):
@@ -171,6 +182,11 @@ class MasterCore:
         self.x_m, self.y_m = motion.start_m
         self.heading_rad = motion.heading_rad
         self.nav_m: tuple[float, float] = (float(motion.start_m[0]), float(motion.start_m[1]))
+        self.nav_covariance_m2: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        gps = self.navigation.gps_noise_m
+        self._gps_m: list[list[float]] | None = None if gps is None else np.asarray(gps, dtype=float).tolist()
+        if self._gps_m is not None:
+            self._gps_fix(0)
         self.clock_s, self.cycle = 0.0, 0
         self.received = 0
 
@@ -236,8 +252,27 @@ class MasterCore:
             d_hat, psi_hat = ODOMETRY.measure(chord, self.navigation.odometry_noise[cycle - 1])
             u0, u1 = dead_reckoning_increment_m(d_hat, psi_hat, xp=math)  # ODOMETRY.increment_m on floats
             self.nav_m = (self.nav_m[0] + u0, self.nav_m[1] + u1)
+            nav = self.navigation
+            if nav.distance_std_m > 0.0 or nav.heading_std_rad > 0.0:
+                q = odometry_covariance_terms_m2(d_hat, psi_hat, nav.distance_std_m, nav.heading_std_rad)
+                self.nav_covariance_m2 = (
+                    self.nav_covariance_m2[0] + q[0],
+                    self.nav_covariance_m2[1] + q[1],
+                    self.nav_covariance_m2[2] + q[2],
+                    self.nav_covariance_m2[3] + q[3],
+                )
+        elif self._gps_m is not None:
+            self._gps_fix(cycle)
         else:
             self.nav_m = (float(self.x_m), float(self.y_m))
+
+    def _gps_fix(self, node: int) -> None:
+        """The GPS fix at node ``node``: the truth plus that node's fix error, with covariance σ²·I."""
+        assert self._gps_m is not None
+        ex, ey = self._gps_m[node]
+        self.nav_m = (float(self.x_m) + ex, float(self.y_m) + ey)
+        var_m2 = self.navigation.gps_std_m**2
+        self.nav_covariance_m2 = (var_m2, 0.0, 0.0, var_m2)
 
     def turn_rate_of_rps(self, cycle: int) -> float:
         """Turn rate held over cycle ``cycle`` (the plan's, or the one decided online)."""
@@ -258,7 +293,12 @@ class MasterCore:
                 nav = (nav[0] + dx, nav[1] + dy)
         depth_m = self.motion.depth_m
         ping = Ping(
-            sender=self.name, cycle=self.cycle, position_m=nav, transmit_time_s=self.clock_s + tau, depth_m=depth_m
+            sender=self.name,
+            cycle=self.cycle,
+            position_m=nav,
+            transmit_time_s=self.clock_s + tau,
+            depth_m=depth_m,
+            covariance_m2=self.nav_covariance_m2,
         )
         return Transmission(ping=ping, true_position_m=(float(x), float(y)), true_depth_m=depth_m)
 

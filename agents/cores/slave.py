@@ -14,6 +14,12 @@ dz = (slave's measured depth − master's depth) with h(x) = √(dx² + dy² + d
 (dz / r)²·σ_depth² (the depth reading's error seen along the line of sight).  Where dz = 0 the filter is
 called exactly as in a flat world.
 
+R of each range (``filter.range_noise``, ``filter.master_uncertainty``): σ_r² of ``noise.range_std_m``, or
+of the filter's own link budget at the measured range (``channel.acoustic.link_noise.range_std_m``); with
+the master's broadcast covariance P_m taken into account, plus d_hᵀ P_m d_h / r² (d_h the horizontal offset
+from the master to the slave's estimate when the range is taken, r the measured range); it is fixed for
+each range when the range is taken, and passed to the filter with it.
+
 Every range carries the time the filter believes it was taken:
 
 * ``delay_aware`` (the default): when the sound reached the slave, transmit stamp + time of flight (the
@@ -63,6 +69,7 @@ from agents.models.guidance import GuidedMotion, PlannedMotion
 from agents.models.kinematics import dead_reckoning_increment_m, odometry_covariance_terms_m2
 from agents.models.odometry import OdometryModel, debiased_covariance_terms_m2, debiased_increment_m
 from agents.models.paths import Trajectory
+from channel.acoustic.link_noise import LinkBudget, range_std_m
 from channel.acoustic.sound_speed import SoundSpeedProfile
 from channel.messages import (
     AgentOutput,
@@ -97,6 +104,8 @@ class SlaveSensors:
         depth_std_m: Depth-sensor noise per reading, metres.
         slant: Hand the filter the depth offset of each range (else: every range taken as horizontal).
         assumed_profile: The sound-speed profile the slave assumes (``None``: ``sound_speed_mps``).
+        range_budget: The link budget of the filter's R (``None``: R = ``range_std_m``²).
+        master_uncertainty: Inflate R by the master's broadcast covariance along the line of sight.
     """
 
     distance_std_m: float
@@ -110,6 +119,8 @@ class SlaveSensors:
     depth_std_m: float = 0.0
     slant: bool = True
     assumed_profile: SoundSpeedProfile | None = None
+    range_budget: LinkBudget | None = None
+    master_uncertainty: bool = False
 
     @property
     def keeps_history(self) -> bool:
@@ -161,6 +172,8 @@ class RangeMeasurement(NamedTuple):
         range_m: Measured range, metres.
         beacon_m: The master's broadcast position at transmit time, metres.
         depth_offset_m: The slave's measured depth minus the master's, metres (0: a horizontal range).
+        range_var_m2: σ_r² of this range (the filter's model, the master's covariance included), m²; NaN:
+            the slave's fixed one.
     """
 
     time_s: float
@@ -169,6 +182,7 @@ class RangeMeasurement(NamedTuple):
     range_m: float
     beacon_m: tuple[float, float]
     depth_offset_m: float = 0.0
+    range_var_m2: float = math.nan
 
 
 @dataclass
@@ -205,7 +219,10 @@ def slant_variance_m2(m: RangeMeasurement, range_var_m2: float, depth_var_m2: fl
 
 
 def update_with(filt: SlaveFilter, m: RangeMeasurement, range_var_m2: float, depth_var_m2: float) -> None:
-    """Fuse one range: as in a flat world where dz = 0, else a slant range with its R."""
+    """Fuse one range: as in a flat world where dz = 0, else a slant range with its R (the range's own
+    σ_r² where it has one, else ``range_var_m2``)."""
+    if not math.isnan(m.range_var_m2):
+        range_var_m2 = m.range_var_m2
     beacon = np.asarray(m.beacon_m, dtype=float)
     if m.depth_offset_m == 0.0:
         filt.update_range(m.range_m, beacon, range_var_m2)
@@ -426,7 +443,24 @@ class SlaveCore:
         ping = delivery.ping
         beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
         range_m, dz_m = self.measured_range_m(delivery), self.depth_offset_m(delivery)
-        return RangeMeasurement(time_s, ping.sender, ping.cycle, range_m, beacon, dz_m)
+        var_m2 = self.range_variance_m2(ping, range_m, beacon)
+        return RangeMeasurement(time_s, ping.sender, ping.cycle, range_m, beacon, dz_m, var_m2)
+
+    def range_variance_m2(self, ping: Ping | Report, range_m: float, beacon_m: tuple[float, float]) -> float:
+        """R of a range (see the module docstring), m²: the fixed σ_r² object itself where neither the link
+        model nor the master's covariance applies."""
+        sensors = self.sensors
+        var_m2 = self._range_var_m2
+        if sensors.range_budget is not None:
+            var_m2 = range_std_m(sensors.range_budget, abs(range_m)) ** 2
+        cov = ping.covariance_m2 if isinstance(ping, Ping) else None
+        if sensors.master_uncertainty and cov is not None and any(cov):
+            x_m = self._estimate()
+            dx, dy = x_m[0] - beacon_m[0], x_m[1] - beacon_m[1]
+            r2 = max(range_m * range_m, dx * dx + dy * dy)
+            if r2 > 0.0:
+                var_m2 = var_m2 + (cov[0] * dx * dx + (cov[1] + cov[2]) * dx * dy + cov[3] * dy * dy) / r2
+        return var_m2
 
     def _fuse_now(self, delivery: Delivery) -> None:
         """The range of a delivery taken at the current node: fuse it into the current estimate."""
@@ -434,14 +468,15 @@ class SlaveCore:
         range_m = self.measured_range_m(delivery)
         beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
         dz_m = self.depth_offset_m(delivery)
-        measurement = RangeMeasurement(self.clock_s, ping.sender, ping.cycle, range_m, beacon, dz_m)
+        var_m2 = self.range_variance_m2(ping, range_m, beacon)
+        measurement = RangeMeasurement(self.clock_s, ping.sender, ping.cycle, range_m, beacon, dz_m, var_m2)
         update_floats = self._update_floats
         if dz_m != 0.0:
-            update_with(self.filter, measurement, self._range_var_m2, self._depth_var_m2)
+            update_with(self.filter, measurement, var_m2, self._depth_var_m2)
         elif update_floats is not None:
-            update_floats(range_m, beacon, self._range_var_m2)
+            update_floats(range_m, beacon, var_m2)
         else:
-            self.filter.update_range(range_m, np.asarray(beacon, dtype=float), self._range_var_m2)
+            self.filter.update_range(range_m, np.asarray(beacon, dtype=float), var_m2)
         if self.history:
             self.history[-1].ranges.append(measurement)
         self.applied_from.append(ping.sender)

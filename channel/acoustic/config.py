@@ -15,6 +15,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
+from channel.acoustic.link_noise import RangeNoiseConfig
 from channel.acoustic.presets import PRESETS
 from common.errors import BadInput
 
@@ -140,6 +141,8 @@ class ChannelConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         loss: Packet loss model.
         modem: Modem and link budget.
         tdma: The masters' transmit slots.
+        range_noise: How each range's noise is drawn (``channel.acoustic.link_noise``): a fixed σ, or σ from
+            the SNR of its path (``acoustic`` only).
     """
 
     kind: Literal["ideal", "acoustic"] = "ideal"
@@ -152,6 +155,7 @@ class ChannelConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     loss: LossConfig = msgspec.field(default_factory=LossConfig)
     modem: ModemConfig = msgspec.field(default_factory=ModemConfig)
     tdma: TdmaConfig = msgspec.field(default_factory=TdmaConfig)
+    range_noise: RangeNoiseConfig = msgspec.field(default_factory=RangeNoiseConfig)
 
     def __post_init__(self) -> None:
         """A TDMA slot left out takes the modem preset's.
@@ -239,6 +243,8 @@ def check_channel(
         for name in getattr(config, key):
             if name not in agent_names:
                 raise BadInput(f"channel.{key}.{name}: no agent of that name")
+    if config.range_noise.kind == "snr" and config.kind != "acoustic":
+        raise BadInput("channel.range_noise.kind: 'snr' needs channel.kind = 'acoustic' (the ideal channel keeps a fixed σ)")
     if config.kind != "acoustic" or not config.tdma.enabled:
         return
     tdma, count = config.tdma, len(master_names)

@@ -14,7 +14,11 @@ arrival of the packet to its end; at the end the outcome is decided, in this ord
    slave's report also ``loss.report_probability`` (one more uniform per link and report from
    ``child_rng(seed, "channel", "report-loss", sender, receiver)``: lost if it is below the probability);
 
-and a decoded packet is handed to the receiver ``processing_delay_s`` later.  The modem measures the
+and a decoded packet is handed to the receiver ``processing_delay_s`` later.  With
+``range_noise.kind = "snr"`` the modem also mistimes the first arrival: by σ_r / c times one standard
+normal per link and packet (``child_rng(seed, "channel", "range-noise", sender, receiver)``, drawn at
+transmit time for every packet, lost or not), σ_r the link budget's range noise over the packet's path
+(``channel.acoustic.link_noise.range_std_m``).  The modem measures the
 time of flight from the transmit stamp to the first arrival of the packet, on its own clock: a clock
 offset per agent biases it by (receiver offset − sender offset), and a clock drift per agent by what
 each clock has drifted since the start (``channel.acoustic.config.measured_time_of_flight_s``).
@@ -32,6 +36,7 @@ import simpy
 
 from channel.acoustic.config import ChannelConfig, measured_time_of_flight_s, packet_duration_s
 from channel.acoustic.ideal import DeliverFn
+from channel.acoustic.link_noise import channel_budget, range_std_m
 from channel.acoustic.physics import (
     ebn0_db,
     extrapolate_depth_m,
@@ -59,6 +64,7 @@ class Reception:
         path_m: Distance the sound travelled (c · travel time), metres.
         model_lost: Whether the loss model (or, for a report, the report loss) drops it (drawn at
             transmit time).
+        timing_error_s: The modem's error timing the first arrival (``range_noise.kind = "snr"``), s.
     """
 
     tx: Transmission
@@ -67,6 +73,7 @@ class Reception:
     end_s: float
     path_m: float
     model_lost: bool
+    timing_error_s: float = 0.0
 
 
 def success_probability(config: ChannelConfig, path_m: float) -> float:
@@ -102,6 +109,8 @@ class AcousticChannel:
         self._deliver: DeliverFn | None = None
         self._loss_rngs: dict[tuple[str, str], Any] = {}
         self._report_loss_rngs: dict[tuple[str, str], Any] = {}
+        self._timing_rngs: dict[tuple[str, str], Any] = {}
+        self._budget = channel_budget(config) if config.range_noise.kind == "snr" else None
         self._receptions: dict[str, list[Reception]] = {}
         self._transmitting: dict[str, list[tuple[float, float]]] = {}
 
@@ -141,7 +150,17 @@ class AcousticChannel:
         if isinstance(tx.ping, Report) and self.config.loss.report_probability > 0.0:
             lost = self._report_lost(tx.ping.sender, receiver) or lost  # drawn for every report and link
         start_s = t_s + tau_s
-        return Reception(tx, receiver, start_s, start_s + self.duration_s, path_m, lost)
+        timing_s = 0.0 if self._budget is None else self._timing_error_s(tx.ping.sender, receiver, path_m)
+        return Reception(tx, receiver, start_s, start_s + self.duration_s, path_m, lost, timing_s)
+
+    def _timing_error_s(self, sender: str, receiver: str, path_m: float) -> float:
+        """One draw of the modem's arrival-time error on the link ``sender`` → ``receiver``, seconds."""
+        assert self._budget is not None
+        key = (sender, receiver)
+        if key not in self._timing_rngs:
+            self._timing_rngs[key] = child_rng(self.seed, "channel", "range-noise", sender, receiver)
+        z = float(self._timing_rngs[key].standard_normal())
+        return z * range_std_m(self._budget, path_m) / self._budget.sound_speed_mps
 
     def _loss_rng(self, sender: str, receiver: str) -> Any:
         key = (sender, receiver)
@@ -171,6 +190,8 @@ class AcousticChannel:
         tof_s = measured_time_of_flight_s(
             self.config, ping.sender, rec.receiver, ping.transmit_time_s, rec.start_s
         )
+        if self._budget is not None:
+            tof_s = tof_s + rec.timing_error_s
         delivery = Delivery(ping=ping, arrival_time_s=handover_s, time_of_flight_s=tof_s)
         if handover_s > env.now:
             yield env.timeout(handover_s - env.now)
