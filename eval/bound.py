@@ -6,7 +6,9 @@ recursion is ``agents.estimation.information`` (the one the ``fim`` planner pred
 
 ``channel_pcrlb_position_std_m`` is the bound for what the channel delivered: only the ranges that arrived,
 each counted at the time it was measured and usable from its hand-over on, each weighted by the
-information reduction of the contaminated range likelihood (``docs/metrics.md``).
+information reduction of the contaminated range likelihood (``docs/metrics.md``), and each with its own
+variance where it has one: the link budget's σ_r² over its path (``channel.acoustic.link_noise``) plus its
+master's navigation covariance projected on the line of sight.
 """
 
 from __future__ import annotations
@@ -123,12 +125,15 @@ class DeliveredRange(NamedTuple):
         handed_over_s: When the modem handed it to the vehicle, seconds.
         master_m: The master's true position at the transmit time, metres.
         depth_offset_m: The slave's depth minus the master's, metres (0: a horizontal range).
+        range_var_m2: The range's variance, m² (σ_r² of its path, plus the master's covariance along
+            the line of sight); NaN: ``range_std_m``².
     """
 
     measured_s: float
     handed_over_s: float
     master_m: tuple[float, float]
     depth_offset_m: float = 0.0
+    range_var_m2: float = math.nan
 
 
 def channel_pcrlb_position_std_m(
@@ -149,7 +154,8 @@ def channel_pcrlb_position_std_m(
     contaminated range likelihood, ``information.outlier_information_factor``) counts in the cycle it was
     measured in, at its time within the cycle (the slave's true position then), and only from the first
     node at or after its hand-over (``information.delayed_trace_of_inverse_m2``); one handed over
-    ``max_lag_cycles`` or more cycles after its own is dropped, as the filter drops it.
+    ``max_lag_cycles`` or more cycles after its own is dropped, as the filter drops it.  A range with a
+    ``range_var_m2`` of its own counts with that variance instead of ``range_std_m``².
 
     Args:
         true_m: True slave positions at nodes 0..N (node k at time k·dt), shape (N+1, 2).
@@ -176,9 +182,10 @@ def channel_pcrlb_position_std_m(
         share = min(1.0, max(1e-12, (r.measured_s - times[cycle - 1]) / dt_s))
         slave = np.array([np.interp(r.measured_s, times, true_m[:, i]) for i in (0, 1)])
         master = np.asarray(r.master_m, dtype=float)
+        std_m = range_std_m if math.isnan(r.range_var_m2) else math.sqrt(r.range_var_m2)
         if r.depth_offset_m == 0.0:
-            term = info.range_information(slave, master, range_std_m, information_factor)
+            term = info.range_information(slave, master, std_m, information_factor)
         else:
-            term = info.range_information(slave, master, range_std_m, information_factor, r.depth_offset_m)
+            term = info.range_information(slave, master, std_m, information_factor, r.depth_offset_m)
         timed.append(info.TimedRange(cycle, share, usable, term))
     return np.sqrt(info.delayed_trace_of_inverse_m2(first, q, timed))

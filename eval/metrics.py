@@ -22,6 +22,8 @@ import numpy as np
 
 from agents.estimation.information import outlier_information_factor
 from agents.models.depth import DepthTrack, depth_track
+from agents.models.odometry import OdometryModel
+from channel.acoustic.link_noise import LinkBudget, channel_budget, range_std_m
 from channel.messages import DeliveryLogEntry, NodeRecord
 from common.memo import BoundedMemo
 from eval.bound import DeliveredRange, channel_pcrlb_position_std_m, pcrlb_position_std_m
@@ -185,13 +187,16 @@ def delivered_ranges(
     """The masters' pings the channel delivered to ``slave``, timed as the slave's filter times them.
 
     Delay-aware: measured when the sound reached the slave (transmit time + time of flight, the flight
-    solved on the true tracks; never after the hand-over); naive: at the hand-over.
+    solved on the true tracks; never after the hand-over); naive: at the hand-over.  Each range's own
+    variance (``range_variance_m2``) where the link budget or its master's navigation error sets it.
     """
     times, track = _track_at(rows)
     tracks = {name: _track_at(recs) for name, recs in masters.items() if recs}
     c = scenario.channel.sound_speed_mps
     depth = _depth_track(slave, scenario)
     master_depth = {m.name: m.depth_m for m in scenario.masters}
+    budget = link_budget(scenario)
+    errors = {name: master_error_m2(name, recs, scenario) for name, recs in masters.items() if recs}
     out = []
     for d in deliveries:
         if d.receiver != slave or d.outcome != "delivered" or d.sender not in tracks:
@@ -215,8 +220,58 @@ def delivered_ranges(
         measured = min(arrive, d.arrival_time_s) if scenario.filter.delay_aware else d.arrival_time_s
         if depth is not None:
             dz = depth.at_m(measured) - master_depth.get(d.sender, 0.0)
-        out.append(DeliveredRange(measured, d.arrival_time_s, master, dz))
+        offset = (float(at[0]) - master[0], float(at[1]) - master[1])
+        var_m2 = range_variance_m2(budget, errors[d.sender], d.cycle, offset, dz, scenario.noise.range_std_m)
+        out.append(DeliveredRange(measured, d.arrival_time_s, master, dz, var_m2))
     return out
+
+
+def link_budget(scenario: Scenario) -> LinkBudget | None:
+    """The channel's link budget where it sets each range's noise (``channel.range_noise.kind = "snr"`` on
+    the acoustic channel), else ``None``."""
+    channel = scenario.channel
+    if channel.kind == "acoustic" and channel.range_noise.kind == "snr":
+        return channel_budget(channel)
+    return None
+
+
+def master_error_m2(name: str, rows: Sequence[NodeRecord], scenario: Scenario) -> np.ndarray | None:
+    """The covariance of master ``name``'s broadcast position at each node 0..N, shape (N+1, 2, 2), m²:
+    σ_gps²·I for a master at the surface with GPS, Σ Q_k along its true chords for a dead-reckoning one;
+    ``None`` for a master that broadcasts the truth."""
+    n = scenario.noise
+    depth_m = next((m.depth_m for m in scenario.masters if m.name == name), 0.0)
+    if n.master_gps_std_m > 0.0 and depth_m == 0.0:
+        return np.broadcast_to(np.eye(2) * n.master_gps_std_m**2, (len(rows), 2, 2))
+    if not n.masters_dead_reckon or (n.master_distance_std_m == 0.0 and n.master_heading_std_rad == 0.0):
+        return None
+    odometry = OdometryModel(n.master_distance_std_m, n.master_heading_std_rad)
+    chords = np.diff(np.array([r.true_m for r in rows], dtype=float), axis=0)
+    steps = [odometry.chord_covariance_m2(chord) for chord in chords]
+    return np.concatenate([np.zeros((1, 2, 2)), np.cumsum(np.array(steps).reshape(-1, 2, 2), axis=0)])
+
+
+def range_variance_m2(
+    budget: LinkBudget | None,
+    master_error_m2: np.ndarray | None,
+    cycle: int,
+    offset_m: tuple[float, float],
+    depth_offset_m: float,
+    fixed_std_m: float,
+) -> float:
+    """The variance of one delivered range for the bound, m²: σ_r² of the link budget over the slant path
+    (else ``fixed_std_m``²) plus the master's covariance at the ping's node along the line of sight,
+    d_hᵀ P d_h / r² (d_h the horizontal offset from the master to the slave, r the slant range); NaN where
+    neither applies (the bound's own fixed σ, the same bits as before)."""
+    if budget is None and master_error_m2 is None:
+        return math.nan
+    slant2 = offset_m[0] ** 2 + offset_m[1] ** 2 + depth_offset_m**2
+    var_m2 = fixed_std_m**2 if budget is None else range_std_m(budget, math.sqrt(slant2)) ** 2
+    if master_error_m2 is not None and slant2 > 0.0:
+        p = master_error_m2[min(cycle, len(master_error_m2) - 1)]
+        dx, dy = offset_m
+        var_m2 += float(p[0, 0] * dx * dx + 2.0 * p[0, 1] * dx * dy + p[1, 1] * dy * dy) / slant2
+    return var_m2
 
 
 def slave_channel_bound_m(
