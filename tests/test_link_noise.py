@@ -140,19 +140,19 @@ def _short(scenario: Scenario, steps: int = 40) -> Scenario:
 class _Spy(RangeEkf):
     """An EKF that keeps the R it is handed with each range."""
 
-    variances: list[tuple[float, float]]
-
     def update_range(self, range_m, beacon_m, variance_m2, *args, **kw):  # type: ignore[no-untyped-def]
         self.__dict__.setdefault("variances", []).append((float(range_m), float(variance_m2)))
         return super().update_range(range_m, beacon_m, variance_m2, *args, **kw)
 
-    def update_range_floats(self, range_m, beacon_m, variance_m2):  # type: ignore[no-untyped-def]
+    def update_range_floats(self, range_m, beacon_m, variance_m2, *args, **kw):  # type: ignore[no-untyped-def,override]
         self.__dict__.setdefault("variances", []).append((float(range_m), float(variance_m2)))
-        return super().update_range_floats(range_m, beacon_m, variance_m2)
+        return super().update_range_floats(range_m, beacon_m, variance_m2, *args, **kw)
 
 
 def test_the_slave_hands_its_filter_the_r_of_its_own_model() -> None:
-    scenario = with_overrides(load_scenario("paper"), [*STUDY_LINK, ("filter.range_noise", {"kind": "snr", "floor_m": 2.0})])
+    scenario = with_overrides(
+        load_scenario("paper"), [*STUDY_LINK, ("filter.range_noise", {"kind": "snr", "floor_m": 2.0})]
+    )
     mission = agent_mission(_short(scenario))
     slave = build_slave(mission, 0, seed=1)
     spy = _Spy(np.asarray(slave.filter.position_m), np.asarray(slave.filter.covariance_m2))
@@ -161,7 +161,7 @@ def test_the_slave_hands_its_filter_the_r_of_its_own_model() -> None:
     assert assumed is not None and assumed.floor_m == 2.0 and assumed.noise_level_db == 75.0
     ping = Ping("master1", 1, (1000.0, 0.0), 0.0)
     slave.deliver(Delivery(ping, 0.0, 1.0))  # at the node: fused now
-    (range_m, var_m2), = spy.variances
+    ((range_m, var_m2),) = spy.__dict__["variances"]
     assert var_m2 == pytest.approx(range_std_m(assumed, abs(range_m)) ** 2, rel=1e-12)
 
 
@@ -204,7 +204,7 @@ def test_an_ekf_whose_r_follows_the_snr_stays_consistent_and_a_mismatched_one_do
 
 def test_the_channel_bound_counts_each_range_with_its_own_variance() -> None:
     true = np.array([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0]])
-    kw = dict(initial_std_m=1.0, distance_std_m=2.0, heading_std_rad=0.05)
+    kw: dict = dict(initial_std_m=1.0, distance_std_m=2.0, heading_std_rad=0.05)
     ranges = [DeliveredRange(10.0, 10.0, (500.0, 0.0)), DeliveredRange(20.0, 20.0, (20.0, 400.0))]
     at_8 = channel_pcrlb_position_std_m(true, 10.0, ranges, range_std_m=8.0, **kw)
     own = [r._replace(range_var_m2=64.0) for r in ranges]
@@ -215,7 +215,7 @@ def test_the_channel_bound_counts_each_range_with_its_own_variance() -> None:
     # node 1 by hand: J1 = (Q + I)⁻¹ + h hᵀ / σ² with h = x̂ (the master lies on the x axis)
     from agents.models.odometry import OdometryModel
 
-    q = OdometryModel(2.0, 0.05).chord_covariance_m2(np.array([10.0, 0.0]))
+    q = OdometryModel(2.0, 0.05).chord_covariance_m2([10.0, 0.0])
     j1 = np.linalg.inv(q + np.eye(2)) + np.diag([1.0, 0.0])
     assert better[0] == pytest.approx(math.sqrt(np.trace(np.linalg.inv(j1))), rel=1e-9)
 
@@ -237,7 +237,9 @@ def _write(tmp_path: Path, data: dict) -> Path:
         ("noise", "master_gps_std_m", -3.0, "noise.master_gps_std_m"),
     ],
 )
-def test_bad_link_settings_are_one_line_naming_the_field(table: str, key: str, value: object, field: str) -> None:
+def test_bad_link_settings_are_one_line_naming_the_field(
+    table: str, key: str, value: object, field: str
+) -> None:
     data = to_dict(with_overrides(load_scenario("paper"), [("channel.kind", "acoustic")]))
     if table == "noise":
         data["noise"][key] = value

@@ -60,7 +60,11 @@ def test_a_surface_master_with_gps_broadcasts_its_fix_and_sigma_squared() -> Non
 
 
 def test_a_submerged_master_dead_reckons_and_broadcasts_its_growing_covariance() -> None:
-    overrides = [("noise.master_gps_std_m", 3.0), ("noise.masters_dead_reckon", True), ("masters.0.depth_m", 50.0)]
+    overrides = [
+        ("noise.master_gps_std_m", 3.0),
+        ("noise.masters_dead_reckon", True),
+        ("masters.0.depth_m", 50.0),
+    ]
     scenario, core = _master(overrides)
     n = scenario.noise
     odo = core.navigation.odometry_noise
@@ -74,7 +78,9 @@ def test_a_submerged_master_dead_reckons_and_broadcasts_its_growing_covariance()
         chord = true - last_true  # no current: the chord through the water is the true one
         d_hat = math.hypot(*chord) + odo[cycle - 1][0]
         psi_hat = math.atan2(chord[1], chord[0]) + odo[cycle - 1][1]
-        expected += odometry_covariance_terms_m2(d_hat, psi_hat, n.master_distance_std_m, n.master_heading_std_rad)
+        expected += odometry_covariance_terms_m2(
+            d_hat, psi_hat, n.master_distance_std_m, n.master_heading_std_rad
+        )
         cov = out.transmissions[0].ping.covariance_m2
         np.testing.assert_allclose(cov, expected, rtol=1e-12)
         assert cov[0] + cov[3] > previous
@@ -95,9 +101,9 @@ class _Spy(RangeEkf):
         self.__dict__.setdefault("variances", []).append(float(variance_m2))
         return super().update_range(range_m, beacon_m, variance_m2, *args, **kw)
 
-    def update_range_floats(self, range_m, beacon_m, variance_m2):  # type: ignore[no-untyped-def]
+    def update_range_floats(self, range_m, beacon_m, variance_m2, *args, **kw):  # type: ignore[no-untyped-def,override]
         self.__dict__.setdefault("variances", []).append(float(variance_m2))
-        return super().update_range_floats(range_m, beacon_m, variance_m2)
+        return super().update_range_floats(range_m, beacon_m, variance_m2, *args, **kw)
 
 
 @pytest.mark.parametrize("inflate", [True, False])
@@ -115,7 +121,7 @@ def test_the_slave_inflates_r_by_the_masters_covariance_along_the_line_of_sight(
     dx, dy = -300.0, 400.0  # from the master to the slave's estimate
     along = (9.0 * dx * dx + 2.0 * 1.0 * dx * dy + 4.0 * dy * dy) / max(measured**2, 500.0**2)
     expected = scenario.noise.range_std_m**2 + (along if inflate else 0.0)
-    assert spy.variances == [pytest.approx(expected, rel=1e-12)]
+    assert spy.__dict__["variances"] == [pytest.approx(expected, rel=1e-12)]
 
 
 def test_the_bound_adds_the_masters_covariance_along_the_line_of_sight() -> None:
@@ -134,10 +140,13 @@ def test_the_bounds_master_covariance_is_gps_or_the_sum_of_the_dead_reckoning_st
     assert gps is not None and np.all(gps == np.eye(2) * 25.0)
     dr = with_overrides(scenario, [("noise.master_gps_std_m", 0.0), ("noise.masters_dead_reckon", True)])
     cov = master_error_m2("master1", rows, dr)
+    assert cov is not None
     model = OdometryModel(dr.noise.master_distance_std_m, dr.noise.master_heading_std_rad)
     chords = np.diff([r.true_m for r in rows], axis=0)
     np.testing.assert_allclose(cov[3], sum(model.chord_covariance_m2(c) for c in chords[:3]), rtol=1e-12)
-    assert master_error_m2("master1", rows, with_overrides(dr, [("noise.masters_dead_reckon", False)])) is None
+    assert (
+        master_error_m2("master1", rows, with_overrides(dr, [("noise.masters_dead_reckon", False)])) is None
+    )
 
 
 def _ensemble(overrides: list) -> dict:

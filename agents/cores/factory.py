@@ -75,7 +75,10 @@ def slave_noise(
     )
     ranges = {
         m: gaussian(
-            draw and not link_noise, noise.range_std_m, (steps + 1,), child_rng(seed, "slave", slave, "range", m)
+            draw and not link_noise,
+            noise.range_std_m,
+            (steps + 1,),
+            child_rng(seed, "slave", slave, "range", m),
         )
         + range_outliers_m(
             noise.range_outliers, steps + 1, child_rng(seed, "slave", slave, "outlier", m), draw

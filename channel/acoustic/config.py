@@ -244,7 +244,9 @@ def check_channel(
             if name not in agent_names:
                 raise BadInput(f"channel.{key}.{name}: no agent of that name")
     if config.range_noise.kind == "snr" and config.kind != "acoustic":
-        raise BadInput("channel.range_noise.kind: 'snr' needs channel.kind = 'acoustic' (the ideal channel keeps a fixed σ)")
+        raise BadInput(
+            "channel.range_noise.kind: 'snr' needs channel.kind = 'acoustic' (the ideal channel keeps a fixed σ)"
+        )
     if config.kind != "acoustic" or not config.tdma.enabled:
         return
     tdma, count = config.tdma, len(master_names)

@@ -24,14 +24,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, Literal
+from typing import Annotated, Any, Literal, Protocol
 
 import msgspec
 
 from channel.acoustic.physics import snr_db, transmission_loss_db
-
-if TYPE_CHECKING:
-    from channel.acoustic.config import ChannelConfig
 
 MAX_VALUE = 1e9
 _STRUCT = {"frozen": True, "kw_only": True, "forbid_unknown_fields": True}
@@ -88,6 +85,29 @@ class FilterRangeNoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-ar
     duration_s: Positive | None = None
     implementation_loss_db: Annotated[float, msgspec.Meta(ge=0.0, le=400.0)] | None = None
     floor_m: NonNegative | None = None
+
+
+ASSUMED_KEYS = (
+    "source_level_db", "noise_level_db", "frequency_khz", "spreading_factor", "bandwidth_hz", "duration_s",
+    "implementation_loss_db", "floor_m",
+)  # fmt: skip
+"""The keys of ``FilterRangeNoiseConfig`` that replace the channel's in a filter's budget."""
+
+
+class ChannelConfig(Protocol):
+    """What the budget reads of ``channel.acoustic.config.ChannelConfig`` (which imports this module)."""
+
+    @property
+    def modem(self) -> Any:
+        """``[channel.modem]``."""
+
+    @property
+    def range_noise(self) -> RangeNoiseConfig:
+        """``[channel.range_noise]``."""
+
+    @property
+    def sound_speed_mps(self) -> float:
+        """The channel's speed of sound, m/s."""
 
 
 @dataclass(frozen=True)
@@ -181,10 +201,5 @@ def filter_budget(channel: ChannelConfig, assumed: FilterRangeNoiseConfig) -> Li
     if assumed.kind == "fixed":
         return None
     truth = channel_budget(channel)
-    changes = {
-        key: getattr(assumed, key)
-        for key in ("source_level_db", "noise_level_db", "frequency_khz", "spreading_factor", "bandwidth_hz",
-                    "duration_s", "implementation_loss_db", "floor_m")  # fmt: skip
-        if getattr(assumed, key) is not None
-    }
+    changes = {key: getattr(assumed, key) for key in ASSUMED_KEYS if getattr(assumed, key) is not None}
     return LinkBudget(**{**truth.__dict__, **changes})
