@@ -24,6 +24,7 @@ from channel.acoustic.link_noise import (
     arrival_time_std_s,
     channel_budget,
     filter_budget,
+    range_std_array_m,
     range_std_m,
 )
 from channel.acoustic.model import AcousticChannel
@@ -77,6 +78,12 @@ def test_sigma_grows_with_range_and_is_floored() -> None:
     loud = range_std_m(_budget(source_level_db=190.0), 3000.0)
     assert 0.5 < loud < 0.51  # 40 dB more: the CRB term is 100 times smaller, the floor remains
     assert range_std_m(_budget(implementation_loss_db=10.0), 3000.0) > sigmas[3]
+
+
+def test_the_array_form_is_the_scalar_one_element_by_element() -> None:
+    paths = np.array([[10.0, 500.0], [3000.0, 6000.0]])
+    got = range_std_array_m(_budget(), paths)
+    assert got.shape == (2, 2) and got[1, 0] == range_std_m(_budget(), 3000.0)
 
 
 def test_arrival_time_bound_scales_as_one_over_root_snr_and_band() -> None:
@@ -269,3 +276,18 @@ def test_a_bad_bandwidth_exits_2_with_one_line(tmp_path: Path, value: float) -> 
     assert result.returncode == 2, result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "channel.range_noise.bandwidth_hz" in lines[0], lines
+
+
+@pytest.mark.slow
+def test_a_link_noise_mission_with_gps_masters_distributed_is_the_inproc_one(tmp_path: Path) -> None:
+    from eval.distributed import run_distributed
+
+    overrides = [("mission.steps", 15), ("channel.kind", "acoustic"), *STUDY_LINK[1:],
+                 ("filter.range_noise", {"kind": "snr", "noise_level_db": 70.0}),
+                 ("noise.master_gps_std_m", 4.0), ("filter.master_uncertainty", True)]  # fmt: skip
+    scenario = with_overrides(load_scenario("thermocline"), overrides)
+    result = run_distributed(scenario, "zigzag", 3, tmp_path)
+    expected = run_inproc(scenario, make_method("zigzag", scenario, None), 3)
+    masters = {m.name for m in scenario.masters}
+    assert any(r.nav_m != r.true_m for r in expected.records if r.agent in masters)
+    assert result.records == expected.records and result.deliveries == expected.deliveries

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Annotated, Any, Literal, Protocol
 
 import msgspec
+import numpy as np
 
 from channel.acoustic.physics import snr_db, transmission_loss_db
 
@@ -177,6 +178,12 @@ def range_std_m(budget: LinkBudget, path_m: float) -> float:
     snr_linear = 10.0 ** (received_snr_db(budget, path_m) / 10.0)
     crb_m = budget.sound_speed_mps * arrival_time_std_s(snr_linear, budget.bandwidth_hz, budget.duration_s)
     return math.hypot(budget.floor_m, crb_m)
+
+
+def range_std_array_m(budget: LinkBudget, paths_m: np.ndarray) -> np.ndarray:
+    """``range_std_m`` of every path of an array (any shape), metres: for a planner's batch of ranges."""
+    paths = np.asarray(paths_m, dtype=float)
+    return np.array([range_std_m(budget, float(r)) for r in paths.reshape(-1)]).reshape(paths.shape)
 
 
 def channel_budget(channel: ChannelConfig) -> LinkBudget:
