@@ -3,6 +3,7 @@
     python benchmarks/link_study.py snr [METHOD] [SEEDS]    # default: fim 20
     python benchmarks/link_study.py snr-linear [METHOD] [SEEDS]
     python benchmarks/link_study.py gps [METHOD] [SEEDS]
+    python benchmarks/link_study.py sigma OUT.png            # σ_r against slant range (docs/ocean/link_sigma.png)
 
 ``snr``: the ``thermocline`` fleet on the acoustic channel, with the fixed 8 m range noise and with the
 range noise of a quiet narrowband ranging ping (``LINK``), the filter's R fixed, matched or mismatched.
@@ -68,8 +69,38 @@ STUDIES: dict[str, list[Variant]] = {
 }
 
 
+def sigma_figure(path: str) -> None:
+    """Plot σ_r and the SNR of ``LINK`` against the slant range, with the fixed 8 m, to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from channel.acoustic.link_noise import channel_budget, range_std_array_m, received_snr_db
+
+    scenario = with_overrides(load_scenario("thermocline"), [("channel.kind", "acoustic"), *LINK])
+    budget = channel_budget(scenario.channel)
+    ranges_m = np.linspace(50.0, 4000.0, 400)
+    fig, ax = plt.subplots(figsize=(6.0, 3.6))
+    ax.plot(ranges_m, range_std_array_m(budget, ranges_m), label="σ_r, snr model")
+    ax.axhline(8.0, color="grey", linestyle="--", label="fixed σ_r = 8 m")
+    ax.set_xlabel("slant range (m)")
+    ax.set_ylabel("range noise σ_r (m)")
+    snr = ax.twinx()
+    snr.plot(ranges_m, [received_snr_db(budget, float(r)) for r in ranges_m], color="tab:orange", alpha=0.6)
+    snr.set_ylabel("SNR (dB)", color="tab:orange")
+    ax.legend(loc="upper left")
+    ax.set_title("10 ms, 100 Hz ping, SL 150 dB, NL 75 dB")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main(argv: list[str]) -> None:
-    """Print one Markdown table of the study ``argv[0]``."""
+    """Print one Markdown table of the study ``argv[0]`` (or write the σ figure)."""
+    if argv and argv[0] == "sigma":
+        sigma_figure(argv[1] if len(argv) > 1 else "link_sigma.png")
+        return
     study = argv[0] if argv else "snr"
     method_name = argv[1] if len(argv) > 1 else "fim"
     seeds = int(argv[2]) if len(argv) > 2 else 20
