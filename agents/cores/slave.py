@@ -17,8 +17,8 @@ called exactly as in a flat world.
 R of each range (``filter.range_noise``, ``filter.master_uncertainty``): σ_r² of ``noise.range_std_m``, or
 of the filter's own link budget at the measured range (``channel.acoustic.link_noise.range_std_m``); with
 the master's broadcast covariance P_m taken into account, plus d_hᵀ P_m d_h / r² (d_h the horizontal offset
-from the master to the slave's estimate when the range is taken, r the measured range); it is fixed for
-each range when the range is taken, and passed to the filter with it.
+from the master to the slave's estimate when the range is taken, r the measured range, at least |d_h|); it
+is fixed for each range when the range is taken, and passed to the filter with it.
 
 Every range carries the time the filter believes it was taken:
 
