@@ -226,6 +226,12 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         debias_odometry: Predict with the unbiased conversion of model A's increment, e^(σ_ψ²/2)·u, and
             its covariance (``agents.models.odometry``) instead of u and the linearised Q; every filter
             kind alike.  Off (the default), the filter takes u and Q as before.
+        clock: The slave's modem clock in the filter (``docs/ocean/clocks.md``): ``"none"`` (the default,
+            the plain EKF), ``"offset"`` (an offset state b, s) or ``"offset-drift"`` (b and a drift d, ppm),
+            each range modelled as ρ + c·(b + d·t) against masters whose clocks are synchronised; needs
+            ``kind = "ekf"`` (the ``dr`` method still runs).
+        clock_offset_std_s: Prior standard deviation of the clock offset, seconds.
+        clock_drift_std_ppm: Prior standard deviation of the clock drift, ppm.
     """
 
     kind: str = "ekf"
@@ -238,11 +244,16 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     debias_odometry: bool = False
     assumed_sound_speed: SoundSpeedConfig = msgspec.field(default_factory=SoundSpeedConfig)
     slant: bool = True
+    clock: Literal["none", "offset", "offset-drift"] = "none"
+    clock_offset_std_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.01
+    clock_drift_std_ppm: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 20.0
 
     def __post_init__(self) -> None:
         from agents.registry import check_filter_name  # the registry imports no config: no cycle
 
         check_filter_name(self.kind)
+        if self.clock != "none" and self.kind not in ("ekf", "dr"):  # dr: the method that ignores ranges
+            raise BadInput(f"clock: {self.clock!r} needs kind = 'ekf' (got {self.kind!r})")
         if self.assumed_sound_speed_mps > 0.0 and self.assumed_sound_speed.kind != "constant":
             raise ValueError("assumed_sound_speed: no effect with assumed_sound_speed_mps > 0 (give one of the two)")
 

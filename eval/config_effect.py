@@ -91,7 +91,8 @@ def _one_master(s: Scenario) -> bool:
 RULES: tuple[Inert, ...] = (
     Inert(
         ("channel.processing_delay_s", "channel.half_duplex", "channel.collisions", "channel.clock_offsets_s",
-         "channel.clock_drift_ppm", "channel.loss", "channel.modem", "channel.tdma", "filter.max_lag_cycles"),
+         "channel.clock_drift_ppm", "channel.loss", "channel.modem", "channel.tdma", "filter.max_lag_cycles",
+         "filter.clock"),
         _ideal,
         "on the ideal channel (channel.kind = 'ideal' delivers every ping at once, never lost)",
         "set channel.kind = 'acoustic' or remove the key",
@@ -110,6 +111,11 @@ RULES: tuple[Inert, ...] = (
     Inert(("filter.max_lag_cycles",), lambda s: not s.filter.delay_aware,
           "with filter.delay_aware = false (the naive filter re-filters nothing)",
           "set filter.delay_aware = true or remove the key"),
+    Inert(("filter.clock_offset_std_s", "filter.clock_drift_std_ppm"), lambda s: s.filter.clock == "none",
+          "with filter.clock = 'none' (the filter has no clock states)",
+          "set filter.clock = 'offset' or 'offset-drift', or remove the key"),
+    Inert(("filter.clock_drift_std_ppm",), lambda s: s.filter.clock == "offset",
+          "with filter.clock = 'offset' (no drift state)", "set filter.clock = 'offset-drift' or remove the key"),
     Inert(("noise.range_outliers.excess_min_m", "noise.range_outliers.excess_max_m"),
           lambda s: s.noise.range_outliers.probability == 0.0,
           "with noise.range_outliers.probability = 0", "set a probability or remove the key"),

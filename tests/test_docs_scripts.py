@@ -28,6 +28,7 @@ def test_the_scripts_tested_here_are_every_script_under_docs() -> None:
         "docs/closed_loop/analyse.py",
         "docs/closed_loop/departure.py",
         "docs/closed_loop/paired.py",
+        "docs/ocean/clock_study.py",
     ]
 
 
@@ -83,6 +84,31 @@ def test_paired_compares_closed_loop_fim_with_every_open_loop_method(tiny: Path,
         str(tmp_path / "closed/metrics.json"),
     )
     assert "straight" in out.stdout and "slave3" in out.stdout
+
+
+def test_clock_study_prints_every_case_and_filter_and_draws_the_figure(tmp_path: Path) -> None:
+    tiny = tmp_path / "clocks.toml"
+    study = load_scenario(REPO / "docs" / "ocean" / "clock_study.toml")
+    tiny.write_text(to_toml(with_overrides(study, [("mission.steps", 4)])), encoding="utf-8")
+    figure = tmp_path / "clocks.png"
+    out = _script(
+        "docs/ocean/clock_study.py",
+        "1",
+        str(tiny),
+        "--drifts",
+        "0,5",
+        "--method",
+        "straight",
+        "--figure",
+        str(figure),
+    ).stdout
+    rows = [line for line in out.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    assert [row.split(" | ")[2] for row in rows] == [
+        "none",
+        "offset",
+        "offset-drift",
+    ] * 4  # 2 offsets x 2 drifts
+    assert figure.stat().st_size > 0
 
 
 def _policy(path: Path) -> Path:

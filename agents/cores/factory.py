@@ -24,6 +24,7 @@ from agents.config import (
 from agents.cores.agent_mission import AgentMission
 from agents.cores.master import MasterCore, MasterMotion, MasterNavigation, Replanner
 from agents.cores.slave import ReportSchedule, SlaveCore, SlaveNoise, SlaveSensors
+from agents.estimation.clock import ClockRangeEkf
 from agents.estimation.filters import SlaveFilter
 from agents.models.depth import depth_track
 from agents.models.guidance import GuidedMotion, LineOfSight
@@ -102,7 +103,10 @@ def make_filter(
     config: FilterConfig, start_m: np.ndarray, initial_covariance_m2: np.ndarray, rng: np.random.Generator
 ) -> SlaveFilter:
     """The slave filter ``config.kind`` names: ``cls.from_config(start, P0, config, rng)`` where the class
-    has it (the built-ins: gate, particle count, the slave's own filter generator), else ``cls(start, P0)``."""
+    has it (the built-ins: gate, particle count, the slave's own filter generator), else ``cls(start, P0)``.
+    ``clock`` ≠ ``"none"`` augments the EKF with the modem clock's states (``ClockRangeEkf``)."""
+    if config.clock != "none" and config.kind == "ekf":
+        return ClockRangeEkf.from_config(start_m, initial_covariance_m2, config, rng)
     cls = resolve_filter(config.kind)
     from_config = getattr(cls, "from_config", None)
     if from_config is not None:

@@ -47,6 +47,7 @@ from typing import NamedTuple
 import numpy as np
 
 from agents.config import CurrentConfig
+from agents.estimation.clock import ClockFilter
 from agents.estimation.filters import (
     EkfState,
     FilterState,
@@ -161,6 +162,9 @@ class RangeMeasurement(NamedTuple):
         range_m: Measured range, metres.
         beacon_m: The master's broadcast position at transmit time, metres.
         depth_offset_m: The slave's measured depth minus the master's, metres (0: a horizontal range).
+        clock_time_s: First arrival on the masters' clock, transmit stamp + measured time of flight, s
+            (what a filter with clock states multiplies the drift by).
+        sound_speed_mps: The speed the range was converted with, m/s (the clock term's c).
     """
 
     time_s: float
@@ -169,6 +173,8 @@ class RangeMeasurement(NamedTuple):
     range_m: float
     beacon_m: tuple[float, float]
     depth_offset_m: float = 0.0
+    clock_time_s: float = 0.0
+    sound_speed_mps: float = 0.0
 
 
 @dataclass
@@ -204,8 +210,16 @@ def slant_variance_m2(m: RangeMeasurement, range_var_m2: float, depth_var_m2: fl
     return range_var_m2 + (dz / max(abs(m.range_m), abs(dz))) ** 2 * depth_var_m2
 
 
-def update_with(filt: SlaveFilter, m: RangeMeasurement, range_var_m2: float, depth_var_m2: float) -> None:
-    """Fuse one range: as in a flat world where dz = 0, else a slant range with its R."""
+def update_with(
+    filt: SlaveFilter, m: RangeMeasurement, range_var_m2: float, depth_var_m2: float, clocked: bool = False
+) -> None:
+    """Fuse one range: as in a flat world where dz = 0, else a slant range with its R; a ``clocked``
+    filter (``ClockFilter``) also gets the range's time and sound speed."""
+    if clocked:
+        variance_m2 = range_var_m2 if m.depth_offset_m == 0.0 else slant_variance_m2(m, range_var_m2, depth_var_m2)
+        timed = filt.update_range_timed  # type: ignore[attr-defined]
+        timed(m.range_m, m.beacon_m, variance_m2, m.depth_offset_m, m.clock_time_s, m.sound_speed_mps)
+        return
     beacon = np.asarray(m.beacon_m, dtype=float)
     if m.depth_offset_m == 0.0:
         filt.update_range(m.range_m, beacon, range_var_m2)
@@ -214,7 +228,9 @@ def update_with(filt: SlaveFilter, m: RangeMeasurement, range_var_m2: float, dep
     filt.update_range(m.range_m, beacon, variance_m2, depth_offset_m=m.depth_offset_m)  # type: ignore[call-arg]
 
 
-def run_cycle(filt: SlaveFilter, step: CycleStep, range_var_m2: float, depth_var_m2: float = 0.0) -> None:
+def run_cycle(
+    filt: SlaveFilter, step: CycleStep, range_var_m2: float, depth_var_m2: float = 0.0, clocked: bool = False
+) -> None:
     """Predict ``filt`` through one cycle, fusing each range at its time (see the module docstring)."""
     span_s = step.end_s - step.start_s
     done = 0.0
@@ -223,7 +239,7 @@ def run_cycle(filt: SlaveFilter, step: CycleStep, range_var_m2: float, depth_var
         if frac > done:
             filt.predict((frac - done) * step.increment_m, (frac - done) * step.covariance_m2)
             done = frac
-        update_with(filt, m, range_var_m2, depth_var_m2)
+        update_with(filt, m, range_var_m2, depth_var_m2, clocked)
     if done < 1.0:
         filt.predict((1.0 - done) * step.increment_m, (1.0 - done) * step.covariance_m2)
 
@@ -300,6 +316,7 @@ class SlaveCore:
         self._update_floats = None if scalar is None else scalar.update_range_floats
         self._predict_floats = None if scalar is None else scalar.predict_floats
         self._state_floats = None if scalar is None else scalar.state_floats
+        self._clocked = isinstance(filt, ClockFilter)
 
     def _estimate(self) -> tuple[float, float]:
         return self._state()[0]
@@ -392,15 +409,19 @@ class SlaveCore:
 
     def measured_range_m(self, delivery: Delivery) -> float:
         """The range this slave measures from a delivery, metres (c·time of flight + noise, c the speed it
-        assumes: constant, or its assumed profile's harmonic mean between the two depths)."""
-        ping = delivery.ping
-        noise_m = self._range_noise_m[ping.sender][ping.cycle]
+        assumes: ``range_speed_mps``)."""
+        noise_m = self._range_noise_m[delivery.ping.sender][delivery.ping.cycle]
+        return self.range_speed_mps(delivery) * delivery.time_of_flight_s + noise_m
+
+    def range_speed_mps(self, delivery: Delivery) -> float:
+        """The speed this slave turns the time of flight of ``delivery`` into range with, m/s: the constant
+        it assumes, or its assumed profile's harmonic mean between the two depths."""
         profile = self.sensors.assumed_profile
         if profile is None:
-            return self.sensors.sound_speed_mps * delivery.time_of_flight_s + noise_m
+            return self.sensors.sound_speed_mps
+        ping = delivery.ping
         master_depth_m = ping.depth_m if isinstance(ping, Ping) else 0.0
-        speed_mps = profile.harmonic_mean_mps(master_depth_m, self.measured_depth_m(delivery))
-        return speed_mps * delivery.time_of_flight_s + noise_m
+        return profile.harmonic_mean_mps(master_depth_m, self.measured_depth_m(delivery))
 
     def depth_offset_m(self, delivery: Delivery) -> float:
         """dz the filter is handed for the range of ``delivery``: measured depth − the master's, metres
@@ -426,10 +447,21 @@ class SlaveCore:
         ping = delivery.ping
         beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
         range_m, dz_m = self.measured_range_m(delivery), self.depth_offset_m(delivery)
-        return RangeMeasurement(time_s, ping.sender, ping.cycle, range_m, beacon, dz_m)
+        if not self._clocked:
+            return RangeMeasurement(time_s, ping.sender, ping.cycle, range_m, beacon, dz_m)
+        clock_s = ping.transmit_time_s + delivery.time_of_flight_s
+        speed = self.range_speed_mps(delivery)
+        return RangeMeasurement(time_s, ping.sender, ping.cycle, range_m, beacon, dz_m, clock_s, speed)
 
     def _fuse_now(self, delivery: Delivery) -> None:
         """The range of a delivery taken at the current node: fuse it into the current estimate."""
+        if self._clocked:
+            measurement = self._measurement(delivery, self.clock_s)
+            update_with(self.filter, measurement, self._range_var_m2, self._depth_var_m2, clocked=True)
+            if self.history:
+                self.history[-1].ranges.append(measurement)
+            self.applied_from.append(delivery.ping.sender)
+            return
         ping = delivery.ping
         range_m = self.measured_range_m(delivery)
         beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
@@ -466,7 +498,7 @@ class SlaveCore:
         filt = restore_filter(self.filter, self.history[first].before)
         for step in self.history[first:]:
             step.before = snapshot_filter(filt)
-            run_cycle(filt, step, self._range_var_m2, self._depth_var_m2)
+            run_cycle(filt, step, self._range_var_m2, self._depth_var_m2, self._clocked)
         self.filter = filt
 
     def _close_cycle(self, t0_s: float, t1_s: float, cycle: int) -> None:
@@ -485,7 +517,7 @@ class SlaveCore:
         self.pending = [d for d in self.pending if self.measurement_time_s(d) > t1_s + TIME_EPS_S]
         step = CycleStep(t0_s, t1_s, increment, q, snapshot_filter(self.filter) if keep else None)
         step.ranges.extend(self._measurement(d, self.measurement_time_s(d)) for d in due)
-        run_cycle(self.filter, step, self._range_var_m2, self._depth_var_m2)
+        run_cycle(self.filter, step, self._range_var_m2, self._depth_var_m2, self._clocked)
         self.applied_from.extend(m.sender for m in step.ranges)
         if keep:
             self.history = [*self.history, step][-self.sensors.max_lag_cycles :]
