@@ -14,6 +14,11 @@ dz = (slave's measured depth − master's depth) with h(x) = √(dx² + dy² + d
 (dz / r)²·σ_depth² (the depth reading's error seen along the line of sight).  Where dz = 0 the filter is
 called exactly as in a flat world.
 
+Clocks (``docs/ocean/clocks.md``): a filter with clock states (``agents.estimation.clock.ClockFilter``,
+``filter.clock``) is handed each range with the time of its first arrival on the masters' clock (transmit
+stamp + measured time of flight) and the speed it was converted with, and models it as
+ρ + c·(b + d·t); every other filter is called as before.
+
 Every range carries the time the filter believes it was taken:
 
 * ``delay_aware`` (the default): when the sound reached the slave, transmit stamp + time of flight (the

@@ -154,18 +154,21 @@ def figure(panels: dict[str, dict[tuple, list[Run]]], path: str, method: str, se
 
 
 def _panel(ax: Axes, results: dict[tuple, list[Run]], title: str) -> None:
+    """One scenario: a colour and marker per filter, solid without offset and dashed with it."""
     offsets = sorted({k[0] for k in results})
-    styles = {"none": "o-", "offset": "s--", "offset-drift": "^-"}
+    styles = {"none": ("tab:blue", "o"), "offset": ("tab:orange", "s"), "offset-drift": ("tab:green", "^")}
     for offset_s in offsets:
         for clock in FILTERS:
             keys = sorted(k for k in results if k[0] == offset_s and k[2] == clock)
             drifts = [k[1] for k in keys]
             rms = [np.mean([r.rms_m.mean() for r in results[k]]) for k in keys]
+            colour, marker = styles[clock]
             ax.plot(
                 drifts,
                 rms,
-                styles[clock],
-                alpha=1.0 if offset_s == 0 else 0.5,
+                color=colour,
+                marker=marker,
+                linestyle="-" if offset_s == 0 else "--",
                 label=f"filter.clock = {clock}, offset {offset_s * 1e3:g} ms",
             )
     ax.set_xlabel("slaves' clock drift (ppm)")
