@@ -3,7 +3,8 @@
 Usage: python docs/ocean/clock_study.py SEEDS SCENARIO [SCENARIO ...] [--method M] [--drifts PPM,...]
        [--offset-ms MS] [--figure FILE.png] [--set KEY=VALUE ...]
 
-(a SCENARIO is a TOML file or an embedded name; ``--set`` applies to every one).
+(a SCENARIO is a TOML file or an embedded name; ``--set`` applies to every one, and the priors
+``filter.clock_offset_std_s`` and ``filter.clock_drift_std_ppm`` to the filters that have those states).
 
 Every slave's modem clock gets the same drift (``channel.clock_drift_ppm``), first with no offset and then
 with a fixed offset (``channel.clock_offsets_s``); the masters' clocks stay synchronised.  Each case runs
@@ -19,8 +20,9 @@ against drift, one line per filter and offset, one panel per scenario).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -39,6 +41,8 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
 FILTERS = ("none", "offset", "offset-drift")
+PRIOR_KEYS = ("filter.clock_offset_std_s", "filter.clock_drift_std_ppm")
+Overrides = Sequence[tuple[str, Any]]
 
 
 @dataclass(frozen=True)
@@ -58,15 +62,20 @@ class Run:
     nees: np.ndarray
 
 
-def clock_case(base: Scenario, offset_s: float, drift_ppm: float, clock: str) -> Scenario:
-    """``base`` with every slave's clock offset and drift, and the filter's clock model."""
+def clock_case(
+    base: Scenario, offset_s: float, drift_ppm: float, clock: str, priors: Overrides = ()
+) -> Scenario:
+    """``base`` with every slave's clock offset and drift, and the filter's clock model with those of the
+    ``priors`` (``filter.clock_*`` overrides) that it has."""
     slaves = [s.name for s in base.slaves]
+    keys = {"none": (), "offset": ("filter.clock_offset_std_s",)}.get(clock, PRIOR_KEYS)
     return with_overrides(
         base,
         [
             ("channel.clock_offsets_s", {name: offset_s for name in slaves} if offset_s else {}),
             ("channel.clock_drift_ppm", {name: drift_ppm for name in slaves} if drift_ppm else {}),
             ("filter.clock", clock),
+            *((k, v) for k, v in priors if k in keys),
         ],
     )
 
@@ -97,13 +106,13 @@ def run(scenario: Scenario, method_name: str, seed: int, offset_s: float, drift_
 
 
 def study(
-    base: Scenario, seeds: int, method: str, cases: list[tuple[float, float]]
+    base: Scenario, seeds: int, method: str, cases: list[tuple[float, float]], priors: Overrides = ()
 ) -> dict[tuple, list[Run]]:
     """Every (offset, drift) case with every filter, over ``seeds`` seeds."""
     out: dict[tuple, list[Run]] = {}
     for offset_s, drift_ppm in cases:
         for clock in FILTERS:
-            scenario = clock_case(base, offset_s, drift_ppm, clock)
+            scenario = clock_case(base, offset_s, drift_ppm, clock, priors)
             out[offset_s, drift_ppm, clock] = [
                 run(scenario, method, s, offset_s, drift_ppm) for s in range(seeds)
             ]
@@ -197,14 +206,16 @@ def main() -> None:
     parser.add_argument("--figure", default="", help="write the figure here (PNG)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a scenario override")
     args = parser.parse_args()
-    overrides = [(k, _number(v)) for k, _, v in (a.partition("=") for a in args.set)]
+    given = [(k, _number(v)) for k, _, v in (a.partition("=") for a in args.set)]
+    overrides = [(k, v) for k, v in given if k not in PRIOR_KEYS]
+    priors = [(k, v) for k, v in given if k in PRIOR_KEYS]
     drifts = [float(v) for v in args.drifts.split(",")]
     cases = [(offset_ms * 1e-3, d) for offset_ms in (0.0, args.offset_ms) for d in drifts]
     panels = {}
     for name in args.scenarios:
         base = with_overrides(load_scenario(name), overrides)
         title = f"{base.name} ({len(base.masters)} masters)"
-        panels[title] = study(base, args.seeds, args.method, cases)
+        panels[title] = study(base, args.seeds, args.method, cases, priors)
         print_tables(panels[title], f"{title}, {args.method} masters, {args.seeds} seeds")
     if args.figure:
         figure(panels, args.figure, args.method, args.seeds)
