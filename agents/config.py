@@ -253,7 +253,7 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
 
         check_filter_name(self.kind)
         if self.clock != "none" and self.kind not in ("ekf", "dr"):  # dr: the method that ignores ranges
-            raise BadInput(f"clock: {self.clock!r} needs kind = 'ekf' (got {self.kind!r})")
+            raise BadInput(f"filter.clock = {self.clock!r} needs filter.kind = 'ekf' (got {self.kind!r})")
         if self.assumed_sound_speed_mps > 0.0 and self.assumed_sound_speed.kind != "constant":
             raise ValueError("assumed_sound_speed: no effect with assumed_sound_speed_mps > 0 (give one of the two)")
 

@@ -227,7 +227,7 @@ def _study_with(**filter_keys: object) -> str:
     ("keys", "field"),
     [
         ({"clock": "sometimes"}, "filter.clock"),
-        ({"clock": "offset", "kind": "ukf"}, "filter"),
+        ({"clock": "offset", "kind": "ukf"}, "filter.clock"),
         ({"clock": "offset", "clock_offset_std_s": -1.0}, "filter.clock_offset_std_s"),
         ({"clock": "offset-drift", "clock_drift_std_ppm": float("nan")}, "filter.clock_drift_std_ppm"),
         ({"clock_drift_std_ppm": 5.0}, "filter.clock_drift_std_ppm"),
@@ -252,3 +252,18 @@ def test_clock_states_on_the_ideal_channel_exit_2_in_one_line(tmp_path: Path) ->
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "filter.clock" in lines[0]
+
+
+def test_another_filter_kind_from_the_command_line_exits_2_in_one_line(tmp_path: Path) -> None:
+    data = to_dict(load_scenario(STUDY))
+    data["filter"]["clock"] = "offset-drift"
+    path = tmp_path / "clocked.toml"
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    result = subprocess.run(
+        [sys.executable, "-m", "eval.cli", "eval", str(path), "--methods", "straight", "--filters", "ekf,ukf",
+         "--seeds", "1", "--jobs", "1", "--no-progress", "--out", str(tmp_path / "out")],
+        capture_output=True, text=True, check=False, timeout=300,
+    )  # fmt: skip
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "filter.clock" in lines[0] and "'ukf'" in lines[0]
