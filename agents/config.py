@@ -236,6 +236,12 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         master_uncertainty: Inflate each range's R by the covariance its master broadcasts, projected on
             the line of sight (d_hᵀ P d_h / r², d_h the horizontal offset to the master, r the slant range);
             off (the default), the broadcast position is taken as exact.
+        clock: The slave's modem clock in the filter (``docs/ocean/clocks.md``): ``"none"`` (the default,
+            the plain EKF), ``"offset"`` (an offset state b, s) or ``"offset-drift"`` (b and a drift d, ppm),
+            each range modelled as ρ + c·(b + d·t) against masters whose clocks are synchronised; needs
+            ``kind = "ekf"`` (the ``dr`` method still runs).
+        clock_offset_std_s: Prior standard deviation of the clock offset, seconds.
+        clock_drift_std_ppm: Prior standard deviation of the clock drift, ppm.
     """
 
     kind: str = "ekf"
@@ -250,11 +256,16 @@ class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     slant: bool = True
     range_noise: FilterRangeNoiseConfig = msgspec.field(default_factory=FilterRangeNoiseConfig)
     master_uncertainty: bool = False
+    clock: Literal["none", "offset", "offset-drift"] = "none"
+    clock_offset_std_s: Annotated[float, msgspec.Meta(gt=0.0, le=10.0)] = 0.01
+    clock_drift_std_ppm: Annotated[float, msgspec.Meta(gt=0.0, le=1000.0)] = 20.0
 
     def __post_init__(self) -> None:
         from agents.registry import check_filter_name  # the registry imports no config: no cycle
 
         check_filter_name(self.kind)
+        if self.clock != "none" and self.kind not in ("ekf", "dr"):  # dr: the method that ignores ranges
+            raise BadInput(f"filter.clock = {self.clock!r} needs filter.kind = 'ekf' (got {self.kind!r})")
         if self.assumed_sound_speed_mps > 0.0 and self.assumed_sound_speed.kind != "constant":
             raise ValueError("assumed_sound_speed: no effect with assumed_sound_speed_mps > 0 (give one of the two)")
 
