@@ -188,7 +188,7 @@ def test_train_into_a_checkpoint_without_resume_is_refused(small_file: Path, tmp
     assert (out / "policy.pt").read_bytes() == b"a checkpoint"  # untouched
 
 
-def test_a_policy_of_another_geometry_is_named(small_file: Path, tmp_path: Path) -> None:
+def test_a_policy_of_another_geometry_is_refused_unless_forced(small_file: Path, tmp_path: Path) -> None:
     from eval.scenario import to_toml, with_override
 
     out = tmp_path / "trained"
@@ -200,8 +200,11 @@ def test_a_policy_of_another_geometry_is_named(small_file: Path, tmp_path: Path)
     same = run_cli("eval", str(small_file), *common, "--out", str(tmp_path / "same"))
     other = run_cli("eval", str(moved), *common, "--out", str(tmp_path / "other"))
     assert same.returncode == 0 and "warning" not in same.stderr, same.stderr
-    assert other.returncode == 0, other.stderr
-    assert f"cenav: warning: --policy {out / 'policy.npz'}: trained on another geometry (scenario 'small'" in other.stderr
+    assert other.returncode == 2 and len(other.stderr.strip().splitlines()) == 1, other.stderr
+    assert f"cenav: error: --policy {out / 'policy.npz'}: trained on another geometry (scenario 'small'" in other.stderr
+    forced = run_cli("eval", str(moved), *common, "--force", "--out", str(tmp_path / "forced"))
+    assert forced.returncode == 0, forced.stderr
+    assert f"cenav: warning: --policy {out / 'policy.npz'}: trained on another geometry (scenario 'small'" in forced.stderr
 
 
 def test_cenav_channel_by_hand_says_what_the_mission_did(small_file: Path, tmp_path: Path) -> None:

@@ -150,15 +150,31 @@ POLICY_HELP = (
 )
 
 
-def warn_policy_geometry(policy: Path | None, scenario: Any) -> None:
-    """Say on stderr, in one line, when ``--policy`` was trained on another geometry than ``scenario``'s
-    (``agents.planning.policy.geometry_mismatch``); the run goes on."""
+FORCE_HELP = "use a --policy trained on another geometry (other starts, paths, speeds or cycles) anyway"
+
+
+def add_force_option(parser: argparse.ArgumentParser) -> None:
+    """``--force``: take a ``--policy`` trained on another geometry (``check_policy_geometry``)."""
+    parser.add_argument("--force", action="store_true", help=FORCE_HELP)
+
+
+def check_policy_geometry(policy: Path | None, scenario: Any, force: bool = False) -> None:
+    """Refuse a ``--policy`` trained on another geometry than ``scenario``'s
+    (``agents.planning.policy.geometry_mismatch``), or with ``force`` say so on stderr in one line and go on.
+
+    Raises:
+        BadInput: the geometries differ and ``force`` is off.
+    """
     if policy is None:
         return
     from agents.planning.planners import planning_problem
     from agents.planning.policy import export_path, geometry_mismatch, load_policy
+    from common.errors import BadInput
 
     problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
     why = geometry_mismatch(load_policy(policy), problem)
-    if why is not None:
-        print(f"cenav: warning: --policy {export_path(policy)}: {why}", file=sys.stderr)
+    if why is None:
+        return
+    if not force:
+        raise BadInput(f"--policy {export_path(policy)}: {why} (--force uses it anyway)")
+    print(f"cenav: warning: --policy {export_path(policy)}: {why}; used as --force asks", file=sys.stderr)

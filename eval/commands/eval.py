@@ -8,10 +8,11 @@ from typing import Any
 from common.errors import Interrupted
 from eval.commands.args import (
     POLICY_HELP,
+    add_force_option,
     add_study_options,
+    check_policy_geometry,
     existing_file,
     save_partial,
-    warn_policy_geometry,
 )
 
 
@@ -20,6 +21,7 @@ def register(sub: Any) -> None:
     p = sub.add_parser("eval", help="Monte Carlo comparison of methods on one scenario")
     p.add_argument("scenario", help="embedded scenario name (paper) or scenario TOML file")
     p.add_argument("--policy", type=existing_file, help=POLICY_HELP)
+    add_force_option(p)
     p.add_argument(
         "--methods",
         help="comma-separated methods (default: dr,straight,zigzag,random,fim, plus ce with --policy)",
@@ -47,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from eval.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    warn_policy_geometry(args.policy, scenario)
+    check_policy_geometry(args.policy, scenario, args.force)
     default = [*DEFAULT_EVAL, *WITH_POLICY] if args.policy else list(DEFAULT_EVAL)
     methods = parse_methods(args.methods) if args.methods else default
     if args.filters:

@@ -5,11 +5,24 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from eval.commands.args import endpoint_arg, existing_file, out_dir, run_id_arg, seed_int
+from eval.commands.args import (
+    add_force_option,
+    check_policy_geometry,
+    endpoint_arg,
+    existing_file,
+    out_dir,
+    run_id_arg,
+    seed_int,
+)
 from eval.commands.export import output_file
+
+#: The bar of ``cenav run`` appears once a mission has run this long (wall seconds): short ones print none.
+PROGRESS_DELAY_S = 2.0
 
 
 def register(sub: Any) -> None:
@@ -21,6 +34,7 @@ def register(sub: Any) -> None:
         help="dr, straight, zigzag, random, ce or a registered planner (default straight; ce with --policy)",
     )
     p.add_argument("--policy", type=existing_file, help="trained policy for the ce method")
+    add_force_option(p)
     p.add_argument("--seed", type=seed_int, help="root seed (default: the scenario's seed)")
     p.add_argument(
         "--mode",
@@ -41,6 +55,7 @@ def register(sub: Any) -> None:
         metavar="FILE.mcap",
         help="also write the mission as MCAP (extra cenav[ros])",
     )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on stderr for long missions)")
     from eval.interop.ros2_options import add_ros2_options
 
     add_ros2_options(p)
@@ -99,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
     from eval.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
+    check_policy_geometry(args.policy, scenario, args.force)
     if args.method and args.policy and args.method not in TRAINED:
         raise BadInput(
             f"--policy: only the {' and '.join(TRAINED)} methods take a policy (got --method {args.method})"
@@ -146,7 +162,8 @@ def _run(args: argparse.Namespace, scenario: Any, method: Any, name: str, seed: 
 
         result = run_inproc_live(scenario, method, seed, ros2)
     else:
-        result = run_inproc(scenario, method, seed)
+        with mission_bar(scenario, not args.no_progress) as on_tick:
+            result = run_inproc(scenario, method, seed, on_tick)
     metrics = _write(result, args.out, method.uses_ranges)
     for slave, m in metrics["methods"][name]["slaves"].items():
         print(
@@ -173,6 +190,24 @@ def _run(args: argparse.Namespace, scenario: Any, method: Any, name: str, seed: 
     if ros2 is not None:
         print(f"published the mission as ROS 2 topics /cenav/... on domain {args.ros2}")
     return 0
+
+
+@contextmanager
+def mission_bar(scenario: Any, enabled: bool) -> Iterator[Callable[[float], None]]:
+    """A progress bar on stderr in simulated seconds (t = k·Δt up to N·Δt), shown once the mission has run
+    ``PROGRESS_DELAY_S``; yields what to call at each node tick with its simulated time."""
+    from tqdm import tqdm
+
+    total_s = scenario.mission.steps * scenario.mission.dt
+    with tqdm(
+        total=total_s, desc="mission", unit="s", delay=PROGRESS_DELAY_S, disable=not enabled, file=sys.stderr,
+        bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} simulated s [{elapsed}<{remaining}]",
+    ) as bar:  # fmt: skip
+
+        def on_tick(time_s: float) -> None:
+            bar.update(time_s - bar.n)
+
+        yield on_tick
 
 
 def _warn_lost_tracks(slaves: dict[str, Any]) -> None:

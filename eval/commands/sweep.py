@@ -8,10 +8,11 @@ from typing import Any
 from common.errors import Interrupted
 from eval.commands.args import (
     POLICY_HELP,
+    add_force_option,
     add_study_options,
+    check_policy_geometry,
     existing_file,
     save_partial,
-    warn_policy_geometry,
 )
 
 
@@ -39,6 +40,7 @@ def register(sub: Any) -> None:
         "--methods", help="comma-separated methods (default: straight,zigzag,random, plus ce with --policy)"
     )
     p.add_argument("--policy", type=existing_file, help=POLICY_HELP)
+    add_force_option(p)
     add_study_options(p, 30, "Monte Carlo noise seeds per point", "output directory")
     p.set_defaults(func=run)
 
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from eval.sweep import build_points, make_plan, parse_set, run_sweep, write_sweep_outputs
 
     scenario = load_scenario(args.scenario)
-    warn_policy_geometry(args.policy, scenario)
+    check_policy_geometry(args.policy, scenario, args.force)
     plan = make_plan([parse_set(text) for text in args.sets])
     default = [*BASELINES, *(WITH_POLICY if args.policy else ())]
     methods = parse_methods(args.methods) if args.methods else default
