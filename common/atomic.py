@@ -16,8 +16,10 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import io
 import os
 import tempfile
+import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -120,6 +122,22 @@ def atomic_write_with(path: Path, write: Callable[[Path], None]) -> None:
 # --- zip files with a digest ---------------------------------------------------------------------------
 
 
+def deflated_zip(archive: bytes, level: int = 1) -> bytes:
+    """``archive`` (a zip) with every member deflated at zlib ``level``: the same members, names and order.
+
+    A trained table is mostly repeated probabilities (rows still near their start, rows already
+    decided), so it deflates to about a tenth; level 1 costs ~10 ms a megabyte.  ``numpy.load`` and
+    ``torch.load`` read deflated members as they read stored ones.
+    """
+    out = io.BytesIO()
+    with zipfile.ZipFile(io.BytesIO(archive)) as src, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED, compresslevel=level) as dst:
+        for info in src.infolist():
+            member = zipfile.ZipInfo(info.filename, date_time=info.date_time)
+            member.compress_type, member.external_attr = zipfile.ZIP_DEFLATED, info.external_attr
+            dst.writestr(member, src.read(info), compresslevel=level)
+    return out.getvalue()
+
+
 def seal_zip(archive: bytes) -> bytes:
     """``archive`` (a zip without a comment) with the digest comment appended.
 
@@ -159,4 +177,18 @@ def open_sealed_zip(path: Path, what: str) -> bytes:
         )
     if hashlib.sha256(head).hexdigest().encode("ascii") != digest:
         raise BadInput(f"{path}: corrupted {what} file (its SHA-256 digest does not match its contents)")
+    _check_unpacked_size(data, path, what)
     return data
+
+
+def _check_unpacked_size(data: bytes, path: Path, what: str) -> None:
+    """Refuse an archive whose members would unpack to more than ``MAX_SEALED_BYTES`` (a deflated member
+    may stand for a thousand times its size): readers stop at each member's declared size.  A file that is
+    no zip at all is left to its reader, which names what it expected."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as archive:
+            unpacked = sum(info.file_size for info in archive.infolist())
+    except (zipfile.BadZipFile, ValueError, EOFError):
+        return
+    if unpacked > MAX_SEALED_BYTES:
+        raise BadInput(f"{path}: would unpack to {unpacked} bytes, more than any cenav {what} ({MAX_SEALED_BYTES} bytes)")

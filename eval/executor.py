@@ -238,12 +238,19 @@ def open_pool(spec: ExecutorSpec, jobs: int | None = None, tasks: int | None = N
         if workers == 1:
             yield TaskPool(InlineExecutor(), 1, False, spec)
             return
-        context = SafeSpawnContext()
-        with _process_pool(workers, context) as pool:
-            yield TaskPool(pool, workers, False, spec, lambda: _stop_local(pool, context))
+        with open_processes(workers) as pool:
+            yield pool
         return
     with _quiet_dask_logs():
         yield from _dask_pool(spec)
+
+
+@contextmanager
+def open_processes(workers: int) -> Iterator[TaskPool]:
+    """A local pool of ``workers`` spawned processes, even for one (``open_pool`` runs one inline)."""
+    context = SafeSpawnContext()
+    with _process_pool(workers, context) as pool:
+        yield TaskPool(pool, workers, False, LOCAL_EXECUTOR, lambda: _stop_local(pool, context))
 
 
 def _dask_pool(spec: ExecutorSpec) -> Iterator[TaskPool]:

@@ -9,7 +9,9 @@ Two trainings, batched over the training seeds:
   the comparison is what it reaches in a bounded time, not the quick start's cost.
 
 The evaluated policy is the best converged run of the default variant (lowest greedy cost, distance cost
-0 first).  Every method runs over the same noise seeds (common random numbers).
+0 first).  Every method runs over the same noise seeds (common random numbers).  The trainings run in a
+process of their own, the evaluations on a pool, at once where they can (``eval.reproduce_tasks``); this
+process imports neither torch nor numba.
 """
 
 from __future__ import annotations
@@ -17,18 +19,18 @@ from __future__ import annotations
 import math
 import platform
 import resource
-import shutil
 import time
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from agents.methods import reproduce_methods
+from eval.reproduce_tasks import Overlap, TrainingTask
 from eval.scenario import Scenario, with_override
-from eval.training_runs import (
+from eval.training_runs import (  # choose_run and train_variant: also read from here (eval.generalisation)
     DEFAULT_VARIANT,
     VARIANTS,
     apply_variant,
@@ -36,6 +38,8 @@ from eval.training_runs import (
     train_variant,
     variant_by_name,
 )
+
+__all__ = ["DEFAULT_VARIANT", "METHODS", "apply_variant", "choose_run", "reproduce", "train_variant", "variant_by_name"]
 
 METHODS = reproduce_methods()  # dr, ce, straight, zigzag, random
 COMPARE_MAX_ITERATIONS = 300  # the table2 reference's iterations at most (``--max-iterations`` caps both)
@@ -50,38 +54,11 @@ def reference_scenario(base: Scenario, capped: bool = True) -> Scenario:
     return with_override(scenario, "training.max_iterations", COMPARE_MAX_ITERATIONS)
 
 
-@dataclass
-class Stage:
-    """Wall time of each stage, for the report."""
-
-    seconds: dict[str, float] = field(default_factory=dict)
-
-    def timed(self, name: str, fn: Callable[[], Any]) -> Any:
-        """Run ``fn`` and record its wall time under ``name``."""
-        start = time.perf_counter()
-        out = fn()
-        self.seconds[name] = time.perf_counter() - start
-        return out
-
-
 def peak_memory_mib() -> dict[str, float]:
-    """Peak resident memory of this process and of its (finished) children, MiB."""
+    """Peak resident memory of this process and of its largest (finished) child, MiB."""
     self_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     child_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return {"this_process": self_kib / 1024.0, "largest_child": child_kib / 1024.0}
-
-
-def ship_policy(training_dir: Path, summary: Mapping[str, Any], run: int, dest: Path, stem: str) -> Path:
-    """Copy run ``run``'s export to ``dest/<stem>.npz`` and write its own single-run ``dest/<stem>.pt``."""
-    from training.checkpoint import load_checkpoint, save_checkpoint, single_run_state
-
-    src = Path(summary["runs"][run]["directory"]) / "policy.npz"
-    shutil.copyfile(src, dest / f"{stem}.npz")
-    payload = load_checkpoint(training_dir / "policy.pt")
-    config = dict(payload["config"])
-    config["seeds"] = [config["seeds"][run]]
-    save_checkpoint(dest / f"{stem}.pt", single_run_state(payload["trainer"], run), config)
-    return dest / f"{stem}.pt"
 
 
 def mission_errors(scenario: Scenario, policy: Path, seeds: Sequence[int]) -> tuple[dict[str, np.ndarray], Any]:
@@ -113,17 +90,16 @@ def reproduce(
     progress: bool = True,
     scenario_name: str = "paper",
     max_iterations: int | None = None,
+    threads: int | None = None,
 ) -> dict[str, Any]:
-    """Run the whole reproduction into ``out``; return the metrics.json content."""
-    from agents.planning.planners import planning_problem
-    from agents.planning.policy import load_policy, policy_rollout, state_spec
-    from eval.figures import FigureData, fig_methods, write_figures
-    from eval.montecarlo import evaluate, seed_list, write_eval_outputs, write_metrics_json
-    from eval.reproduce_report import write_report, write_table3
+    """Run the whole reproduction into ``out``; return the metrics.json content.
+
+    The tasks overlap on the cores (``eval.reproduce_tasks``); the results are those of a serial run.
+    """
+    from eval.montecarlo import seed_list, summarize
     from eval.scenario import check_training_fits, load_scenario
 
     start = time.perf_counter()
-    stages = Stage()
     chosen_variant = variant_by_name(variant)
     base = load_scenario(scenario_name)
     if max_iterations is not None:
@@ -131,29 +107,104 @@ def reproduce(
     trained = apply_variant(base, chosen_variant)
     check_training_fits(trained, train_seeds)  # before any work: seeds are trained batched, in one process
     out.mkdir(parents=True, exist_ok=True)
-    train_list = [base.seed + i for i in range(train_seeds)]
-    main = stages.timed(
-        f"train {chosen_variant.name}",
-        lambda: train_variant(trained, train_list, out / "training", device, progress, f"train {chosen_variant.name}"),
-    )
-    run = choose_run(main["runs"])
-    policy = ship_policy(out / "training", main, run, out, "policy")
-    reference: dict[str, Any] | None = None
-    ref_policy: Path | None = None
+    train_list = tuple(base.seed + i for i in range(train_seeds))
+    main_task = TrainingTask(trained, train_list, out / "training", out, "policy", f"train {chosen_variant.name}")
+    ref_task: TrainingTask | None = None
     ref_scenario = base
     if compare and chosen_variant.name != "table2":
         ref_scenario = reference_scenario(base, capped=max_iterations is None)
-        reference = stages.timed(
-            "train table2",
-            lambda: train_variant(ref_scenario, train_list, out / "training_table2", device, progress, "train table2"),
-        )
-        ref_policy = ship_policy(out / "training_table2", reference, choose_run(reference["runs"]), out, "policy_table2")
+        ref_task = TrainingTask(ref_scenario, train_list, out / "training_table2", out, "policy_table2", "train table2")
     noise_seeds = seed_list(base, seeds)
-    metrics = stages.timed("evaluate", lambda: evaluate(base, list(METHODS), noise_seeds, policy, jobs, progress))
-    if ref_policy is not None:
-        ref = stages.timed("evaluate table2", lambda: evaluate(base, ["ce"], noise_seeds, ref_policy, jobs, progress))
-        metrics["methods"]["ce_table2"] = ref["methods"]["ce"]
-    errors, first = stages.timed("error curves", lambda: mission_errors(base, policy, noise_seeds))
+    main, reference, per_seed, stage_seconds = _run_tasks(
+        base, main_task, ref_task, noise_seeds, RunOptions(jobs, device, progress, threads)
+    )
+    metrics = summarize(base, list(METHODS), per_seed["main"])
+    if reference is not None:
+        metrics["methods"]["ce_table2"] = summarize(base, ["ce"], per_seed["table2"])["methods"]["ce"]
+    run = int(main["chosen_run"])
+    extras = {
+        "reference_table2": _training_block(reference, int(reference["chosen_run"])) if reference else None,
+        "reference_max_iterations": ref_scenario.training.max_iterations if reference else None,
+        "command": {"seeds": seeds, "train_seeds": train_seeds, "variant": variant, "compare": compare,
+                    "device": device, "jobs": jobs},
+    }  # fmt: skip
+    _write_outputs(out, base, trained, chosen_variant, main, run, metrics, stage_seconds, extras, start)
+    return metrics
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How the tasks run: evaluation workers (``None``: one per core), torch device and CPU threads, bars."""
+
+    jobs: int | None
+    device: str
+    progress: bool
+    threads: int | None
+
+
+def _run_tasks(
+    base: Scenario,
+    main_task: TrainingTask,
+    ref_task: TrainingTask | None,
+    noise_seeds: Sequence[int],
+    options: RunOptions,
+) -> tuple[dict[str, Any], dict[str, Any] | None, dict[str, dict[int, Any]], dict[str, float]]:
+    """Compile, train, ship and evaluate (``eval.reproduce_tasks.Overlap``); Ctrl-C stops every process.
+
+    Returns:
+        The main training's summary, the reference's (or ``None``), per-seed results by label (``main``:
+        every method of ``METHODS``, ``table2``: ``ce`` with the reference's policy) and the stage times.
+    """
+    from eval.executor import LOCAL_EXECUTOR, deferred_interrupt, open_pool, open_processes
+    from training.warmup import GROUPS
+
+    baselines = [m for m in METHODS if m != "ce"]
+    with (
+        open_pool(LOCAL_EXECUTOR, options.jobs, len(noise_seeds)) as pool,
+        open_processes(1) as trainer,
+        deferred_interrupt() as interrupted,
+    ):
+        work = Overlap(pool, trainer, interrupted, options.progress)
+        try:
+            if options.device == "cpu":
+                work.warm_up(GROUPS)
+            work.evaluate("main", base, baselines, noise_seeds, None)
+            main_future = work.train(main_task, options.device, options.progress, options.threads)
+            ref_future = work.train(ref_task, options.device, options.progress, options.threads) if ref_task else None
+            main = work.result(main_future, f"train {main_task.desc.removeprefix('train ')}")
+            work.evaluate("main", base, ["ce"], noise_seeds, Path(main["policy"]))
+            reference = work.result(ref_future, "train table2") if ref_future is not None else None
+            if reference is not None:
+                work.evaluate("table2", base, ["ce"], noise_seeds, Path(reference["policy"]))
+            per_seed = work.evaluations()
+        except BaseException:  # Ctrl-C, or a task that failed: end every process now, not after the queue
+            work.stop()
+            raise
+    return main, reference, per_seed, work.seconds
+
+
+def _write_outputs(
+    out: Path,
+    base: Scenario,
+    trained: Scenario,
+    chosen_variant: Any,
+    main: Mapping[str, Any],
+    run: int,
+    metrics: dict[str, Any],
+    stage_seconds: dict[str, float],
+    extras: Mapping[str, Any],
+    start: float,
+) -> None:
+    """The error curves, the figures, metrics.json/md, table3.md and report.md (in this process)."""
+    from agents.planning.planners import planning_problem
+    from agents.planning.policy import load_policy, policy_rollout, state_spec
+    from eval.figures import FigureData, fig_methods, write_figures
+    from eval.montecarlo import write_eval_outputs, write_metrics_json
+    from eval.reproduce_report import write_report, write_table3
+
+    policy = out / "policy.pt"
+    noise_seeds = metrics["seeds"]
+    errors, first = mission_errors(base, policy, noise_seeds)
     problem = planning_problem(base.mission, base.masters, base.slaves, base.mdp)
     loaded = load_policy(policy)
     trace = policy_rollout(problem, loaded)
@@ -169,8 +220,9 @@ def reproduce(
         slave_names=[s.name for s in base.slaves],
         master_names=[m.name for m in base.masters],
     )
-    figures = stages.timed("figures", lambda: write_figures(data, out / "figures"))
+    figures = write_figures(data, out / "figures")
     figures["methods"] = fig_methods(metrics, out / "figures" / "methods.png")
+    stage_seconds = {**stage_seconds, "figures": time.perf_counter() - start}
     metrics["reproduce"] = {
         "variant": {
             "name": chosen_variant.name,
@@ -178,29 +230,21 @@ def reproduce(
             "overrides": dict(chosen_variant.overrides),
         },
         "training": _training_block(main, run),
-        "reference_table2": _training_block(reference, choose_run(reference["runs"])) if reference else None,
-        "reference_max_iterations": ref_scenario.training.max_iterations if reference else None,
+        "reference_table2": extras["reference_table2"],
+        "reference_max_iterations": extras["reference_max_iterations"],
         "greedy_plan_check": bool(np.array_equal(trace.plan, main["greedy_plans"][:, run])),
         "spec": state_spec(trained.mdp, len(base.masters), len(base.slaves), base.mission.steps).to_dict(),
-        "stage_seconds": stages.seconds,
+        "stage_seconds": stage_seconds,
         "total_seconds": time.perf_counter() - start,
         "peak_memory_mib": peak_memory_mib(),
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
-        "command": {
-            "seeds": seeds,
-            "train_seeds": train_seeds,
-            "variant": variant,
-            "compare": compare,
-            "device": device,
-            "jobs": jobs,
-        },
+        "command": dict(extras["command"]),
     }
     write_eval_outputs(metrics, out)
     write_table3(metrics, out / "table3.md")
     write_report(metrics, figures, out)
     metrics["reproduce"]["total_seconds"] = time.perf_counter() - start
     write_metrics_json(metrics, out)
-    return metrics
 
 
 def _training_block(summary: Mapping[str, Any] | None, run: int) -> dict[str, Any] | None:

@@ -159,14 +159,16 @@ def report_markdown(metrics: Mapping[str, Any], figures: Mapping[str, Path], out
     rep = metrics["reproduce"]
     train = rep["training"]
     fig = {k: Path(v).relative_to(out_dir).as_posix() for k, v in figures.items()}
-    stage = ", ".join(f"{k} {v:.1f} s" for k, v in rep["stage_seconds"].items())
+    stage = ", ".join(f"{k} at {v:.0f} s" for k, v in rep["stage_seconds"].items())
     mem = rep["peak_memory_mib"]
     parts = [
         "# cenav reproduction of “Cooperative Navigation Based on Cross Entropy: Dual Leaders”",
         "",
         f"Scenario `{metrics['scenario']}`, {len(metrics['seeds'])} noise seeds, "
-        f"{len(train['runs'])} training seeds (batched).  Wall time {rep['total_seconds']:.0f} s ({stage}); "
-        f"peak memory {mem['this_process']:.0f} MiB (largest worker {mem['largest_child']:.0f} MiB).",
+        f"{len(train['runs'])} training seeds (batched).  Wall time {rep['total_seconds']:.0f} s (stages, partly at "
+        f"once, done: {stage}); "
+        f"peak memory {mem['this_process']:.0f} MiB in this process, {mem['largest_child']:.0f} MiB in its largest "
+        "child (the training process or an evaluation worker).",
         "",
         f"Trained variant **{rep['variant']['name']}**: {rep['variant']['summary']}.",
         "",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +76,41 @@ def test_the_shipped_policy_loads_without_torch_and_evaluates(reproduction: Path
     result = run_cli("eval", "paper", "--policy", str(reproduction / "policy.pt"), "--methods", "ce", "--seeds", "1",
                      "--jobs", "1", "--out", str(tmp_path), "--no-progress")  # fmt: skip
     assert result.returncode == 0, result.stderr
+
+
+def test_the_pool_and_the_training_process_at_once_give_the_serial_result(
+    reproduction: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    out = tmp_path_factory.mktemp("overlapped")
+    result = run_cli(
+        "reproduce", "--out", str(out), "--seeds", "2", "--train-seeds", "2", "--max-iterations", "4",
+        "--jobs", "2", "--no-progress",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    serial, overlapped = (json.loads((d / "metrics.json").read_text()) for d in (reproduction, out))
+    assert overlapped["methods"] == serial["methods"] and overlapped["comparisons"] == serial["comparisons"]
+    for name in ("policy.npz", "policy_table2.npz"):
+        a, b = load_policy(reproduction / name), load_policy(out / name)
+        assert isinstance(a, PolicyTable) and isinstance(b, PolicyTable)
+        assert np.array_equal(a.keys, b.keys) and np.array_equal(a.probs, b.probs)
+    for name in ("training/seed_1/training.csv", "training_table2/seed_0/training.csv"):
+        a_rows, b_rows = ((d / name).read_text().splitlines() for d in (reproduction, out))
+        assert [r.rsplit(",", 1)[0] for r in a_rows] == [r.rsplit(",", 1)[0] for r in b_rows]  # all but seconds
+    assert (reproduction / "table3.md").read_text() == (out / "table3.md").read_text()
+    assert "compile kernels" in overlapped["reproduce"]["stage_seconds"]  # two workers compiled the kernels
+
+
+def test_the_reproduction_is_small_and_its_trainings_resumable(reproduction: Path) -> None:
+    from training.checkpoint import load_checkpoint
+
+    sizes = {p.relative_to(reproduction).as_posix(): p.stat().st_size for p in reproduction.rglob("*") if p.is_file()}
+    policies = {k: v for k, v in sizes.items() if k.endswith((".pt", ".npz"))}
+    with zipfile.ZipFile(reproduction / "training" / "policy.pt") as archive:
+        unpacked = sum(i.file_size for i in archive.infolist())
+    assert sizes["training/policy.pt"] < unpacked / 2  # deflated
+    assert set(policies) >= {"policy.pt", "policy.npz", "training/policy.pt", "training/seed_0/policy.npz"}
+    payload = load_checkpoint(reproduction / "training" / "policy.pt")  # what `cenav train --resume` reads
+    assert payload["config"]["seeds"] == [0, 1] and len(payload["trainer"]["history"]) == 2
 
 
 def test_unknown_variant_is_bad_input(tmp_path: Path) -> None:

@@ -28,18 +28,17 @@ class _Stop(Exception):
 
 
 def _caps(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, max_iterations: int | None) -> dict[str, int]:
-    """The iteration counts ``reproduce`` trains with (the real main training; stopped at the reference)."""
+    """The iteration counts ``reproduce`` hands its two trainings (stopped before they run)."""
     small = tmp_path / "small.toml"
     small.write_text(SMALL_SCENARIO + "\n[training]\nmax_iterations = 5\n", encoding="utf-8")
-    real, caps = reproduce_module.train_variant, {}
+    caps: dict[str, int] = {}
 
-    def train(scenario: Any, seeds: Any, out_dir: Path, device: str, progress: bool, desc: str) -> Any:
-        caps[desc] = scenario.training.max_iterations
-        if desc == "train table2":
-            raise _Stop
-        return real(scenario, seeds, out_dir, device, progress, desc)
+    def run_tasks(base: Any, main_task: Any, ref_task: Any, *_: Any) -> Any:
+        for task in (main_task, ref_task):
+            caps[task.desc] = task.scenario.training.max_iterations
+        raise _Stop
 
-    monkeypatch.setattr(reproduce_module, "train_variant", train)
+    monkeypatch.setattr(reproduce_module, "_run_tasks", run_tasks)
     monkeypatch.setattr(reproduce_module, "COMPARE_MAX_ITERATIONS", 4)
     with pytest.raises(_Stop):
         reproduce(tmp_path / "out", seeds=1, train_seeds=1, progress=False, scenario_name=str(small),

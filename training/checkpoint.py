@@ -4,9 +4,10 @@ A checkpoint holds the policy (visited-state table or factored logits), the opti
 gradient update, every run's status and generator state, the history, the configs it was trained with and
 the library versions.  It is written to a temporary file, fsynced and renamed
 (``common.atomic``), so a killed run or a full disk leaves either the previous or the new
-checkpoint, never half of one.  The file is an ordinary ``torch.save`` archive whose zip comment is the
-SHA-256 of every byte before it: ``load_checkpoint`` checks it before unpickling anything, so a truncated
-file or one flipped bit is one ``BadInput`` line; ``torch.load(weights_only=True)`` still reads it.
+checkpoint, never half of one.  The file is an ordinary ``torch.save`` archive, its members deflated
+(``common.atomic.deflated_zip``: a table of 100 000 states takes ~4 MB instead of ~40), whose zip comment
+is the SHA-256 of every byte before it: ``load_checkpoint`` checks it before unpickling anything, so a
+truncated file or one flipped bit is one ``BadInput`` line; ``torch.load(weights_only=True)`` still reads it.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from common.atomic import atomic_write, open_sealed_zip, seal_zip
+from common.atomic import atomic_write, deflated_zip, open_sealed_zip, seal_zip
 from common.errors import BadInput
 
 FORMAT = 1
@@ -41,7 +42,7 @@ def save_checkpoint(path: Path, trainer_state: dict[str, Any], config: dict[str,
     payload = {"format": FORMAT, "kind": KIND, "trainer": trainer_state, "config": config, "versions": versions()}
     buffer = io.BytesIO()
     torch.save(payload, buffer)
-    atomic_write(path, seal_zip(buffer.getvalue()))
+    atomic_write(path, seal_zip(deflated_zip(buffer.getvalue())))
 
 
 def load_checkpoint(path: Path, device: torch.device | str = "cpu") -> dict[str, Any]:

@@ -40,7 +40,7 @@ from agents.models.kinematics import advance_pose
 from agents.planning import state
 from agents.planning.planners import PlanningProblem
 from agents.planning.state import DISTANCE_FLOOR_M
-from common.atomic import atomic_write, open_sealed_zip, seal_zip
+from common.atomic import atomic_write, deflated_zip, open_sealed_zip, seal_zip
 from common.errors import BadInput
 from common.seeding import child_rng
 
@@ -455,7 +455,7 @@ def write_policy_npz(policy: Policy, path: Path) -> None:
         arrays |= {"offsets": policy.offsets, "weights": policy.weights, "bias": policy.bias}
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)  # type: ignore[arg-type]
-    atomic_write(path, seal_zip(buffer.getvalue()))  # its last bytes: a digest checked by load_policy
+    atomic_write(path, seal_zip(deflated_zip(buffer.getvalue())))  # its last bytes: a digest checked by load_policy
 
 
 def export_path(path: Path) -> Path:

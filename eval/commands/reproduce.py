@@ -25,7 +25,7 @@ def register(sub: Any) -> None:
     p.add_argument("--no-compare", action="store_true", help="skip training and evaluating the table2 reference")
     p.add_argument("--jobs", type=thread_count, help="evaluation worker processes (default: one per core)")
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda"), help="torch device for training")
-    p.add_argument("--threads", type=thread_count, help="torch CPU threads for training")
+    p.add_argument("--threads", type=thread_count, help="torch CPU threads of the training process")
     p.add_argument(
         "--scenario", default="paper", help="scenario to reproduce on (default paper; Table 3's paper column is paper's)"
     )
@@ -36,15 +36,11 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Reproduce; print Table 3 and where everything went."""
-    import torch
-
     from eval.reproduce import reproduce
     from eval.reproduce_report import goal_lines, table3_markdown
     from eval.training_runs import variant_by_name
 
     variant_by_name(args.variant)  # bad input before any work
-    if args.threads:
-        torch.set_num_threads(args.threads)
     metrics = reproduce(
         args.out,
         seeds=args.seeds,
@@ -56,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         scenario_name=args.scenario,
         max_iterations=args.max_iterations,
+        threads=args.threads,
     )
     print(table3_markdown(metrics), end="")
     print("\n".join(goal_lines(metrics)))

@@ -1,0 +1,172 @@
+"""How ``cenav reproduce`` keeps two cores busy: which task runs where, and in which order.
+
+The reproduction is a handful of tasks.  On a machine whose numba cache is cold, compiling the training
+kernels takes a minute of one core, so:
+
+* two pool workers compile the kernels at once (``training.warmup``: the rollout, and the rest), and the
+  pool then evaluates the methods without a policy (``dr``, ``straight``, ``zigzag``, ``random``);
+* once the kernels are compiled (loaded from numba's cache from then on), one process of its own trains the
+  default variant, then the ``table2`` reference, shipping each chosen run's policy as it finishes;
+* each shipped policy is evaluated on the pool while the next training runs.
+
+The parent imports neither torch nor numba: the training process alone holds them.  Every mission is the
+same as in a serial run (a task is one method group on one seed, and every noise draw is keyed by the seed),
+and so is every training, so the results do not depend on this order.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from eval.executor import POLL_S, Interruption, TaskPool
+from eval.montecarlo import RunMetrics, evaluate_seed
+from eval.scenario import Scenario
+
+
+def ship_policy(training_dir: Path, summary: Mapping[str, Any], run: int, dest: Path, stem: str) -> Path:
+    """Copy run ``run``'s export to ``dest/<stem>.npz`` and write its own single-run ``dest/<stem>.pt``."""
+    import shutil
+
+    from training.checkpoint import load_checkpoint, save_checkpoint, single_run_state
+
+    src = Path(summary["runs"][run]["directory"]) / "policy.npz"
+    shutil.copyfile(src, dest / f"{stem}.npz")
+    payload = load_checkpoint(training_dir / "policy.pt")
+    config = dict(payload["config"])
+    config["seeds"] = [config["seeds"][run]]
+    save_checkpoint(dest / f"{stem}.pt", single_run_state(payload["trainer"], run), config)
+    return dest / f"{stem}.pt"
+
+
+@dataclass(frozen=True)
+class TrainingTask:
+    """One training of the reproduction and where its evaluated policy goes.
+
+    Attributes:
+        scenario: The scenario trained (a variant applied).
+        seeds: Training seeds, batched.
+        out_dir: The training's directory.
+        dest: Where ``<stem>.pt`` and ``<stem>.npz`` of the chosen run go.
+        stem: ``policy`` or ``policy_table2``.
+        desc: The progress bar's label.
+    """
+
+    scenario: Scenario
+    seeds: tuple[int, ...]
+    out_dir: Path
+    dest: Path
+    stem: str
+    desc: str
+
+
+def train_and_ship(task: TrainingTask, device: str, progress: bool, threads: int | None) -> dict[str, Any]:
+    """Train ``task`` and ship its chosen run (in the training process); return ``train_variant``'s summary
+    with ``chosen_run`` and ``policy`` (the shipped ``.pt``) added."""
+    import torch
+
+    from eval.training_runs import choose_run, train_variant
+
+    if threads:
+        torch.set_num_threads(threads)
+    summary = train_variant(task.scenario, task.seeds, task.out_dir, device, progress, task.desc)
+    run = choose_run(summary["runs"])
+    summary["chosen_run"] = run
+    summary["policy"] = ship_policy(task.out_dir, summary, run, task.dest, task.stem)
+    return summary
+
+
+def import_training() -> None:
+    """The training process's first task: import torch and the trainer while the kernels compile elsewhere."""
+    import training.kernel
+    import training.session  # noqa: F401
+
+
+def warm_kernels(group: Sequence[str]) -> dict[str, float]:
+    """A pool task: compile one group of training kernels into numba's disk cache (``training.warmup``)."""
+    from training.warmup import compile_kernels
+
+    return compile_kernels(group)
+
+
+@dataclass
+class Overlap:
+    """Runs the reproduction's tasks on an evaluation pool and a training process, and waits on them.
+
+    Attributes:
+        pool: The evaluation pool (and the kernels' compilers).
+        trainer: One process for the trainings.
+        interrupted: Ctrl-C, noted by ``eval.executor.deferred_interrupt``; raised between waits.
+        progress: Show a bar for the evaluation.
+        seconds: When each stage ended, seconds from the start (stages overlap).
+    """
+
+    pool: TaskPool
+    trainer: TaskPool
+    interrupted: Interruption
+    progress: bool
+    seconds: dict[str, float] = field(default_factory=dict)
+    _start: float = field(default_factory=time.perf_counter)
+    _evaluations: list[tuple[str, int, Future[dict[str, RunMetrics]]]] = field(default_factory=list)
+    _warmup: list[Future[dict[str, float]]] = field(default_factory=list)
+
+    def warm_up(self, groups: Sequence[Sequence[str]]) -> None:
+        """Compile the kernel ``groups`` on the pool, one task each (a pool of several workers only)."""
+        if self.pool.workers < 2:
+            return  # one worker would compile in this process: the training compiles them instead
+        self.trainer.executor.submit(import_training)
+        self._warmup = [self.pool.executor.submit(warm_kernels, list(group)) for group in groups]
+
+    def evaluate(self, label: str, scenario: Scenario, methods: Sequence[str], seeds: Sequence[int], policy: Path | None) -> None:
+        """Submit ``methods`` on every seed (one task per seed) under ``label``."""
+        for seed in seeds:
+            future = self.pool.executor.submit(evaluate_seed, scenario, list(methods), seed, policy)
+            self._evaluations.append((label, seed, future))
+
+    def train(self, task: TrainingTask, device: str, progress: bool, threads: int | None) -> Future[dict[str, Any]]:
+        """Submit a training to the training process, after the kernels are compiled."""
+        self.wait_for(self._warmup, "compile kernels")
+        return self.trainer.executor.submit(train_and_ship, task, device, progress, threads)
+
+    def result(self, future: Future[Any], stage: str) -> Any:
+        """``future``'s result, waiting with Ctrl-C checked; its stage's wall time noted."""
+        self.wait_for([future], stage)
+        return future.result()
+
+    def wait_for(self, futures: Sequence[Future[Any]], stage: str) -> None:
+        """Wait until ``futures`` are done (Ctrl-C checked every ``POLL_S``); note ``stage``'s end time."""
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+            self.interrupted.check()
+        for future in futures:
+            future.result()  # a task's error, raised here
+        if futures and stage not in self.seconds:
+            self.seconds[stage] = time.perf_counter() - self._start
+
+    def evaluations(self) -> dict[str, dict[int, dict[str, RunMetrics]]]:
+        """Wait for every submitted evaluation; return label → seed → method → slave → run metrics."""
+        futures = [f for _, _, f in self._evaluations]
+        done = sum(f.done() for f in futures)
+        with tqdm(total=len(futures), initial=done, desc="evaluate", unit="run", disable=not self.progress) as bar:
+            pending = {f for f in futures if not f.done()}
+            while pending:
+                finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                self.interrupted.check()
+                bar.update(len(finished))
+        self.seconds["evaluate"] = time.perf_counter() - self._start
+        out: dict[str, dict[int, dict[str, RunMetrics]]] = {}
+        for label, seed, future in self._evaluations:
+            out.setdefault(label, {}).setdefault(seed, {}).update(future.result())
+        return out
+
+    def stop(self) -> None:
+        """Ctrl-C: end every worker and the training process now."""
+        self.pool.stop()
+        self.trainer.stop()

@@ -1,0 +1,86 @@
+"""Compiling the CPU training kernels ahead of a training, in processes of their own.
+
+numba compiles a kernel at its first call and keeps it in its disk cache (``cache=True``), so only a first
+training on a machine pays for it (about a minute, one core; ``_rollout_tabular`` is two thirds of it).
+``compile_kernels`` compiles a group of kernels for the argument types the tabular training passes
+(``SIGNATURES``), without torch and without running anything: two processes compile the two groups of
+``GROUPS`` at once, and a training started after them loads every kernel from the cache.  Compiling is all
+it changes; the kernels are the ones a training would compile itself, bit for bit.
+
+``SIGNATURES`` is written in ``signature_code``'s notation (``float64[2]``: a C-contiguous 2-D array of
+float64); ``tests/test_edges2.py`` checks it against the types a training really passes.  A signature that
+no longer fits its kernel is skipped (the training then compiles that kernel itself, as without this module).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+#: Each kernel's argument types, as the tabular training (``training.rollout``, ``training.ce``) passes them.
+SIGNATURES: dict[str, str] = {
+    "_rollout_tabular": "float64[2], float64[1], float64[1], float64, float64[2], float64[2], int64[1], int64[1], "
+    "float64[1], float64[1], float64, int64[1], float64[1], int64[1], int64[1], float64, int64[2], int64[2], "
+    "int64[3], int64, float64[3], int64[2], float64[3], int64, float64[1], bool, float64[2], float64[3], "
+    "float64[1], float64[1], float64[4], float64[4], int64[2], int64[3], int64[3], float64[4], float64[2], float64[2]",
+    "window_elite": "float64[3], int64, int64[3]",
+    "new_keys": "int64[2], int64[2], int64[3], int64[1], int64[2], int64[3], bool[1], int64[2], int64[3], int64[1], "
+    "int64[1]",
+    "node_costs": "float64[4], float64[4], int64[1], int64[1], float64[1], bool, float64[2], float64[2]",
+    "merge_keys": "int64[2], int64[2], int64[3], int64[1], int64[2], int64[3], int64[1]",
+    "counting_update": "int64[2], int64[2], int64[1], int64, int64[2], int64[3], bool[1], float64[3], float64[3], "
+    "float64",
+    "build_hash": "int64[2], int64[2], int64[1], int64[2], int64[2]",
+}
+
+#: Two groups of about equal compile time: the rollout alone, and every other kernel.
+GROUPS: tuple[tuple[str, ...], ...] = (
+    ("_rollout_tabular",),
+    ("window_elite", "new_keys", "node_costs", "merge_keys", "counting_update", "build_hash"),
+)
+
+
+def signature_code(numba_type: Any) -> str:
+    """``float64[2]`` for a C-contiguous 2-D float64 array type, ``int64`` for a scalar (``SIGNATURES``' notation)."""
+    from numba.core import types
+
+    if isinstance(numba_type, types.Array):
+        if numba_type.layout != "C" or not numba_type.mutable:
+            return repr(numba_type)  # a layout this notation cannot write: it never equals an entry
+        return f"{numba_type.dtype}[{numba_type.ndim}]"
+    return str(numba_type)
+
+
+def numba_types(codes: str) -> tuple[Any, ...]:
+    """The numba argument types of ``SIGNATURES``' notation, e.g. ``"float64[2], int64"``."""
+    import numba
+    import numpy as np
+    from numba.core import types
+
+    out: list[Any] = []
+    for code in (c.strip() for c in codes.split(",")):
+        name, _, dims = code.partition("[")
+        scalar = numba.from_dtype(np.dtype(name))
+        out.append(types.Array(scalar, int(dims.rstrip("]")), "C") if dims else scalar)
+    return tuple(out)
+
+
+def compile_kernels(names: Sequence[str]) -> dict[str, float]:
+    """Compile (or load from numba's disk cache) the kernels ``names`` of ``training.kernel``.
+
+    Returns:
+        Seconds each kernel took; a kernel whose signature no longer fits is left out.
+    """
+    from training import kernel
+
+    kernel.configure_threading()
+    seconds: dict[str, float] = {}
+    for name in names:
+        start = time.perf_counter()
+        try:
+            getattr(kernel, name).compile(numba_types(SIGNATURES[name]))
+        except Exception:
+            continue
+        seconds[name] = time.perf_counter() - start
+    return seconds
