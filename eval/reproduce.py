@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from agents.methods import reproduce_methods
-from eval.reproduce_tasks import Overlap, TrainingTask
+from eval.reproduce_tasks import Overlap, TrainingTask, compile_ahead
 from eval.scenario import Scenario, with_override
 from eval.training_runs import (  # choose_run and train_variant: also read from here (eval.generalisation)
     DEFAULT_VARIANT,
@@ -155,31 +155,33 @@ def _run_tasks(
         The main training's summary, the reference's (or ``None``), per-seed results by label (``main``:
         every method of ``METHODS``, ``table2``: ``ce`` with the reference's policy) and the stage times.
     """
-    from eval.executor import LOCAL_EXECUTOR, deferred_interrupt, open_pool, open_processes
+    from eval.executor import LOCAL_EXECUTOR, cores, deferred_interrupt, open_pool, open_processes
     from training.warmup import GROUPS
 
     baselines = [m for m in METHODS if m != "ce"]
-    with (
-        open_pool(LOCAL_EXECUTOR, options.jobs, len(noise_seeds)) as pool,
-        open_processes(1) as trainer,
-        deferred_interrupt() as interrupted,
-    ):
-        work = Overlap(pool, trainer, interrupted, options.progress)
+    start = time.perf_counter()
+    with open_processes(1) as trainer, deferred_interrupt() as interrupted:
         try:
-            if options.device == "cpu":
-                work.warm_up(GROUPS)
-            work.evaluate("main", base, baselines, noise_seeds, None)
-            main_future = work.train(main_task, options.device, options.progress, options.threads)
-            ref_future = work.train(ref_task, options.device, options.progress, options.threads) if ref_task else None
-            main = work.result(main_future, f"train {main_task.desc.removeprefix('train ')}")
-            work.evaluate("main", base, ["ce"], noise_seeds, Path(main["policy"]))
-            reference = work.result(ref_future, "train table2") if ref_future is not None else None
-            if reference is not None:
-                work.evaluate("table2", base, ["ce"], noise_seeds, Path(reference["policy"]))
-            per_seed = work.evaluations()
-        except BaseException:  # Ctrl-C, or a task that failed: end every process now, not after the queue
-            work.stop()
+            compiled = options.device == "cpu" and min(options.jobs or cores(), cores()) >= 2
+            seconds = {"compile kernels": compile_ahead(GROUPS, interrupted)} if compiled else {}
+        except BaseException:
+            trainer.stop()
             raise
+        with open_pool(LOCAL_EXECUTOR, options.jobs, len(noise_seeds)) as pool:
+            work = Overlap(pool, trainer, interrupted, options.progress, seconds, start)
+            try:
+                main_future = work.train(main_task, options.device, options.progress, options.threads)
+                ref_future = work.train(ref_task, options.device, options.progress, options.threads) if ref_task else None
+                work.evaluate("main", base, baselines, noise_seeds, None)
+                main = work.result(main_future, main_task.desc)
+                work.evaluate("main", base, ["ce"], noise_seeds, Path(main["policy"]))
+                reference = work.result(ref_future, "train table2") if ref_future is not None else None
+                if reference is not None:
+                    work.evaluate("table2", base, ["ce"], noise_seeds, Path(reference["policy"]))
+                per_seed = work.evaluations()
+            except BaseException:  # Ctrl-C, or a task that failed: end every process now, not after the queue
+                work.stop()
+                raise
     return main, reference, per_seed, work.seconds
 
 

@@ -3,11 +3,11 @@
 The reproduction is a handful of tasks.  On a machine whose numba cache is cold, compiling the training
 kernels takes a minute of one core, so:
 
-* two pool workers compile the kernels at once (``training.warmup``: the rollout, and the rest), and the
-  pool then evaluates the methods without a policy (``dr``, ``straight``, ``zigzag``, ``random``);
-* once the kernels are compiled (loaded from numba's cache from then on), one process of its own trains the
-  default variant, then the ``table2`` reference, shipping each chosen run's policy as it finishes;
-* each shipped policy is evaluated on the pool while the next training runs.
+* two processes compile the kernels at once (``training.warmup``: the rollout, and the rest), and end;
+* then one process of its own trains the default variant, then the ``table2`` reference (the kernels
+  loaded from numba's cache), shipping each chosen run's policy as it finishes, while the evaluation pool
+  runs the methods without a policy (``dr``, ``straight``, ``zigzag``, ``random``) and each shipped policy
+  as soon as it is there.
 
 The parent imports neither torch nor numba: the training process alone holds them.  Every mission is the
 same as in a serial run (a task is one method group on one seed, and every noise draw is keyed by the seed),
@@ -82,17 +82,29 @@ def train_and_ship(task: TrainingTask, device: str, progress: bool, threads: int
     return summary
 
 
-def import_training() -> None:
-    """The training process's first task: import torch and the trainer while the kernels compile elsewhere."""
-    import training.kernel
-    import training.session  # noqa: F401
-
-
 def warm_kernels(group: Sequence[str]) -> dict[str, float]:
     """A pool task: compile one group of training kernels into numba's disk cache (``training.warmup``)."""
     from training.warmup import compile_kernels
 
     return compile_kernels(group)
+
+
+def compile_ahead(groups: Sequence[Sequence[str]], interrupted: Interruption) -> float:
+    """Compile the kernel ``groups`` at once, one process each, and end those processes (what the compiler
+    took stays with them, not with the evaluation workers); return the wall time, seconds."""
+    from eval.executor import open_processes
+
+    start = time.perf_counter()
+    with open_processes(len(groups)) as pool:
+        try:
+            pending = {pool.executor.submit(warm_kernels, list(group)) for group in groups}
+            while pending:
+                _, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                interrupted.check()
+        except BaseException:
+            pool.stop()
+            raise
+    return time.perf_counter() - start
 
 
 @dataclass
@@ -104,7 +116,8 @@ class Overlap:
         trainer: One process for the trainings.
         interrupted: Ctrl-C, noted by ``eval.executor.deferred_interrupt``; raised between waits.
         progress: Show a bar for the evaluation.
-        seconds: When each stage ended, seconds from the start (stages overlap).
+        seconds: When each stage ended, seconds from ``start`` (stages overlap).
+        start: When the reproduction started (``time.perf_counter``).
     """
 
     pool: TaskPool
@@ -112,16 +125,8 @@ class Overlap:
     interrupted: Interruption
     progress: bool
     seconds: dict[str, float] = field(default_factory=dict)
-    _start: float = field(default_factory=time.perf_counter)
+    start: float = field(default_factory=time.perf_counter)
     _evaluations: list[tuple[str, int, Future[dict[str, RunMetrics]]]] = field(default_factory=list)
-    _warmup: list[Future[dict[str, float]]] = field(default_factory=list)
-
-    def warm_up(self, groups: Sequence[Sequence[str]]) -> None:
-        """Compile the kernel ``groups`` on the pool, one task each (a pool of several workers only)."""
-        if self.pool.workers < 2:
-            return  # one worker would compile in this process: the training compiles them instead
-        self.trainer.executor.submit(import_training)
-        self._warmup = [self.pool.executor.submit(warm_kernels, list(group)) for group in groups]
 
     def evaluate(self, label: str, scenario: Scenario, methods: Sequence[str], seeds: Sequence[int], policy: Path | None) -> None:
         """Submit ``methods`` on every seed (one task per seed) under ``label``."""
@@ -130,8 +135,7 @@ class Overlap:
             self._evaluations.append((label, seed, future))
 
     def train(self, task: TrainingTask, device: str, progress: bool, threads: int | None) -> Future[dict[str, Any]]:
-        """Submit a training to the training process, after the kernels are compiled."""
-        self.wait_for(self._warmup, "compile kernels")
+        """Submit a training to the training process."""
         return self.trainer.executor.submit(train_and_ship, task, device, progress, threads)
 
     def result(self, future: Future[Any], stage: str) -> Any:
@@ -148,7 +152,7 @@ class Overlap:
         for future in futures:
             future.result()  # a task's error, raised here
         if futures and stage not in self.seconds:
-            self.seconds[stage] = time.perf_counter() - self._start
+            self.seconds[stage] = time.perf_counter() - self.start
 
     def evaluations(self) -> dict[str, dict[int, dict[str, RunMetrics]]]:
         """Wait for every submitted evaluation; return label → seed → method → slave → run metrics."""
@@ -160,7 +164,7 @@ class Overlap:
                 finished, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
                 self.interrupted.check()
                 bar.update(len(finished))
-        self.seconds["evaluate"] = time.perf_counter() - self._start
+        self.seconds["evaluate"] = time.perf_counter() - self.start
         out: dict[str, dict[int, dict[str, RunMetrics]]] = {}
         for label, seed, future in self._evaluations:
             out.setdefault(label, {}).setdefault(seed, {}).update(future.result())
