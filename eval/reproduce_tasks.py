@@ -69,10 +69,15 @@ class TrainingTask:
 def train_and_ship(task: TrainingTask, device: str, progress: bool, threads: int | None) -> dict[str, Any]:
     """Train ``task`` and ship its chosen run (in the training process); return ``train_variant``'s summary
     with ``chosen_run`` and ``policy`` (the shipped ``.pt``) added."""
+    import threading
+
     import torch
 
     from eval.training_runs import choose_run, train_variant
 
+    # the bars of this process need no lock across processes: tqdm's default one is a multiprocessing
+    # semaphore, which a process ended by Ctrl-C (``TaskPool.stop``) would leave for the resource tracker
+    tqdm.set_lock(threading.RLock())
     if threads:
         torch.set_num_threads(threads)
     summary = train_variant(task.scenario, task.seeds, task.out_dir, device, progress, task.desc)

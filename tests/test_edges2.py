@@ -211,3 +211,53 @@ def _small(tmp_path: Path) -> Path:
     path = tmp_path / "small.toml"
     path.write_text(SMALL_SCENARIO, encoding="utf-8")
     return path
+
+
+def test_ctrl_c_during_the_reproduction_ends_every_process_quietly(tmp_path: Path) -> None:
+    import os
+    import re
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    args = ["reproduce", "--out", str(tmp_path / "r"), "--seeds", "2", "--train-seeds", "2", "--max-iterations", "500",
+            "--jobs", "2", "--scenario", str(_small(tmp_path))]  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "eval.cli", *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=REPO,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    seen = b""
+    try:
+        while not re.search(rb"train phase-window: .*\b[1-9][0-9]*/500 \[", seen):  # training, in its own process
+            chunk = proc.stderr.read1(4096)
+            assert chunk, seen.decode(errors="replace")[-2000:]
+            seen += chunk
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole job, as from a terminal
+        err = (seen + proc.communicate(timeout=120)[1]).decode(errors="replace")
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert err.rstrip().endswith("cenav: interrupted"), err
+    assert _group_ends(proc.pid), "a process of the interrupted reproduction is still running"
+
+
+def _group_ends(pgid: int, bound_s: float = 30.0) -> bool:
+    """Whether every process of the group ``pgid`` ends (the trainer, the workers, multiprocessing's resource
+    tracker, which sees its parent's exit a moment later); ``bound_s`` bounds a hang only."""
+    import os
+    import time
+
+    deadline = time.monotonic() + bound_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
