@@ -400,12 +400,18 @@ def check_depths(
     if floor_m <= 0.0:
         return
     depths = [("masters", i, m.depth_m) for i, m in enumerate(masters)]
-    depths += [("slaves", i, deepest_m(s)) for i, s in enumerate(slaves)]
+    depths += [("slaves", i, s.depth_m) for i, s in enumerate(slaves)]
     for group, i, depth_m in depths:
         if depth_m > floor_m:
             raise BadInput(
                 f"{group}[{i}].depth_m: {depth_m:g} m is below the sea floor "
                 f"(environment.sea_floor_m = {floor_m:g} m)"
+            )
+    for i, s in enumerate(slaves):
+        if deepest_m(s) > floor_m:
+            raise BadInput(
+                f"slaves[{i}].depth_profile.amplitude_m: the yo-yo reaches {deepest_m(s):g} m, below the sea "
+                f"floor (environment.sea_floor_m = {floor_m:g} m; depth_m = {s.depth_m:g} m)"
             )
 
 

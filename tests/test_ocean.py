@@ -380,7 +380,7 @@ def test_a_yoyo_must_stay_in_the_water() -> None:
         parse_scenario(tomli_w.dumps(data))
     data["slaves"][0]["depth_m"] = 200.0
     data["environment"]["sea_floor_m"] = 250.0
-    with pytest.raises(BadInput, match=r"slaves\[0\]\.depth_m: 260 m is below the sea floor"):
+    with pytest.raises(BadInput, match=r"slaves\[0\]\.depth_profile\.amplitude_m: the yo-yo reaches 260 m, below"):
         parse_scenario(tomli_w.dumps(data))
 
 
