@@ -23,7 +23,7 @@ import numpy as np
 from agents.estimation.information import outlier_information_factor
 from agents.models.depth import DepthTrack, depth_track
 from agents.models.odometry import OdometryModel
-from channel.acoustic.link_noise import LinkBudget, channel_budget, range_std_m
+from channel.acoustic.link_noise import LinkBudget, drawn_budget, range_std_m
 from channel.messages import DeliveryLogEntry, NodeRecord
 from common.memo import BoundedMemo
 from eval.bound import DeliveredRange, channel_pcrlb_position_std_m, pcrlb_position_std_m
@@ -229,10 +229,7 @@ def delivered_ranges(
 def link_budget(scenario: Scenario) -> LinkBudget | None:
     """The channel's link budget where it sets each range's noise (``channel.range_noise.kind = "snr"`` on
     the acoustic channel), else ``None``."""
-    channel = scenario.channel
-    if channel.kind == "acoustic" and channel.range_noise.kind == "snr":
-        return channel_budget(channel)
-    return None
+    return drawn_budget(scenario.channel)
 
 
 def master_error_m2(name: str, rows: Sequence[NodeRecord], scenario: Scenario) -> np.ndarray | None:

@@ -44,7 +44,9 @@ def mission_problem(mission: AgentMission) -> PlanningProblem:
     """The planning problem of ``mission``, with its sensing model (for information planners)."""
     steps, dt_s = mission.mission.steps, mission.mission.dt
     depths = vehicle_depth_offsets_m(mission.masters, mission.slaves, steps, dt_s)
-    sensing = sensing_model(mission.noise, mission.filter, mission.channel, mission.range_window_m, depths)
+    sensing = sensing_model(
+        mission.noise, mission.filter, mission.channel, mission.range_window_m, depths, mission.masters
+    )
     return planning_problem(mission.mission, mission.masters, mission.slaves, mission.mdp, sensing)
 
 

@@ -34,6 +34,9 @@ class SensingModel:
         depth_offsets_m: Slave depth minus master depth of every (master, slave) pair at every node
             0..N, metres, nested master, slave, node (empty: every vehicle at one depth, the flat world;
             ``docs/ocean.md``).
+        master_position_var_m2: Per master, the variance per axis of the position it broadcasts, m²
+            (``noise.master_gps_std_m``² for a master at the surface; empty: every master knows where it
+            is).  Along the line of sight it adds to each range's variance as it does to the bound's.
     """
 
     distance_std_m: float
@@ -43,6 +46,7 @@ class SensingModel:
     range_window_m: tuple[float, float]
     channel: ChannelConfig
     depth_offsets_m: tuple[tuple[tuple[float, ...], ...], ...] = ()
+    master_position_var_m2: tuple[float, ...] = ()
 
 
 def sensing_model(
@@ -51,9 +55,11 @@ def sensing_model(
     channel: ChannelConfig,
     range_window_m: tuple[float, float],
     depth_offsets_m: tuple[tuple[tuple[float, ...], ...], ...] = (),
+    masters: list[MasterConfig] | None = None,
 ) -> SensingModel:
     """The sensing model of a scenario's ``[noise]``, ``[filter]`` and ``[channel]`` and its range window
-    (and the vehicles' ``depth_offsets_m``, ``vehicle_depth_offsets_m``)."""
+    (and the vehicles' ``depth_offsets_m``, ``vehicle_depth_offsets_m``; with ``masters``, the GPS noise
+    of those at the surface)."""
     return SensingModel(
         distance_std_m=noise.slave_distance_std_m,
         heading_std_rad=noise.slave_heading_std_rad,
@@ -62,7 +68,16 @@ def sensing_model(
         range_window_m=(float(range_window_m[0]), float(range_window_m[1])),
         channel=channel,
         depth_offsets_m=depth_offsets_m,
+        master_position_var_m2=master_gps_var_m2(noise, masters or []),
     )
+
+
+def master_gps_var_m2(noise: NoiseConfig, masters: list[MasterConfig]) -> tuple[float, ...]:
+    """Each master's broadcast-position variance per axis, m²: σ_gps² at the surface with GPS, else 0
+    (empty where no master has GPS noise).  A dead-reckoning master's growing error is left out."""
+    if noise.master_gps_std_m <= 0.0 or all(m.depth_m != 0.0 for m in masters):
+        return ()
+    return tuple(noise.master_gps_std_m**2 if m.depth_m == 0.0 else 0.0 for m in masters)
 
 
 def vehicle_depth_offsets_m(

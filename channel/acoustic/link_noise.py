@@ -110,6 +110,10 @@ class ChannelConfig(Protocol):
     def sound_speed_mps(self) -> float:
         """The channel's speed of sound, m/s."""
 
+    @property
+    def kind(self) -> str:
+        """``"ideal"`` or ``"acoustic"``."""
+
 
 @dataclass(frozen=True)
 class LinkBudget:
@@ -200,6 +204,14 @@ def channel_budget(channel: ChannelConfig) -> LinkBudget:
         floor_m=noise.floor_m,
         sound_speed_mps=channel.sound_speed_mps,
     )
+
+
+def drawn_budget(channel: ChannelConfig) -> LinkBudget | None:
+    """The budget each range's noise is drawn with (``channel.range_noise.kind = "snr"`` on the acoustic
+    channel: ``channel_budget``), else ``None`` (every range has ``noise.range_std_m``)."""
+    if channel.kind == "acoustic" and channel.range_noise.kind == "snr":
+        return channel_budget(channel)
+    return None
 
 
 def filter_budget(channel: ChannelConfig, assumed: FilterRangeNoiseConfig) -> LinkBudget | None:

@@ -12,6 +12,7 @@ from agents.models.kinematics import advance_pose
 from agents.models.odometry import OdometryModel
 from agents.planning.planners import PlanningProblem, SensingModel
 from channel.acoustic.delivery import DeliveryFn, delivery_probability
+from channel.acoustic.link_noise import LinkBudget, drawn_budget, range_std_array_m
 from common.errors import BadInput
 
 
@@ -110,6 +111,8 @@ class Mission:
     committed: dict[int, int] = field(default_factory=dict)  # node -> joint action of the last decision
     reference: tuple[int, info.Sym2, float] | None = None  # the curvature factor's: (node k, J_k⁻¹ (S,), κ²)
     depth_offsets_m: np.ndarray | None = None  # slave − master depth (M, S, N+1); None: the flat world
+    link_budget: LinkBudget | None = None  # each range's σ from the link (``channel.range_noise = "snr"``)
+    master_position_var_m2: np.ndarray | None = None  # (M, 1, 1): the masters' broadcast-position variance
 
     @classmethod
     def of(cls, problem: PlanningProblem) -> Mission:
@@ -137,6 +140,12 @@ class Mission:
             window_m=sensing.range_window_m,
             delivery=delivery_probability(sensing.channel, len(problem.master_names)),
             depth_offsets_m=depth_offsets_array_m(sensing.depth_offsets_m),
+            link_budget=drawn_budget(sensing.channel),
+            master_position_var_m2=(
+                np.asarray(sensing.master_position_var_m2, dtype=float)[:, None, None]
+                if sensing.master_position_var_m2
+                else None
+            ),
         )
 
     def incumbent_joint(self, node: int) -> int:
@@ -172,12 +181,25 @@ class Mission:
         flat2 = dx * dx + dy * dy
         ranges = np.sqrt(flat2) if dz is None else np.sqrt(flat2 + dz * dz)  # (M, S, n)
         p = 1.0 if self.delivery is None else self.delivery(ranges)
+        if self.link_budget is not None or self.master_position_var_m2 is not None:
+            p = p * self.noise_share(flat2, ranges)
         if self.reference is not None:
             p = p * info.curvature_factor(dx, dy, self.covariance_at(node), self.range_std_m)
         if dz is None:
             return info.range_information(slaves, master_m, self.range_std_m, p), dx, dy, ranges, p
         terms = info.range_information(slaves, master_m, self.range_std_m, p, dz)
         return terms, dx, dy, ranges, p
+
+    def noise_share(self, flat2_m2: np.ndarray, ranges_m: np.ndarray) -> np.ndarray:
+        """σ_r² / σ², the share of a fixed-σ range's information each range keeps (M, S, n): σ² is the
+        link's σ_r(r)² at that range (``link_noise.range_std_m``, else the fixed σ_r²) plus the master's
+        broadcast-position variance along the line of sight, σ_m² · (horizontal / slant)² (the bound's)."""
+        fixed_m2 = info.range_variance_m2(self.range_std_m)
+        var_m2 = fixed_m2 if self.link_budget is None else range_std_array_m(self.link_budget, ranges_m) ** 2
+        if self.master_position_var_m2 is not None:
+            slant2 = np.maximum(ranges_m * ranges_m, 1e-12)
+            var_m2 = var_m2 + self.master_position_var_m2 * flat2_m2 / slant2
+        return np.asarray(fixed_m2 / var_m2, dtype=float)
 
     def covariance_at(self, node: int) -> info.Sym2:
         """The reference covariance predicted to ``node`` by the odometry alone, κ² (P_k + Σ_{j=k}^{node−1} Q_j),
