@@ -14,6 +14,11 @@
   cost is NaN (a broken geometry: a NaN range, a master on a slave) costs +inf.
 * Total (18): R_k = R¹_k + R²_k at nodes 1..N (after each move); a trajectory costs Σ_k R_k.
 
+Between vehicles at different depths (``depth_m``, a yo-yo profile; ``docs/ocean.md``) the ranges the costs see
+are slant ranges √(r² + dz²), r the horizontal range and dz the slave's depth minus the master's at that node
+(``slant_ranges_m``, the same in numpy, torch and the kernel); all depths 0 leave the horizontal ranges
+untouched.  The state of Table 2 keeps the horizontal geometry.
+
 ``cost.kind = "information"`` replaces R¹ by the slaves' predicted position variance
 (``training.cost_information``) and, with ``cost.penalty = "auto"``, R² by C · metres outside the window.
 """
@@ -41,6 +46,23 @@ def ordered_sum(values: Any, xp: Any = np, axis: int = -1) -> Any:
             out = out + take(i)
         return out
     return xp.cumsum(values, axis).select(axis, -1) if xp is not np else np.cumsum(values, axis).take(-1, axis)
+
+
+def depth_offsets_m(problem: Any) -> np.ndarray | None:
+    """Slave depth − master depth of every pair at nodes 0..N, (N+1, M, S), metres, from a planning problem's
+    sensing model (``agents.planning.planners.SensingModel.depth_offsets_m``); ``None`` for the flat world."""
+    sensing = getattr(problem, "sensing", None)
+    if sensing is None or not sensing.depth_offsets_m:
+        return None
+    return np.ascontiguousarray(np.asarray(sensing.depth_offsets_m, dtype=float).transpose(2, 0, 1))
+
+
+def slant_ranges_m(ranges_m: Any, depth_m: Any, xp: Any = np) -> Any:
+    """√(r² + dz²) of horizontal ranges ``ranges_m`` (..., M, S) and depth offsets ``depth_m`` (broadcast
+    against them); ``depth_m`` ``None``: the ranges themselves (the flat world, bit for bit)."""
+    if depth_m is None:
+        return ranges_m
+    return xp.sqrt(ranges_m * ranges_m + depth_m * depth_m)
 
 
 def angle_quality(ratio: Any, cos_abs: Any, xp: Any = np) -> Any:

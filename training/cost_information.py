@@ -16,6 +16,10 @@ cost replaces the angle cost R¹ of eq. (16):
 
     R¹_k = Σ_slaves trace(J_k⁻¹)   (m², the predicted position variance; nodes 1..N)
 
+Between vehicles at different depths the range is slant: h_i = (dx, dy) / √(dx² + dy² + dz²) on the
+horizontal state (dz the slave's depth minus the master's, ``InformationModel.depth_m``), and p_i is taken
+at the slant range, as in ``agents.estimation.information.range_information`` and the ``fim`` planner.
+
 and R² is the distance penalty of ``training.cost.distance_cost``.  One master serves as well as several:
 every range adds information along its own direction, whatever the other masters do.
 
@@ -38,7 +42,7 @@ from agents.planning.planners import PlanningProblem
 from channel.acoustic.delivery import DELIVERY_GRID_MAX_M, delivery_probability
 from common.errors import BadInput
 from training.config import CostConfig
-from training.cost import distance_cost, ordered_sum
+from training.cost import depth_offsets_m, distance_cost, ordered_sum, slant_ranges_m
 
 DELIVERY_STEP_M = 1.0  # the delivery probability's table spacing (a fifth of the loss model's own)
 
@@ -53,12 +57,19 @@ class InformationModel:
         weights_per_m2: 1 / σ_r² of every master, (M,), m⁻².
         delivery: The delivery probability of a ping at ranges 0, ``DELIVERY_STEP_M``, 2·``DELIVERY_STEP_M``
             .. metres (held beyond the last), (G,); empty: every ping is delivered (the ideal channel).
+        depth_m: Slave depth − master depth of every pair at nodes 0..N, (N+1, M, S), metres
+            (``training.cost.depth_offsets_m``); shape (0, 0, 0): the flat world.
     """
 
     initial_m2: np.ndarray
     process_m2: np.ndarray
     weights_per_m2: np.ndarray
     delivery: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    depth_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 0)))
+
+    def depth_at(self, node: int) -> np.ndarray | None:
+        """The depth offsets (M, S) at ``node``, ``None`` in the flat world."""
+        return None if self.depth_m.shape[0] == 0 else self.depth_m[node]
 
 
 def information_model(problem: PlanningProblem) -> InformationModel:
@@ -82,7 +93,11 @@ def information_model(problem: PlanningProblem) -> InformationModel:
     initial[:, 0] = initial[:, 2] = 1.0 / sensing.initial_std_m**2
     masters = len(problem.master_names)
     weights = np.full(masters, 1.0 / info.range_variance_m2(sensing.range_std_m))
-    return InformationModel(initial, np.ascontiguousarray(process), weights, delivery_table(problem))
+    depth = depth_offsets_m(problem)
+    return InformationModel(
+        initial, np.ascontiguousarray(process), weights, delivery_table(problem),
+        np.zeros((0, 0, 0)) if depth is None else depth,
+    )  # fmt: skip
 
 
 def delivery_table(problem: PlanningProblem) -> np.ndarray:
@@ -116,11 +131,14 @@ def _components(array: Any, xp: Any) -> info.Sym2:
     return info.Sym2(*array.unbind(-1))
 
 
-def _range_terms_torch(dx: Any, dy: Any, weights: Any) -> info.Sym2:
-    """``information.range_information`` in torch: w_i · h hᵀ per pair, zero where master and slave coincide."""
+def _range_terms_torch(dx: Any, dy: Any, weights: Any, dz: Any = None) -> info.Sym2:
+    """``information.range_information`` in torch: w_i · h hᵀ per pair, zero where master and slave coincide
+    horizontally (``dz`` the pairs' depth offsets, ``None`` in the flat world)."""
     import torch
 
     norm2 = dx * dx + dy * dy
+    if dz is not None:
+        norm2 = norm2 + dz * dz
     scale = torch.where(norm2 > 0.0, weights / torch.where(norm2 > 0.0, norm2, 1.0), 0.0)
     return info.Sym2(scale * dx * dx, scale * dx * dy, scale * dy * dy)
 
@@ -141,6 +159,7 @@ def information_node(
     weights_per_m2: Any,
     xp: Any = np,
     delivery: Any = None,
+    depth_m: Any = None,
 ) -> tuple[info.Sym2, Any]:
     """One node of the recursion for every trajectory: the new J (T, S) and R¹ = Σ_slaves trace(J⁻¹) (T,), m².
 
@@ -153,8 +172,9 @@ def information_node(
         xp: ``np`` or ``torch`` (arrays of that module).
         delivery: ``InformationModel.delivery`` (each range weighted by its delivery probability); ``None``
             or empty: every ping delivered.
+        depth_m: Slave − master depth of every pair at this node (M, S), metres; ``None``: the flat world.
     """
-    ranges = _range_terms(master_x_m, master_y_m, slave_x_m, slave_y_m, weights_per_m2, xp, delivery)
+    ranges = _range_terms(master_x_m, master_y_m, slave_x_m, slave_y_m, weights_per_m2, xp, delivery, depth_m)
     information = info.information_step(information, _components(process_m2, xp), ranges)
     return information, ordered_sum(info.trace_of_inverse_m2(information), xp)
 
@@ -176,6 +196,7 @@ def trace_costs(
     n, t = master_x_m.shape[0] - 1, master_x_m.shape[1]
     if xp is np:
         process, weights, delivery = model.process_m2, model.weights_per_m2, model.delivery
+        depth = None if model.depth_m.shape[0] == 0 else model.depth_m
         out = np.empty((n, t))
         j = start_information(model, t)
     else:
@@ -183,31 +204,42 @@ def trace_costs(
         process, weights, delivery = (
             xp.as_tensor(a, dtype=xp.float64, device=dev) for a in (model.process_m2, model.weights_per_m2, model.delivery)
         )
+        depth = None if model.depth_m.shape[0] == 0 else xp.as_tensor(model.depth_m, dtype=xp.float64, device=dev)
         out = xp.empty((n, t), dtype=xp.float64, device=dev)
         j = start_information(model, t, xp, dev)
     for k in range(1, n + 1):
         j, out[k - 1] = information_node(
-            j, master_x_m[k], master_y_m[k], slave_x_m[k], slave_y_m[k], process[k - 1], weights, xp, delivery
+            j, master_x_m[k], master_y_m[k], slave_x_m[k], slave_y_m[k], process[k - 1], weights, xp, delivery,
+            None if depth is None else depth[k],
         )
     inf = float("inf")
     return xp.nan_to_num(out, nan=inf, posinf=inf)
 
 
-def _range_terms(mx: Any, my: Any, sx: Any, sy: Any, weights: Any, xp: Any, delivery: Any = None) -> info.Sym2:
-    """Σ_i p_i h_i h_iᵀ / σ_r² of every (trajectory, slave) at one node: masters (T, M), slaves (S,) → (T, S)."""
+def _range_terms(
+    mx: Any, my: Any, sx: Any, sy: Any, weights: Any, xp: Any, delivery: Any = None, depth_m: Any = None
+) -> info.Sym2:
+    """Σ_i p_i h_i h_iᵀ / σ_r² of every (trajectory, slave) at one node: masters (T, M), slaves (S,) → (T, S).
+
+    ``depth_m`` (M, S): the pairs' depth offsets (slant ranges), ``None`` in the flat world.
+    """
     lossy = delivery is not None and delivery.shape[0] > 0
+    dz = None if depth_m is None else depth_m.T[None]  # (1, S, M), as the pairs (T, S, M)
     if xp is np:
         slave = np.stack([sx, sy], axis=-1)[None, :, None, :]  # (1, S, 1, 2)
         master = np.stack([mx, my], axis=-1)[:, None, :, :]  # (T, 1, M, 2)
         if lossy:
             dx, dy = slave[..., 0] - master[..., 0], slave[..., 1] - master[..., 1]
-            weights = weights * delivery_at(np.sqrt(dx * dx + dy * dy), delivery)
-        terms = info.range_information(slave, master, 1.0, weights)  # σ_r = 1: the weights hold p_i / σ_r²
+            norm2 = dx * dx + dy * dy if dz is None else dx * dx + dy * dy + dz * dz
+            weights = weights * delivery_at(np.sqrt(norm2), delivery)
+        # σ_r = 1: the weights hold p_i / σ_r²
+        terms = info.range_information(slave, master, 1.0, weights, 0.0 if dz is None else dz)
     else:
         dx, dy = sx[None, :, None] - mx[:, None, :], sy[None, :, None] - my[:, None, :]
         if lossy:
-            weights = weights * delivery_at(xp.sqrt(dx * dx + dy * dy), delivery, xp)
-        terms = _range_terms_torch(dx, dy, weights)
+            norm2 = dx * dx + dy * dy if dz is None else dx * dx + dy * dy + dz * dz
+            weights = weights * delivery_at(xp.sqrt(norm2), delivery, xp)
+        terms = _range_terms_torch(dx, dy, weights, dz)
     return info.Sym2(*(ordered_sum(c, xp) for c in terms))
 
 
@@ -223,10 +255,14 @@ def information_node_costs(
 ) -> tuple[Any, Any]:
     """``(R¹, R²)`` of the information cost at nodes 1..N, (N, T) each.
 
-    ``ranges_m`` (N+1, T, M, S) is the rollout's geometry (for the distance penalty R²); the other
+    ``ranges_m`` (N+1, T, M, S) is the rollout's horizontal geometry (for the distance penalty R², on the
+    slant ranges of ``model.depth_m``); the other
     arguments are those of ``trace_costs``.
     """
     r1 = trace_costs(master_x_m, master_y_m, slave_x_m, slave_y_m, model, xp)
-    r2 = distance_cost(ranges_m[1:], cost, xp)
+    depth = None if model.depth_m.shape[0] == 0 else model.depth_m[1:, None]  # (N, 1, M, S)
+    if depth is not None and xp is not np:
+        depth = xp.as_tensor(depth, dtype=xp.float64, device=ranges_m.device)
+    r2 = distance_cost(slant_ranges_m(ranges_m[1:], depth, xp), cost, xp)
     inf = float("inf")
     return r1, xp.nan_to_num(r2, nan=inf, posinf=inf)

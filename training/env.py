@@ -47,7 +47,7 @@ from agents.planning.planners import PlanningProblem
 from agents.planning.policy import StateSpec, encode_features, pair_geometry
 from common.errors import BadInput
 from training.config import CostConfig
-from training.cost import distance_cost, node_costs
+from training.cost import depth_offsets_m, distance_cost, node_costs, slant_ranges_m
 from training.job import ProblemScenario, training_problem
 
 try:
@@ -100,14 +100,15 @@ class PaperCost:
     """R¹_k (angle, eq. 16) and R²_k (distance, eq. 17) of ``training.cost.node_costs``; +inf for a broken geometry."""
 
     def __init__(self, problem: PlanningProblem, spec: StateSpec, cost: CostConfig) -> None:
-        self.pairs, self.cost = spec.pairs, cost
+        self.pairs, self.cost, self.depth_m = spec.pairs, cost, depth_offsets_m(problem)
 
     def reset(self) -> None:
         """Stateless."""
 
     def __call__(self, node: NodeState) -> dict[str, float]:
         """``{"angle_cost": R¹_k, "distance_cost": R²_k}``."""
-        r1, r2 = node_costs(node.ranges_m, node.cos_abs, self.pairs, self.cost)
+        depth = None if self.depth_m is None else self.depth_m[node.step]
+        r1, r2 = node_costs(slant_ranges_m(node.ranges_m, depth), node.cos_abs, self.pairs, self.cost)
         return {"angle_cost": float(r1), "distance_cost": float(r2)}
 
 
@@ -137,8 +138,9 @@ class InformationCost:
         self.information, r1 = information_node(
             self.information, node.x_m[None], node.y_m[None], node.slave_x_m, node.slave_y_m,
             self.model.process_m2[node.step - 1], self.model.weights_per_m2, delivery=self.model.delivery,
+            depth_m=self.model.depth_at(node.step),
         )  # fmt: skip
-        r2 = distance_cost(node.ranges_m, self.cost)
+        r2 = distance_cost(slant_ranges_m(node.ranges_m, self.model.depth_at(node.step)), self.cost)
         inf = math.inf
         return {
             "information_cost": float(np.nan_to_num(r1[0], nan=inf, posinf=inf)),

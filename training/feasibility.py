@@ -1,6 +1,6 @@
 """Whether a plan keeps every master–slave range in the window [r_min, r_fit], and the training's verdict.
 
-A plan is feasible when no range at nodes 1..N leaves [``cost.r_min_m``, ``cost.r_fit_m``] by more than
+A plan is feasible when no (slant) range at nodes 1..N leaves [``cost.r_min_m``, ``cost.r_fit_m``] by more than
 ``cost.window_tolerance_m``.  The verdict of a trained greedy policy has three outcomes:
 
 * ``feasible``;
@@ -25,6 +25,7 @@ from agents.planning.planners import (
     master_tracks_m,
 )
 from training.config import CostConfig
+from training.cost import depth_offsets_m, slant_ranges_m
 
 ROUNDING_M = 1e-6
 """Excursions up to a micrometre beyond the tolerance are rounding (the trainer's rollout and this one
@@ -38,6 +39,8 @@ def window_violation_m(problem: PlanningProblem, plan: np.ndarray, cost: CostCon
     masters, _ = master_tracks_m(problem, np.asarray(plan, dtype=np.int64))
     offsets = masters[:, None, 1:, :] - problem.slave_nodes_m[None, :, 1:, :]  # (M, S, N, 2)
     ranges = np.hypot(offsets[..., 0], offsets[..., 1]).transpose(2, 0, 1)
+    depth = depth_offsets_m(problem)
+    ranges = slant_ranges_m(ranges, None if depth is None else depth[1:])  # slant between depths
     return np.maximum(np.maximum(cost.r_min_m - ranges, ranges - cost.r_fit_m), 0.0)
 
 

@@ -14,7 +14,7 @@ from typing import Any, Protocol
 import msgspec
 
 from agents.config import FilterConfig, MasterConfig, MdpConfig, MissionConfig, NoiseConfig, SlaveConfig
-from agents.planning.planners import PlanningProblem, planning_problem, sensing_model
+from agents.planning.planners import PlanningProblem, planning_problem, sensing_model, vehicle_depth_offsets_m
 from agents.planning.policy import StateSpec, state_spec
 from channel.acoustic.config import ChannelConfig
 from training.config import CostConfig, TrainingConfig
@@ -54,13 +54,16 @@ class TrainingScenario(ProblemScenario, Protocol):
 def training_problem(scenario: ProblemScenario) -> tuple[PlanningProblem, StateSpec]:
     """The planning problem of a scenario, with the slaves' sensing model (what the information cost
     reads: odometry and range noise, launch std, the channel, the range window [r_min, r_fit] of
-    ``[cost]``), and its state encoding (every state feature checked to fit a 64-bit word).
+    ``[cost]``, the vehicles' depth offsets, whose slant ranges the costs see), and its state encoding
+    (every state feature checked to fit a 64-bit word).
 
     Raises:
         BadInput: a state feature without values (``StateSpec.check``).
     """
     window_m = (scenario.cost.r_min_m, scenario.cost.r_fit_m)
-    sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m)
+    mission = scenario.mission
+    depths = vehicle_depth_offsets_m(scenario.masters, scenario.slaves, mission.steps, mission.dt)
+    sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m, depths)
     problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp, sensing)
     spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
     spec.check()

@@ -307,6 +307,8 @@ class KernelCost(NamedTuple):
             and p_i / σ_r² (M,) (``training.cost_information.InformationModel``), and R¹ is
             Σ_slaves trace(J⁻¹); ``info_initial`` of shape (0, 3) for the angle cost.
         info_delivery: The delivery probability table of the information cost (G,), empty: every ping.
+        depth: Slave − master depth of every pair at nodes 0..N (N+1, M, S), metres: the costs see slant
+            ranges √(r² + dz²) (``training.cost.slant_ranges_m``); shape (0, M, S): the flat world.
     """
 
     params: Any
@@ -315,6 +317,7 @@ class KernelCost(NamedTuple):
     info_process: Any
     info_weights: Any
     info_delivery: Any
+    depth: Any
 
 
 class KernelOutputs(NamedTuple):
@@ -355,7 +358,7 @@ def _rollout_tabular(
     range_edges: Any, cos_thresholds: Any, heading_bins: float, weights: Any, float_weights: Any, word_bounds: Any, phases: Any,
     floor_m: float, hash_keys: Any, hash_rows: Any, row_words: Any, rows_per_run: int, cdf: Any, greedy: Any,
     uniforms: Any, samples: int, params: Any, sine: bool, info_initial: Any, info_process: Any, info_weights: Any,
-    info_delivery: Any, ranges: Any, cosines: Any, states: Any, words: Any, actions: Any, track: Any, r1: Any, r2: Any,
+    info_delivery: Any, depth: Any, ranges: Any, cosines: Any, states: Any, words: Any, actions: Any, track: Any, r1: Any, r2: Any,
 ) -> None:  # fmt: skip
     """``rollout_tabular``'s loop; the parameters are the fields of its named tuples, in order."""
     cost_params = params
@@ -367,10 +370,12 @@ def _rollout_tabular(
     keep, keep_geometry, costed = track_out.shape[0] > 0, ranges_out.shape[0] > 0, r1_out.shape[0] > 0
     informed = costed and info_initial.shape[0] > 0
     timed = phases.shape[0] > 0
+    deep = depth.shape[0] > 0
     for t in numba.prange(t_all):
         run = t // samples
         x, y, h = start[0].copy(), start[1].copy(), start[2].copy()
         dx, dy, rr, cc = np.empty((m, s)), np.empty((m, s)), np.empty((m, s)), np.empty((p, s))
+        slant = np.empty((m, s)) if deep else rr  # the costs' ranges: slant between depths
         digits = np.empty(weights.shape[0])  # the state's features, in key order (agents.planning.state): small integers
         int_digits = np.empty(0 if float_key else weights.shape[0], dtype=np.int64)
         state_words = np.empty(n_words, dtype=np.int64)
@@ -391,10 +396,13 @@ def _rollout_tabular(
                 ranges_out[k, t] = rr
                 cos_out[k, t] = cc
             if costed and k > 0:
-                r1_out[k - 1, t], r2_out[k - 1, t] = _node_cost(rr, cc, pair_i, pair_j, cost_params, sine)
+                if deep:
+                    _slant(rr, depth[k], slant)
+                r1_out[k - 1, t], r2_out[k - 1, t] = _node_cost(slant, cc, pair_i, pair_j, cost_params, sine)
                 if informed:
                     r1_out[k - 1, t] = information_update(
-                        ja, jb, jc, info_process[k - 1], x, y, slave_x[k], slave_y[k], info_weights, info_delivery
+                        ja, jb, jc, info_process[k - 1], x, y, slave_x[k], slave_y[k], info_weights, info_delivery,
+                        depth[k] if deep else depth[:0, 0],
                     )
             if keep:
                 for i in range(m):
@@ -439,10 +447,19 @@ def _rollout_tabular(
                 x[i], y[i], h[i] = _advance(x[i], y[i], h[i], speed[i], rates[act], dt)
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _slant(rr: Any, dz: Any, out: Any) -> None:
+    """``training.cost.slant_ranges_m`` of one node: √(r² + dz²) of ranges ``rr`` (M, S) into ``out``."""
+    for i in range(rr.shape[0]):
+        for j in range(rr.shape[1]):
+            out[i, j] = math.sqrt(rr[i, j] * rr[i, j] + dz[i, j] * dz[i, j])
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def node_costs(
-    ranges: Any, cos_abs: Any, pair_i: Any, pair_j: Any, params: Any, sine: bool, r1_out: Any, r2_out: Any
-) -> None:
+    ranges: Any, cos_abs: Any, pair_i: Any, pair_j: Any, params: Any, sine: bool, r1_out: Any, r2_out: Any,
+    depth: Any,
+) -> None:  # fmt: skip
     """``training.cost.node_costs`` at nodes 1..N of T trajectories: R¹ and R² into (N, T) each.
 
     Args:
@@ -452,6 +469,7 @@ def node_costs(
             flag (9,) (``cost_params``).
         sine: D = |sin Δθ| instead of eq. (16)'s D.
         r1_out, r2_out: Angle and distance cost (N, T).
+        depth: Slave − master depth (N+1, M, S) (slant ranges), or shape (0, M, S) in the flat world.
 
     The one difference from the torch/numpy functions: e^x is the C library's, which can differ from
     theirs in the last bit.
@@ -461,6 +479,8 @@ def node_costs(
         rr, cc = np.empty(ranges.shape[2:]), np.empty(cos_abs.shape[2:])
         for node in range(1, n + 1):
             rr[:, :], cc[:, :] = ranges[node, t], cos_abs[node, t]
+            if depth.shape[0] > 0:
+                _slant(ranges[node, t], depth[node], rr)
             r1_out[node - 1, t], r2_out[node - 1, t] = _node_cost(rr, cc, pair_i, pair_j, params, sine)
 
 

@@ -54,8 +54,9 @@ def information_start(initial: Any, ja: Any, jb: Any, jc: Any) -> None:
 
 @numba.njit(cache=True, inline="always", error_model="numpy")
 def information_update(
-    ja: Any, jb: Any, jc: Any, process: Any, x: Any, y: Any, slave_x: Any, slave_y: Any, weights: Any, delivery: Any = None
-) -> float:
+    ja: Any, jb: Any, jc: Any, process: Any, x: Any, y: Any, slave_x: Any, slave_y: Any, weights: Any,
+    delivery: Any = None, depth: Any = None,
+) -> float:  # fmt: skip
     """One node of the recursion for every slave, in place; returns Σ_slaves trace(J⁻¹), m².
 
     Args:
@@ -65,8 +66,14 @@ def information_update(
         slave_x, slave_y: Slave positions at this node (S,), metres.
         weights: 1 / σ_r² per master (M,), m⁻².
         delivery: The delivery probability table (G,); omitted or empty: every ping delivered.
+        depth: Slave − master depth of every pair (M, S), metres (slant ranges); omitted or empty: flat.
     """
     total = 0.0
+    if depth is None:  # noqa: SIM108 (a statement: numba prunes the branch of an omitted argument)
+        dz_m = np.zeros((0, 0))
+    else:
+        dz_m = depth
+    deep = dz_m.shape[0] > 0
     if delivery is None:  # noqa: SIM108 (a statement: numba prunes the branch of an omitted argument)
         table = np.zeros(0)
     else:
@@ -82,6 +89,8 @@ def information_update(
         for i in range(x.shape[0]):  # information.range_information, summed over masters in order
             dx, dy = slave_x[j] - x[i], slave_y[j] - y[i]
             norm2 = dx * dx + dy * dy
+            if deep:
+                norm2 = norm2 + dz_m[i, j] * dz_m[i, j]
             w = weights[i] * delivery_at(math.sqrt(norm2), table) if lossy else weights[i]
             scale = w / norm2 if norm2 > 0.0 else 0.0
             ta, tb, tc = scale * dx * dx, scale * dx * dy, scale * dy * dy
@@ -107,6 +116,7 @@ def trace_costs(
     weights: Any,
     out: Any,
     delivery: Any = None,
+    depth: Any = None,
 ) -> None:
     """``training.cost_information.trace_costs`` of T finished trajectories: R¹ at nodes 1..N into ``out`` (N, T).
 
@@ -116,11 +126,17 @@ def trace_costs(
         initial: J_0 components (S, 3); process: Q components (N, S, 3); weights: 1 / σ_r² (M,).
         out: Σ_slaves trace(J_k⁻¹) (N, T), m².
         delivery: The delivery probability table (G,); omitted or empty: every ping delivered.
+        depth: Slave − master depth (N+1, M, S), metres (slant ranges); omitted or empty: the flat world.
     """
     if delivery is None:  # noqa: SIM108 (a statement: numba prunes the branch of an omitted argument)
         table = np.zeros(0)
     else:
         table = delivery
+    if depth is None:  # noqa: SIM108
+        dz_m = np.zeros((0, 1, 1))
+    else:
+        dz_m = depth
+    deep = dz_m.shape[0] > 0
     n, t_all = out.shape
     s = slave_x.shape[1]
     for t in numba.prange(t_all):
@@ -128,7 +144,8 @@ def trace_costs(
         information_start(initial, ja, jb, jc)
         for k in range(1, n + 1):
             out[k - 1, t] = information_update(
-                ja, jb, jc, process[k - 1], master_x[k, t], master_y[k, t], slave_x[k], slave_y[k], weights, table
+                ja, jb, jc, process[k - 1], master_x[k, t], master_y[k, t], slave_x[k], slave_y[k], weights, table,
+                dz_m[k] if deep else dz_m[0:0, 0],
             )
 
 

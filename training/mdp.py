@@ -18,6 +18,7 @@ from agents.planning import state
 from agents.planning.planners import PlanningProblem
 from agents.planning.policy import StateSpec, phase
 from agents.planning.state import DISTANCE_FLOOR_M, NO_KEY
+from training.cost import depth_offsets_m
 
 DTYPE = torch.float64
 
@@ -35,6 +36,8 @@ class TorchProblem:
         slave_x_m, slave_y_m: Planned slave positions at nodes 0..N, shape (N+1, S).
         actions_rps: Turn rates, shape (A,).
         zero_action: Index of the turn rate nearest zero.
+        depth_m: Slave − master depth of every pair at nodes 0..N, (N+1, M, S), metres (the costs' slant
+            ranges, ``training.cost.slant_ranges_m``); ``None`` in the flat world.
     """
 
     steps: int
@@ -47,6 +50,7 @@ class TorchProblem:
     slave_y_m: torch.Tensor
     actions_rps: torch.Tensor
     zero_action: int
+    depth_m: torch.Tensor | None = None
 
     @property
     def masters(self) -> int:
@@ -81,6 +85,7 @@ def torch_problem(problem: PlanningProblem, device: torch.device | str = "cpu") 
         slave_y_m=t(problem.slave_nodes_m[:, :, 1].T),
         actions_rps=t(problem.actions_rps),
         zero_action=zero_turn_action(problem.actions_rps),
+        depth_m=None if (depth := depth_offsets_m(problem)) is None else t(depth),
     )
 
 

@@ -28,7 +28,7 @@ from agents.models.kinematics import advance_pose
 from agents.planning.planners import PlanningProblem
 from agents.planning.policy import StateSpec, check_words, encode_features, pair_geometry, state_keys
 from training.config import CostConfig, TrainingConfig
-from training.cost import node_costs, ordered_sum
+from training.cost import depth_offsets_m, node_costs, ordered_sum, slant_ranges_m
 from training.cost_information import information_model, information_node, start_information
 from training.table import collision_error
 
@@ -152,6 +152,7 @@ def ce_iteration(
     actions = np.zeros((n, samples, masters), dtype=np.int64)
     angle, distance = np.zeros((n, samples)), np.zeros((n, samples))
     model = information_model(problem) if cost.kind == "information" else None  # not in the paper
+    depth = depth_offsets_m(problem)  # slave − master depth (N+1, M, S), None in the flat world (not in the paper)
     information = None if model is None else start_information(model, samples)  # J_0 = P_0⁻¹ of every slave
     for k in range(n):
         features = encode_features(x, y, h, slave_x[:, k], slave_y[:, k], k, spec)  # Table 2 state at node k
@@ -164,12 +165,13 @@ def ce_iteration(
         rates = problem.actions_rps[actions[k]]  # ω of eq. (28), held for Δt
         x, y, h = advance_pose(x, y, h, problem.master_speeds_mps, rates, problem.dt_s)  # the move to node k+1
         ranges, cos_abs = pair_geometry(x, y, slave_x[:, k + 1], slave_y[:, k + 1], spec)
+        ranges = slant_ranges_m(ranges, None if depth is None else depth[k + 1])  # √(r² + dz²) between depths
         angle[k], distance[k] = node_costs(ranges, cos_abs, spec.pairs, cost)  # R¹_{k+1} (16), R²_{k+1} (17)
         if model is not None and information is not None:  # cost.kind = "information": R¹_{k+1} = Σ_slaves tr J⁻¹
             # J_{k+1} = (Q_k + J_k⁻¹)⁻¹ + Σ_i p_i h_i h_iᵀ / σ_r², h_i from master i to the slave at node k+1
             information, trace = information_node(
                 information, x, y, slave_x[:, k + 1], slave_y[:, k + 1], model.process_m2[k], model.weights_per_m2,
-                delivery=model.delivery,
+                delivery=model.delivery, depth_m=model.depth_at(k + 1),
             )
             angle[k] = np.nan_to_num(trace, nan=np.inf, posinf=np.inf)
 

@@ -22,7 +22,7 @@ from agents.models.kinematics import advance_pose
 from agents.planning.policy import phase
 from agents.planning.state import DISTANCE_FLOOR_M
 from training.config import CostConfig
-from training.cost import node_costs, ordered_sum
+from training.cost import node_costs, ordered_sum, slant_ranges_m
 from training.cost_information import InformationModel, trace_costs
 from training.engine import Engine
 from training.mdp import TorchEncoder, TorchProblem
@@ -349,6 +349,7 @@ def _rollout_kernel(
             info_process=info_process,
             info_weights=info_weights,
             info_delivery=np.zeros(0) if information is None else np.ascontiguousarray(information.delivery),
+            depth=_kernel_depth(problem),
         ),
         kernel.KernelOutputs(
             ranges=v(ranges),
@@ -374,6 +375,13 @@ def _rollout_kernel(
         node_costs,
         buf.words.view(n, b, samples, buf.words.shape[2]),
     )
+
+
+def _kernel_depth(problem: TorchProblem) -> np.ndarray:
+    """The kernel's depth offsets (N+1, M, S), or shape (0, M, S) in the flat world."""
+    if problem.depth_m is None:
+        return np.zeros((0, problem.masters, problem.slaves))
+    return np.ascontiguousarray(problem.depth_m.cpu().numpy())
 
 
 def _kernel_information(
@@ -411,6 +419,7 @@ def _information_traces(
     kernel_information.run_trace_costs(
         v(x.contiguous()), v(y.contiguous()), v(problem.slave_x_m.contiguous()), v(problem.slave_y_m.contiguous()),
         *_model_arrays(information), v(out), np.ascontiguousarray(information.delivery),
+        np.ascontiguousarray(information.depth_m) if information.depth_m.shape[0] else np.zeros((0, 1, 1)),
     )  # fmt: skip
     return out
 
@@ -437,20 +446,22 @@ def node_costs_of(
         _, r2 = node_costs_of(problem, encoder, batch, paper, engine)
         return _information_traces(problem, batch, information, engine.compiled).view(shape), r2
     if engine.compiled:
-        return _node_costs_kernel(encoder, batch, cost, shape)
+        return _node_costs_kernel(encoder, batch, cost, shape, _kernel_depth(problem))
     per_node = batch.ranges_m[0].numel()
     chunk = max(1, CACHE_ELEMENTS // max(per_node, 1))  # nodes per pass, so each pass stays in cache
     r1 = torch.empty((n, shape[1] * shape[2]), dtype=torch.float64, device=batch.ranges_m.device)
     r2 = torch.empty_like(r1)
     for lo in range(1, n + 1, chunk):
         hi = min(lo + chunk, n + 1)
-        a, d = node_costs(batch.ranges_m[lo:hi], batch.cos_abs[lo:hi], encoder.spec.pairs, cost, xp=torch)
+        depth = None if problem.depth_m is None else problem.depth_m[lo:hi, None]  # (chunk, 1, M, S)
+        ranges = slant_ranges_m(batch.ranges_m[lo:hi], depth, torch)  # slant between depths
+        a, d = node_costs(ranges, batch.cos_abs[lo:hi], encoder.spec.pairs, cost, xp=torch)
         r1[lo - 1 : hi - 1], r2[lo - 1 : hi - 1] = a, d
     return r1.view(shape), r2.view(shape)
 
 
 def _node_costs_kernel(
-    encoder: TorchEncoder, batch: Rollouts, cost: CostConfig, shape: torch.Size
+    encoder: TorchEncoder, batch: Rollouts, cost: CostConfig, shape: torch.Size, depth: np.ndarray
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``node_costs_of`` with ``training.kernel.node_costs``."""
     from training import kernel
@@ -463,7 +474,7 @@ def _node_costs_kernel(
     v = kernel.as_numpy
     kernel.run_node_costs(
         v(batch.ranges_m.contiguous()), v(batch.cos_abs.contiguous()), v(encoder.pair_i), v(encoder.pair_j), params,
-        cost.angle_quality == "sine", v(r1), v(r2),
+        cost.angle_quality == "sine", v(r1), v(r2), depth,
     )  # fmt: skip
     return r1.view(shape), r2.view(shape)
 
