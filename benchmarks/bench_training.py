@@ -12,6 +12,10 @@ second, counting B·L·N·M per iteration (M = 2 masters), on the paper scenario
     python benchmarks/bench_training.py --convergence 10 --variant table2 --set mdp.time_bins=100
                                                                # ... of a variant with extra overrides (ablations)
 
+Every speed table ends with the plain numpy reference CE (``training.reference.ce_iteration``, the
+engines' oracle) timed on the same variant at B = 1, and the ratio of the engine's median B = 1 iteration
+to it (``--reference-iterations 0`` skips it).
+
 The speed target is ≥ 10 M trajectory-steps/s on the 2-core CPU, i.e. ≤ 6 ms per CE iteration.
 The machine load (``os.getloadavg``) is printed beside every figure: re-run when it is high.
 """
@@ -29,7 +33,8 @@ from agents.planning.planners import planning_problem
 from agents.planning.policy import state_spec
 from eval.scenario import Scenario, load_scenario, parse_override_values, with_override
 from eval.training_runs import VARIANTS, apply_variant
-from training.ce import CETrainer
+from training import reference
+from training.ce import CETrainer, torch_seed
 from training.config import ENGINE_NAMES
 from training.engine import Engine
 
@@ -67,15 +72,33 @@ def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> tuple[l
     return walls, cpus
 
 
+def reference_seconds(scenario: Scenario, iterations: int) -> list[float]:
+    """Wall seconds of each of ``iterations`` iterations of the plain numpy reference CE, one run, seed 0."""
+    problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
+    spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
+    policy = reference.ReferencePolicy(spec.masters, int(problem.actions_rps.size))
+    g = torch.Generator().manual_seed(torch_seed(0))
+    shape = (problem.steps, scenario.training.samples, len(problem.master_names))
+    walls = []
+    for m in range(iterations):
+        uniforms = torch.rand(shape, generator=g, dtype=torch.float64).numpy()
+        start = time.perf_counter()
+        reference.ce_iteration(problem, spec, scenario.cost, scenario.training, policy, uniforms, m)
+        walls.append(time.perf_counter() - start)
+    return walls
+
+
 def speed(
-    variant: str, device: str, batches: list[int], threads: list[int], iterations: int, sets: list[str], engine: str
-) -> None:
-    """Print the speed table of one variant."""
+    variant: str, device: str, batches: list[int], threads: list[int], iterations: int, sets: list[str], engine: str,
+    reference_iterations: int = 3,
+) -> None:  # fmt: skip
+    """Print the speed table of one variant, then the numpy reference's iteration and the speed-up over it."""
     sc = scenario_of(variant, sets)
     n, samples, m = sc.mission.steps, sc.training.samples, len(sc.masters)
     print(f"variant {variant}: L={samples}, N={n}, M={m}, device {device}, engine {engine}")
     print("| threads | B | ms / iteration (median) | ms / iteration per run | M trajectory-steps/s | CPU ms / iteration | load |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
+    single: float | None = None  # the fastest B = 1 median over the thread counts
     for t in threads:
         torch.set_num_threads(t)
         for b in batches:
@@ -88,6 +111,14 @@ def speed(
                 f"| {t} | {b} | {1e3 * med:.1f} | {1e3 * med / b:.2f} | {rate:.1f} | {1e3 * cpu:.1f} "
                 f"| {os.getloadavg()[0]:.2f} |"
             )
+            if b == 1:
+                single = med if single is None else min(single, med)
+    if reference_iterations > 0 and single is not None:
+        ref = statistics.median(reference_seconds(sc, reference_iterations))
+        print(
+            f"numpy reference CE (training.reference, B = 1): {1e3 * ref:.0f} ms / iteration; "
+            f"{engine} engine at B = 1: {1e3 * single:.1f} ms, {ref / single:.0f}x faster (load {os.getloadavg()[0]:.2f})"
+        )
 
 
 def convergence(variant: str, seeds: int, device: str, sets: list[str]) -> None:
@@ -119,6 +150,7 @@ def main() -> None:
     p.add_argument("--threads", default="1,2")
     p.add_argument("--iterations", type=int, default=40, help="timed iterations at B = 1 (fewer for larger B)")
     p.add_argument("--convergence", type=int, metavar="SEEDS", help="convergence study instead of speed")
+    p.add_argument("--reference-iterations", type=int, default=3, help="numpy reference iterations (0: skip)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="extra scenario override")
     args = p.parse_args()
     variants = args.variant or sorted(VARIANTS)
@@ -138,7 +170,7 @@ def main() -> None:
         else:
             batches = [int(b) for b in args.batches.split(",")]
             threads = [int(t) for t in args.threads.split(",")]
-            speed(v, args.device, batches, threads, args.iterations, args.set, args.engine)
+            speed(v, args.device, batches, threads, args.iterations, args.set, args.engine, args.reference_iterations)
 
 
 if __name__ == "__main__":

@@ -35,7 +35,8 @@ VARIANTS: dict[str, Variant] = {
     "table2": Variant(
         "table2",
         "the paper's method read literally: Table 2 state, elite = the 30 cheapest whole trajectories, "
-        "μ₁ = max(0.05, 0.4·0.99^m)",
+        "μ₁ = max(0.05, 0.4·0.99^m), the stop rule (27) with its absolute band alone",
+        {"training.stop_relative": 0.0},
     ),
     "phase-window": Variant(
         "phase-window",

@@ -112,10 +112,15 @@ def msgspec_flat(model: object) -> object:
     return dataclasses.replace(model, depth_m=np.zeros((0, 0, 0)))  # type: ignore[type-var]
 
 
-@pytest.mark.parametrize("kind", ["paper", "information"])
+@pytest.mark.parametrize(("kind", "window", "elite_window"), [("paper", "auto", 0), ("information", "auto", 0), ("information", "hard", 12), ("information", "soft", 12)])
 @pytest.mark.parametrize("engine", [KERNEL, TORCH_CPU], ids=["kernel", "torch"])
-def test_engines_train_as_the_reference_in_3d(thermocline: Scenario, kind: str, engine: Engine) -> None:
-    sc = msgspec.structs.replace(thermocline, cost=msgspec.structs.replace(thermocline.cost, kind=kind))
+def test_engines_train_as_the_reference_in_3d(
+    thermocline: Scenario, kind: str, window: str, elite_window: int, engine: Engine
+) -> None:
+    """Every engine trains as the reference: both costs, both windows, whole-trajectory and windowed elites."""
+    cost = msgspec.structs.replace(thermocline.cost, kind=kind, window=window, r_fit_m=600.0)  # violations to rank
+    training = msgspec.structs.replace(thermocline.training, elite_window=elite_window)
+    sc = msgspec.structs.replace(thermocline, cost=cost, training=training)
     problem, spec = training_problem(sc)
     policy = reference.ReferencePolicy(spec.masters, int(problem.actions_rps.size))
     trainer = CETrainer(problem, spec, sc.cost, sc.training, [SEED], engine)

@@ -28,7 +28,7 @@ from agents.planning.planners import PlanningProblem
 from agents.planning.policy import Policy, StateSpec
 from common.errors import BadInput
 from common.seeding import child_seed_sequence
-from training.config import CostConfig, TrainingConfig
+from training.config import CostConfig, TrainingConfig, calm_step
 from training.cost import ordered_sum
 from training.cost_information import InformationModel, information_model
 from training.engine import KERNEL, Engine
@@ -63,6 +63,24 @@ def elite_indices(costs: torch.Tensor, elite: int) -> tuple[torch.Tensor, torch.
     clean = torch.nan_to_num(costs, nan=math.inf)
     order = torch.sort(clean, dim=1, stable=True).indices[:, :elite]
     return order, clean.gather(1, order[:, -1:]).squeeze(1)
+
+
+def elite_indices_hard(r1: torch.Tensor, r2: torch.Tensor, elite: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``elite_indices`` ranked lexicographically: Σ R² first, Σ R¹ second (``cost.window = "hard"``).
+
+    Two stable sorts (by R¹, then by R² of that order) give the lexicographic order, ties in sample order;
+    η (B,) is the total cost R¹ + R² of the last elite.
+    """
+    order = lexicographic_order(r2, r1)[:, :elite]
+    clean = torch.nan_to_num(r1 + r2, nan=math.inf)
+    return order, clean.gather(1, order[:, -1:]).squeeze(1)
+
+
+def lexicographic_order(first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+    """Indices sorting the last axis by ``first``, ties by ``second``, ties in index order (NaN after +inf)."""
+    a, b = torch.nan_to_num(first, nan=math.inf), torch.nan_to_num(second, nan=math.inf)
+    by_second = torch.sort(b, dim=-1, stable=True).indices
+    return by_second.gather(-1, torch.sort(a.gather(-1, by_second), dim=-1, stable=True).indices)
 
 
 def make_policy(
@@ -360,11 +378,13 @@ class CETrainer:
         return batch, n1, n2
 
     def elite_samples(
-        self, batch: Rollouts, node_cost: torch.Tensor, elite: torch.Tensor
+        self, batch: Rollouts, node_cost: torch.Tensor | tuple[torch.Tensor, torch.Tensor], elite: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
         """The (state, action) samples the update counts: (B, K) states, (B, K, M) actions, (B, K, W) words.
 
-        The words are None for a factored policy (its states are features).
+        ``node_cost`` is R_k (N, B, L), or the pair (R¹_k, R²_k) for a hard window (the windowed elite is
+        then ranked by the window's R² first, R¹ second).  The words are None for a factored policy (its
+        states are features).
         """
         if self.cfg.elite_window == 0:
             words = None if batch.words is None else _gather_elite(batch.words, elite)
@@ -381,8 +401,10 @@ class CETrainer:
         words = None if batch.words is None else pick(batch.words, 1)
         return pick(batch.states, batch.states.dim() - 3), pick(batch.actions, 1), words
 
-    def _window_elite(self, node_cost: torch.Tensor) -> torch.Tensor:
+    def _window_elite(self, node_cost: torch.Tensor | tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
         """Per node and run, the elite samples by the cost of the next ``elite_window`` nodes (N, B, E)."""
+        if isinstance(node_cost, tuple):
+            return self._window_elite_hard(*node_cost)
         if self.engine.compiled:
             from training import kernel
 
@@ -393,6 +415,19 @@ class CETrainer:
         windowed = torch.nan_to_num(window_costs(node_cost, self.cfg.elite_window), nan=math.inf)
         return torch.sort(windowed, dim=2, stable=True).indices[:, :, : self.cfg.elite]
 
+    def _window_elite_hard(self, n1: torch.Tensor, n2: torch.Tensor) -> torch.Tensor:
+        """``_window_elite`` ranked by the window's Σ R² first and Σ R¹ second (``cost.window = "hard"``)."""
+        if self.engine.compiled:
+            from training import kernel
+
+            kernel_threads()
+            out = torch.empty((*n1.shape[:2], self.cfg.elite), dtype=torch.long)
+            v = kernel.as_numpy
+            kernel.run_window_elite_hard(v(n2.contiguous()), v(n1.contiguous()), self.cfg.elite_window, v(out))
+            return out
+        w1, w2 = window_costs(n1, self.cfg.elite_window), window_costs(n2, self.cfg.elite_window)
+        return lexicographic_order(w2, w1)[:, :, : self.cfg.elite]
+
     def step(self) -> list[dict[str, float] | None]:
         """One CE iteration for every active run; returns each run's history row (None if stopped)."""
         start = time.perf_counter()
@@ -400,8 +435,9 @@ class CETrainer:
         batch, n1, n2 = self.sample(reuse=True)
         r1, r2 = ordered_sum(n1, torch, 0), ordered_sum(n2, torch, 0)
         total = r1 + r2
-        elite, eta = elite_indices(total, self.cfg.elite)
-        states, actions, words = self.elite_samples(batch, n1 + n2, elite)
+        hard = self.cost.hard_window
+        elite, eta = elite_indices_hard(r1, r2, self.cfg.elite) if hard else elite_indices(total, self.cfg.elite)
+        states, actions, words = self.elite_samples(batch, (n1, n2) if hard else n1 + n2, elite)
         self.update(self.policy, states, actions, active, smoothing(self.iteration, self.cfg), words)  # type: ignore[arg-type]
         e_r1 = ordered_sum(r1.gather(1, elite), torch, 1) / self.cfg.elite
         e_r2 = ordered_sum(r2.gather(1, elite), torch, 1) / self.cfg.elite
@@ -429,7 +465,7 @@ class CETrainer:
         return rows
 
     def _advance(self, st: RunStatus, eta: float) -> None:
-        calm = st.iterations > 0 and abs(eta - st.last_eta) <= self.cfg.stop_tolerance
+        calm = st.iterations > 0 and calm_step(eta, st.last_eta, self.cfg)
         st.calm = st.calm + 1 if calm else 0
         st.last_eta, st.iterations = eta, st.iterations + 1
         if st.calm >= self.cfg.stop_patience:

@@ -47,6 +47,11 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         penalty: The shape of R² outside [r_min, r_fit]: ``"exponential"`` is eq. (17); ``"linear"``
             (not in the paper) is C¹·(r_min − r) below and C²·(r − r_fit) above, a cost per metre outside
             the window; ``"auto"`` is eq. (17) for ``kind = "paper"`` and linear for ``"information"``.
+        window: How the elite weighs the window: ``"soft"`` ranks trajectories by Σ R¹ + Σ R² (the paper);
+            ``"hard"`` (not in the paper) ranks them lexicographically, Σ R² first (the penalty: C per metre
+            outside the window with the linear penalty) and Σ R¹ second, so a trajectory that leaves the
+            window less is always preferred, whatever its information; ``"auto"`` is soft for
+            ``kind = "paper"`` and hard for ``"information"``.  η_m stays the total cost of the last elite.
         window_tolerance_m: How far a range may leave [r_min, r_fit] with the plan still called feasible,
             metres (``training.feasibility``; the cost itself is unchanged).  0: any excursion is
             infeasible.
@@ -62,12 +67,24 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     angle_quality: Literal["paper", "sine"] = "paper"
     kind: Literal["paper", "information"] = "information"
     penalty: Literal["auto", "exponential", "linear"] = "auto"
+    window: Literal["auto", "soft", "hard"] = "auto"
     window_tolerance_m: NonNegative = 0.0
+
+    @property
+    def hard_window(self) -> bool:
+        """Whether the elite is ranked violation first (``window``, ``auto`` resolved by ``kind``)."""
+        return self.window == "hard" or (self.window == "auto" and self.kind == "information")
 
     @property
     def linear_penalty(self) -> bool:
         """Whether R² grows linearly outside the window (``penalty``, ``auto`` resolved by ``kind``)."""
         return self.penalty == "linear" or (self.penalty == "auto" and self.kind == "information")
+
+
+def calm_step(eta: float, last_eta: float, cfg: TrainingConfig) -> bool:
+    """Whether one iteration meets the stop rule's band: |η_m − η_{m−1}| ≤ max(``stop_tolerance``,
+    ``stop_relative``·|η_m|) (eq. 27 with ``stop_relative = 0``); never for a NaN or infinite η."""
+    return abs(eta - last_eta) <= max(cfg.stop_tolerance, cfg.stop_relative * abs(eta))
 
 
 class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
@@ -77,7 +94,9 @@ class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
         samples: Rollouts L per iteration.
         elite: Elite size (the cheapest rollouts); η_m is the elite's largest cost.
         max_iterations: Iteration cap.
-        stop_tolerance: Stop when |η_m − η_{m−1}| is at most this ...
+        stop_tolerance: Stop when |η_m − η_{m−1}| is at most this (in η's units) ...
+        stop_relative: ... or at most this fraction of |η_m| (not in the paper: η of a large fleet is
+            ~10⁸, where an absolute band of 1 is never met; 0 is eq. (27) as written) ...
         stop_patience: ... for this many consecutive iterations.
         smoothing_start: μ₁ at iteration 0 (μ₁ = max(floor, start·decay^m), μ₂ = 1 − μ₁).
         smoothing_decay: Per-iteration decay of μ₁.
@@ -99,6 +118,7 @@ class TrainingConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     elite: Annotated[int, msgspec.Meta(ge=1)] = 30
     max_iterations: Annotated[int, msgspec.Meta(ge=1)] = 2000
     stop_tolerance: NonNegative = 1.0
+    stop_relative: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 1e-3
     stop_patience: Annotated[int, msgspec.Meta(ge=1)] = 10
     smoothing_start: Fraction = 0.4
     smoothing_decay: Fraction = 0.99

@@ -632,6 +632,33 @@ def window_elite(node_cost: Any, window: int, out: Any) -> None:
         _stable_smallest(values, out[k, b])
 
 
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def window_elite_hard(first: Any, second: Any, window: int, out: Any) -> None:
+    """``window_elite`` ranked lexicographically: the window's sum of ``first`` (R²), ties by ``second`` (R¹).
+
+    Each window sum as in ``window_elite`` (NaN → +inf), then a stable sort by the second key and a stable
+    sort of that order by the first (``training.ce.lexicographic_order``).
+    """
+    n, b_n, l_n = first.shape
+    e_n = out.shape[2]
+    for job in numba.prange(n * b_n):
+        k, b = job // b_n, job % b_n
+        v1, v2 = np.empty(l_n), np.empty(l_n)
+        for sample in range(l_n):
+            a1, a2 = first[k, b, sample], second[k, b, sample]
+            for w in range(1, window):
+                if k + w < n:
+                    a1 += first[k + w, b, sample]
+                    a2 += second[k + w, b, sample]
+            # as torch.nan_to_num(nan=inf): NaN → +inf, +inf → the largest double
+            v1[sample] = math.inf if a1 != a1 else (DOUBLE_MAX if a1 == math.inf else a1)
+            v2[sample] = math.inf if a2 != a2 else (DOUBLE_MAX if a2 == math.inf else a2)
+        by_second = np.argsort(v2, kind="mergesort")
+        order = by_second[np.argsort(v1[by_second], kind="mergesort")]
+        for e in range(e_n):
+            out[k, b, e] = order[e]
+
+
 @numba.njit(cache=True, error_model="numpy")
 def _stable_smallest(values: Any, out: Any) -> None:
     """The indices of the E = len(out) smallest ``values`` (no NaN), in the order of a stable sort.
@@ -694,6 +721,7 @@ run_new_keys = cast(Callable[..., None], new_keys)
 run_merge_keys = cast(Callable[..., None], merge_keys)
 run_counting_update = cast(Callable[..., None], counting_update)
 run_window_elite = cast(Callable[..., None], window_elite)
+run_window_elite_hard = cast(Callable[..., None], window_elite_hard)
 
 
 def set_threads(threads: int) -> None:

@@ -27,7 +27,7 @@ import numpy as np
 from agents.models.kinematics import advance_pose
 from agents.planning.planners import PlanningProblem
 from agents.planning.policy import StateSpec, check_words, encode_features, pair_geometry, state_keys
-from training.config import CostConfig, TrainingConfig
+from training.config import CostConfig, TrainingConfig, calm_step
 from training.cost import depth_offsets_m, node_costs, ordered_sum, slant_ranges_m
 from training.cost_information import information_model, information_node, start_information
 from training.table import collision_error
@@ -100,7 +100,7 @@ class StopRule:
 
     def observe(self, eta: float, cfg: TrainingConfig) -> None:
         """Count iteration m with its η_m; stop on (27) held ``stop_patience`` times, or at ``max_iterations``."""
-        calm = self.iterations > 0 and abs(eta - self.last_eta) <= cfg.stop_tolerance  # (27)
+        calm = self.iterations > 0 and calm_step(eta, self.last_eta, cfg)  # (27), with a relative band
         self.calm = self.calm + 1 if calm else 0
         self.last_eta, self.iterations = eta, self.iterations + 1
         if self.calm >= cfg.stop_patience:
@@ -180,6 +180,8 @@ def ce_iteration(
     costs = ordered_sum(angle, np, 0) + ordered_sum(distance, np, 0)  # C_l = Σ_{k=1..N} R_k (19), as Σ R¹ + Σ R²
     clean = np.nan_to_num(costs, nan=np.inf)  # a NaN cost counts +∞ (and +∞ the largest double, as torch)
     order = np.argsort(clean, kind="stable")  # C sorted from small to large (20), ties in sample order
+    if cost.hard_window:  # not in the paper: Σ R² first, Σ R¹ second (cost.window = "hard")
+        order = lexicographic_order(ordered_sum(distance, np, 0), ordered_sum(angle, np, 0))
     elite = order[: cfg.elite]  # the Co cheapest trajectories C_B (22)
     eta = float(clean[elite[-1]])  # η_m = C_Co (21)
 
@@ -188,7 +190,8 @@ def ce_iteration(
     if cfg.elite_window == 0:
         picked = [(k, l_) for l_ in elite for k in range(n)]
     else:
-        picked = [(k, l_) for k in range(n) for l_ in _window_elite(node_cost, k, cfg.elite_window, cfg.elite)]
+        window_cost = (angle, distance) if cost.hard_window else node_cost
+        picked = [(k, l_) for k in range(n) for l_ in _window_elite(window_cost, k, cfg.elite_window, cfg.elite)]
     count_s: dict[int, float] = {}
     count_sa: dict[int, np.ndarray] = {}
     seen = dict(policy.words)
@@ -221,13 +224,33 @@ def ce_iteration(
     return Iteration(states, words, actions, angle, distance, costs, elite, eta, mu1, history)
 
 
-def _window_elite(node_cost: np.ndarray, k: int, window: int, elite: int) -> np.ndarray:
-    """The ``elite`` trajectories cheapest over nodes k+1..k+W (``training.elite_window``, not in the paper)."""
+def lexicographic_order(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """Indices sorting by ``first``, ties by ``second``, ties in index order (NaN after +inf, as torch)."""
+    a, b = np.nan_to_num(first, nan=np.inf), np.nan_to_num(second, nan=np.inf)
+    by_second = np.argsort(b, kind="stable")
+    return by_second[np.argsort(a[by_second], kind="stable")]
+
+
+def _window_elite(
+    node_cost: np.ndarray | tuple[np.ndarray, np.ndarray], k: int, window: int, elite: int
+) -> np.ndarray:
+    """The ``elite`` trajectories cheapest over nodes k+1..k+W (``training.elite_window``, not in the paper).
+
+    A pair (R¹, R²) of node costs ranks by the window's Σ R² first, Σ R¹ second (``cost.window = "hard"``).
+    """
+    if isinstance(node_cost, tuple):
+        w1, w2 = (_window_sum(c, k, window) for c in node_cost)
+        return lexicographic_order(w2, w1)[:elite]
+    return np.argsort(np.nan_to_num(_window_sum(node_cost, k, window), nan=np.inf), kind="stable")[:elite]
+
+
+def _window_sum(node_cost: np.ndarray, k: int, window: int) -> np.ndarray:
+    """Σ_{i=k}^{k+W-1} of ``node_cost`` (N, L), term by term in node order (nodes past N add 0)."""
     n = node_cost.shape[0]
     windowed = node_cost[k].copy()
     for w in range(1, window):  # Σ_{i=k}^{k+W-1} R_{i+1}, term by term in node order (nodes past N add 0)
         windowed = windowed + (node_cost[k + w] if k + w < n else 0.0)
-    return np.argsort(np.nan_to_num(windowed, nan=np.inf), kind="stable")[:elite]
+    return windowed
 
 
 def train(
