@@ -202,7 +202,7 @@ def test_kernel_costs_equal_the_cost_equations(cost: CostConfig) -> None:
         torch.zeros((n, 1, t), dtype=torch.long), torch.zeros((n, 1, t, 3), dtype=torch.long), *(torch.zeros(0),) * 3,
         torch.as_tensor(ranges), torch.as_tensor(cos_abs),
     )  # fmt: skip
-    r1, r2 = node_costs_of(SimpleNamespace(steps=n), TorchEncoder(spec), batch, cost, engine=KERNEL)  # type: ignore[arg-type]
+    r1, r2 = node_costs_of(SimpleNamespace(steps=n, depth_m=None), TorchEncoder(spec), batch, cost, engine=KERNEL)  # type: ignore[arg-type]
     with np.errstate(invalid="ignore", divide="ignore"):
         ref1, ref2 = node_costs(ranges[1:], cos_abs[1:], spec.pairs, cost)
     for got_t, ref in ((r1, ref1), (r2, ref2)):
@@ -374,7 +374,7 @@ def test_one_master_with_a_broken_range_costs_inf_in_both_engines() -> None:
         torch.zeros((2, 1, 1), dtype=torch.long), torch.zeros((2, 1, 1, 1), dtype=torch.long), *(torch.zeros(0),) * 3,
         ranges, torch.zeros((3, 1, 0, 2), dtype=torch.float64),
     )  # fmt: skip
-    problem = SimpleNamespace(steps=2)
+    problem = SimpleNamespace(steps=2, depth_m=None)
     kern = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(kind="paper"), KERNEL)  # type: ignore[arg-type]
     ref = node_costs_of(problem, TorchEncoder(spec), batch, CostConfig(kind="paper"), TORCH_CPU)  # type: ignore[arg-type]
     assert torch.equal(kern[0], ref[0]) and kern[0].view(-1).tolist() == [float("inf"), 0.0]

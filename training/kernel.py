@@ -308,7 +308,7 @@ class KernelCost(NamedTuple):
             Σ_slaves trace(J⁻¹); ``info_initial`` of shape (0, 3) for the angle cost.
         info_delivery: The delivery probability table of the information cost (G,), empty: every ping.
         depth: Slave − master depth of every pair at nodes 0..N (N+1, M, S), metres: the costs see slant
-            ranges √(r² + dz²) (``training.cost.slant_ranges_m``); shape (0, M, S): the flat world.
+            ranges √(r² + dz²) (``training.cost.slant_ranges_m``); shape (0, 1, 1): the flat world.
     """
 
     params: Any
@@ -469,7 +469,7 @@ def node_costs(
             flag (9,) (``cost_params``).
         sine: D = |sin Δθ| instead of eq. (16)'s D.
         r1_out, r2_out: Angle and distance cost (N, T).
-        depth: Slave − master depth (N+1, M, S) (slant ranges), or shape (0, M, S) in the flat world.
+        depth: Slave − master depth (N+1, M, S) (slant ranges), or shape (0, 1, 1) in the flat world.
 
     The one difference from the torch/numpy functions: e^x is the C library's, which can differ from
     theirs in the last bit.

@@ -378,9 +378,9 @@ def _rollout_kernel(
 
 
 def _kernel_depth(problem: TorchProblem) -> np.ndarray:
-    """The kernel's depth offsets (N+1, M, S), or shape (0, M, S) in the flat world."""
+    """The kernel's depth offsets (N+1, M, S), or shape (0, 1, 1) in the flat world."""
     if problem.depth_m is None:
-        return np.zeros((0, problem.masters, problem.slaves))
+        return np.zeros((0, 1, 1))
     return np.ascontiguousarray(problem.depth_m.cpu().numpy())
 
 
