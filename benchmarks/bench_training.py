@@ -72,20 +72,21 @@ def time_iterations(trainer: CETrainer, warmup: int, iterations: int) -> tuple[l
     return walls, cpus
 
 
-def reference_seconds(scenario: Scenario, iterations: int) -> list[float]:
-    """Wall seconds of each of ``iterations`` iterations of the plain numpy reference CE, one run, seed 0."""
+def reference_seconds(scenario: Scenario, iterations: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU seconds of each of ``iterations`` iterations of the plain numpy reference CE, one run, seed 0."""
     problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp)
     spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
     policy = reference.ReferencePolicy(spec.masters, int(problem.actions_rps.size))
     g = torch.Generator().manual_seed(torch_seed(0))
     shape = (problem.steps, scenario.training.samples, len(problem.master_names))
-    walls = []
+    walls, cpus = [], []
     for m in range(iterations):
         uniforms = torch.rand(shape, generator=g, dtype=torch.float64).numpy()
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         reference.ce_iteration(problem, spec, scenario.cost, scenario.training, policy, uniforms, m)
         walls.append(time.perf_counter() - start)
-    return walls
+        cpus.append(time.process_time() - cpu)
+    return walls, cpus
 
 
 def speed(
@@ -98,7 +99,7 @@ def speed(
     print(f"variant {variant}: L={samples}, N={n}, M={m}, device {device}, engine {engine}")
     print("| threads | B | ms / iteration (median) | ms / iteration per run | M trajectory-steps/s | CPU ms / iteration | load |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
-    single: float | None = None  # the fastest B = 1 median over the thread counts
+    single: tuple[float, float] | None = None  # the fastest B = 1 median (wall, CPU) over the thread counts
     for t in threads:
         torch.set_num_threads(t)
         for b in batches:
@@ -111,13 +112,16 @@ def speed(
                 f"| {t} | {b} | {1e3 * med:.1f} | {1e3 * med / b:.2f} | {rate:.1f} | {1e3 * cpu:.1f} "
                 f"| {os.getloadavg()[0]:.2f} |"
             )
-            if b == 1:
-                single = med if single is None else min(single, med)
+            if b == 1 and (single is None or med < single[0]):
+                single = (med, cpu)
     if reference_iterations > 0 and single is not None:
-        ref = statistics.median(reference_seconds(sc, reference_iterations))
+        walls, cpus = reference_seconds(sc, reference_iterations)
+        ref, ref_cpu = statistics.median(walls), statistics.median(cpus)
         print(
-            f"numpy reference CE (training.reference, B = 1): {1e3 * ref:.0f} ms / iteration; "
-            f"{engine} engine at B = 1: {1e3 * single:.1f} ms, {ref / single:.0f}x faster (load {os.getloadavg()[0]:.2f})"
+            f"numpy reference CE (training.reference, B = 1): {1e3 * ref:.0f} ms / iteration ({1e3 * ref_cpu:.0f} ms CPU); "
+            f"{engine} engine at B = 1: {1e3 * single[0]:.1f} ms ({1e3 * single[1]:.1f} ms CPU): "
+            f"{ref / single[0]:.0f}x faster in wall time, {ref_cpu / single[1]:.0f}x in CPU time "
+            f"(load {os.getloadavg()[0]:.2f})"
         )
 
 
