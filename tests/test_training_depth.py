@@ -8,6 +8,8 @@ depth at all, so its costs are the horizontal ones bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
+
 import msgspec
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ from training import reference
 from training.ce import CETrainer, torch_seed
 from training.config import CostConfig
 from training.cost import depth_offsets_m, node_costs
-from training.cost_information import information_model, trace_costs
+from training.cost_information import InformationModel, information_model, trace_costs
 from training.engine import KERNEL, TORCH_CPU, Engine
 from training.feasibility import window_violation_m
 from training.job import training_problem
@@ -91,7 +93,7 @@ def test_information_of_a_slant_range_by_hand(thermocline: Scenario) -> None:
     for k in (1, 2, 5, 17):
         total = sum(np.trace(np.linalg.inv(_info_at(model, problem, masters, dz, sigma2, j, k))) for j in range(3))
         assert got[k - 1] == pytest.approx(total, rel=1e-10)
-    assert not np.allclose(got, trace_costs(mx, my, sx, sy, msgspec_flat(model))[:, 0])
+    assert not np.allclose(got, trace_costs(mx, my, sx, sy, _flat(model))[:, 0])
 
 
 def _info_at(model: object, problem: object, masters: np.ndarray, dz: np.ndarray, sigma2: float, j: int, k: int) -> np.ndarray:
@@ -105,11 +107,9 @@ def _info_at(model: object, problem: object, masters: np.ndarray, dz: np.ndarray
     return info
 
 
-def msgspec_flat(model: object) -> object:
+def _flat(model: InformationModel) -> InformationModel:
     """``model`` with its depths dropped (the horizontal information)."""
-    import dataclasses
-
-    return dataclasses.replace(model, depth_m=np.zeros((0, 0, 0)))  # type: ignore[type-var]
+    return dataclasses.replace(model, depth_m=np.zeros((0, 0, 0)))
 
 
 @pytest.mark.parametrize(("kind", "window", "elite_window"), [("paper", "auto", 0), ("information", "auto", 0), ("information", "hard", 12), ("information", "soft", 12)])

@@ -60,8 +60,8 @@ def test_kernel_windowed_hard_elite_by_hand() -> None:
     kernel.run_window_elite_hard(r2, r1, window, out)
     for k in range(n):
         for run in range(b):
-            w2 = sum(r2[i, run] for i in range(k, min(k + window, n)))
-            w1 = sum(r1[i, run] for i in range(k, min(k + window, n)))
+            w2 = r2[k : k + window, run].sum(axis=0)
+            w1 = r1[k : k + window, run].sum(axis=0)
             assert out[k, run].tolist() == _by_hand(w2, w1)[:elite], (k, run)
 
 
