@@ -6,6 +6,7 @@ import json
 import re
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -86,7 +87,9 @@ def test_variants_apply_to_the_scenario(paper: Scenario) -> None:
     sc = apply_variant(paper, VARIANTS["phase-window"])
     assert sc.mdp.time_bins == paper.mission.steps and sc.training.elite_window == 12
     assert sc.training.smoothing_start == 0.7 and sc.cost == paper.cost
-    assert apply_variant(paper, VARIANTS["table2"]) == paper
+    table2 = apply_variant(paper, VARIANTS["table2"])  # eq. (27)'s absolute stop band alone
+    assert table2.training.stop_relative == 0.0
+    assert msgspec.structs.replace(table2, training=paper.training) == paper
 
 
 def test_choose_run_prefers_feasible_then_converged_then_cheap() -> None:
