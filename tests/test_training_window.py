@@ -1,21 +1,25 @@
 """The hard window of CE training (``cost.window = "hard"``): the elite ranked violation first.
 
 The lexicographic order is checked against an order computed by hand (Python's sort on (R², R¹, index)
-tuples) in the reference, torch and the kernel, ties and NaN included; a training on a fleet where the
-straight baseline keeps the window must end feasible.
+tuples) in the reference, torch and the kernel, ties and NaN included; ``window = "auto"`` is decided by
+whether a baseline plan keeps the window.
 """
 
 from __future__ import annotations
 
 import math
 
+import msgspec
 import numpy as np
 import pytest
 import torch
 
+from eval.scenario import Scenario
 from training import kernel
 from training.ce import elite_indices_hard, lexicographic_order
 from training.config import CostConfig
+from training.feasibility import baseline_feasibility
+from training.job import training_job, training_problem
 from training.reference import lexicographic_order as reference_order
 
 
@@ -70,3 +74,19 @@ def test_window_auto_is_hard_for_the_information_cost_only() -> None:
     assert not CostConfig(kind="paper").hard_window
     assert CostConfig(kind="paper", window="hard").hard_window
     assert not CostConfig(kind="information", window="soft").hard_window
+
+
+def test_a_job_decides_auto_by_the_baselines(paper: Scenario) -> None:
+    """``window = "auto"`` of the information cost: hard where a baseline keeps the window, else soft."""
+    info = msgspec.structs.replace(paper, cost=msgspec.structs.replace(paper.cost, kind="information"))
+    wide = msgspec.structs.replace(info, cost=msgspec.structs.replace(info.cost, r_min_m=0.0, r_fit_m=5000.0))
+    problem, _ = training_problem(wide)
+    assert any(b["feasible"] for b in baseline_feasibility(problem, wide.cost).values())  # straight keeps 5 km
+    assert training_job(wide, [0]).cost.window == "hard"
+    tight = msgspec.structs.replace(info, cost=msgspec.structs.replace(info.cost, r_fit_m=150.0))
+    problem, _ = training_problem(tight)
+    assert not any(b["feasible"] for b in baseline_feasibility(problem, tight.cost).values())
+    assert training_job(tight, [0]).cost.window == "soft"
+    assert training_job(paper, [0]).cost == paper.cost  # the paper's cost: untouched
+    chosen = msgspec.structs.replace(tight, cost=msgspec.structs.replace(tight.cost, window="hard"))
+    assert training_job(chosen, [0]).cost.window == "hard"  # an explicit window is kept

@@ -51,7 +51,9 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
             ``"hard"`` (not in the paper) ranks them lexicographically, Σ R² first (the penalty: C per metre
             outside the window with the linear penalty) and Σ R¹ second, so a trajectory that leaves the
             window less is always preferred, whatever its information; ``"auto"`` is soft for
-            ``kind = "paper"`` and hard for ``"information"``.  η_m stays the total cost of the last elite.
+            ``kind = "paper"``; for ``"information"`` a training job decides it
+            (``training.job.resolved_window``): hard where a baseline plan keeps the window, soft where none
+            does (read alone, ``hard_window`` takes it as hard).  η_m stays the total cost of the last elite.
         window_tolerance_m: How far a range may leave [r_min, r_fit] with the plan still called feasible,
             metres (``training.feasibility``; the cost itself is unchanged).  0: any excursion is
             infeasible.

@@ -105,4 +105,18 @@ def training_job(
     problem, spec = training_problem(scenario)
     chosen = Engine.choose(engine, device)
     provenance = {"scenario": scenario.name, "scenario_content": msgspec.to_builtins(scenario)}
-    return TrainingJob(problem, spec, scenario.cost, scenario.training, tuple(int(s) for s in seeds), provenance, chosen)
+    cost = resolved_window(problem, scenario.cost)
+    return TrainingJob(problem, spec, cost, scenario.training, tuple(int(s) for s in seeds), provenance, chosen)
+
+
+def resolved_window(problem: PlanningProblem, cost: CostConfig) -> CostConfig:
+    """``cost`` with ``window = "auto"`` of the information cost decided for ``problem``: ``"hard"`` where a
+    baseline plan keeps every range in the window (a feasible plan exists, so feasibility comes first),
+    ``"soft"`` where none does (every plan leaves the window; the weighted sum keeps the information in play).
+    Other settings are returned as they are."""
+    if cost.window != "auto" or cost.kind != "information":
+        return cost
+    from training.feasibility import baseline_feasibility
+
+    feasible = any(b["feasible"] for b in baseline_feasibility(problem, cost).values())
+    return msgspec.structs.replace(cost, window="hard" if feasible else "soft")
