@@ -175,7 +175,9 @@ def test_the_warmup_signatures_are_the_types_a_training_passes(tmp_path: Path) -
     from training.warmup import GROUPS, SIGNATURES, signature_code
 
     scenario = with_override(load_scenario(_small(tmp_path)), "training.max_iterations", 1)
-    train_variant(with_override(scenario, "training.elite_window", 3), [0, 1], tmp_path / "t", "cpu", False, "t")
+    for window in ("soft", "hard"):  # each window ranks the elite with its own kernel
+        windowed = with_override(with_override(scenario, "training.elite_window", 3), "cost.window", window)
+        train_variant(windowed, [0, 1], tmp_path / window, "cpu", False, "t")
     seen = {name: [", ".join(signature_code(t) for t in sig) for sig in getattr(kernel, name).signatures] for name in SIGNATURES}
     assert seen == {name: [codes] for name, codes in SIGNATURES.items()}
     assert sorted(n for group in GROUPS for n in group) == sorted(SIGNATURES)

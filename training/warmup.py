@@ -23,11 +23,13 @@ SIGNATURES: dict[str, str] = {
     "_rollout_tabular": "float64[2], float64[1], float64[1], float64, float64[2], float64[2], int64[1], int64[1], "
     "float64[1], float64[1], float64, int64[1], float64[1], int64[1], int64[1], float64, int64[2], int64[2], "
     "int64[3], int64, float64[3], int64[2], float64[3], int64, float64[1], bool, float64[2], float64[3], "
-    "float64[1], float64[1], float64[4], float64[4], int64[2], int64[3], int64[3], float64[4], float64[2], float64[2]",
+    "float64[1], float64[1], float64[3], float64[4], float64[4], int64[2], int64[3], int64[3], float64[4], "
+    "float64[2], float64[2]",
     "window_elite": "float64[3], int64, int64[3]",
+    "window_elite_hard": "float64[3], float64[3], int64, int64[3]",
     "new_keys": "int64[2], int64[2], int64[3], int64[1], int64[2], int64[3], bool[1], int64[2], int64[3], int64[1], "
     "int64[1]",
-    "node_costs": "float64[4], float64[4], int64[1], int64[1], float64[1], bool, float64[2], float64[2]",
+    "node_costs": "float64[4], float64[4], int64[1], int64[1], float64[1], bool, float64[2], float64[2], float64[3]",
     "merge_keys": "int64[2], int64[2], int64[3], int64[1], int64[2], int64[3], int64[1]",
     "counting_update": "int64[2], int64[2], int64[1], int64, int64[2], int64[3], bool[1], float64[3], float64[3], "
     "float64",
@@ -37,7 +39,7 @@ SIGNATURES: dict[str, str] = {
 #: Two groups of about equal compile time: the rollout alone, and every other kernel.
 GROUPS: tuple[tuple[str, ...], ...] = (
     ("_rollout_tabular",),
-    ("window_elite", "new_keys", "node_costs", "merge_keys", "counting_update", "build_hash"),
+    ("window_elite", "window_elite_hard", "new_keys", "node_costs", "merge_keys", "counting_update", "build_hash"),
 )
 
 
