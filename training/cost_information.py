@@ -20,6 +20,13 @@ Between vehicles at different depths the range is slant: h_i = (dx, dy) / √(dx
 horizontal state (dz the slave's depth minus the master's, ``InformationModel.depth_m``), and p_i is taken
 at the slant range, as in ``agents.estimation.information.range_information`` and the ``fim`` planner.
 
+Where the channel draws each range's noise from its link budget (``channel.range_noise.kind = "snr"``), σ_r
+depends on the range: the table then holds p(r) · σ_r² / σ_r(r)², the share of a fixed-σ range's information
+that range keeps (``channel.acoustic.link_noise.range_std_m``, as ``fim`` and the bound count it).  A
+master at the surface with GPS noise σ_m (``noise.master_gps_std_m``) weighs its ranges by 1 / (σ_r² + σ_m²):
+its position error counted as range noise, exactly so in a flat world and a little more than its share
+(horizontal / slant)² between vehicles at different depths.
+
 and R² is the distance penalty of ``training.cost.distance_cost``.  One master serves as well as several:
 every range adds information along its own direction, whatever the other masters do.
 
@@ -40,6 +47,7 @@ from agents.estimation import information as info
 from agents.models.odometry import OdometryModel
 from agents.planning.planners import PlanningProblem
 from channel.acoustic.delivery import DELIVERY_GRID_MAX_M, delivery_probability
+from channel.acoustic.link_noise import drawn_budget, range_std_array_m
 from common.errors import BadInput
 from training.config import CostConfig
 from training.cost import depth_offsets_m, distance_cost, ordered_sum, slant_ranges_m
@@ -54,8 +62,8 @@ class InformationModel:
     Attributes:
         initial_m2: J_0 = P_0⁻¹ of every slave as the components (a, b, c) of [[a, b], [b, c]], (S, 3), m⁻².
         process_m2: Q_k of every slave over cycles k = 0..N-1 as components, (N, S, 3), m².
-        weights_per_m2: 1 / σ_r² of every master, (M,), m⁻².
-        delivery: The delivery probability of a ping at ranges 0, ``DELIVERY_STEP_M``, 2·``DELIVERY_STEP_M``
+        weights_per_m2: 1 / (σ_r² + σ_m²) of every master (σ_m its GPS noise, 0 without), (M,), m⁻².
+        delivery: The delivery probability of a ping (times the link's σ_r² / σ_r(r)² where it sets the noise) at ranges 0, ``DELIVERY_STEP_M``, 2·``DELIVERY_STEP_M``
             .. metres (held beyond the last), (G,); empty: every ping is delivered (the ideal channel).
         depth_m: Slave depth − master depth of every pair at nodes 0..N, (N+1, M, S), metres
             (``training.cost.depth_offsets_m``); shape (0, 0, 0): the flat world.
@@ -92,7 +100,8 @@ def information_model(problem: PlanningProblem) -> InformationModel:
     initial = np.zeros((nodes.shape[0], 3))
     initial[:, 0] = initial[:, 2] = 1.0 / sensing.initial_std_m**2
     masters = len(problem.master_names)
-    weights = np.full(masters, 1.0 / info.range_variance_m2(sensing.range_std_m))
+    master_m2 = np.asarray(sensing.master_position_var_m2 or (0.0,) * masters, dtype=float)
+    weights = 1.0 / (info.range_variance_m2(sensing.range_std_m) + master_m2)
     depth = depth_offsets_m(problem)
     return InformationModel(
         initial, np.ascontiguousarray(process), weights, delivery_table(problem),
@@ -108,7 +117,11 @@ def delivery_table(problem: PlanningProblem) -> np.ndarray:
     if probability is None:
         return np.zeros(0)
     grid_m = np.arange(0.0, DELIVERY_GRID_MAX_M + DELIVERY_STEP_M, DELIVERY_STEP_M)
-    return np.ascontiguousarray(probability(grid_m), dtype=float)
+    table = probability(grid_m)
+    budget = drawn_budget(problem.sensing.channel)
+    if budget is not None:  # each range's own σ_r(r): its share of a fixed-σ range's information
+        table = table * (info.range_variance_m2(problem.sensing.range_std_m) / range_std_array_m(budget, grid_m) ** 2)
+    return np.ascontiguousarray(table, dtype=float)
 
 
 def delivery_at(range_m: Any, table: Any, xp: Any = np) -> Any:

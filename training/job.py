@@ -63,7 +63,7 @@ def training_problem(scenario: ProblemScenario) -> tuple[PlanningProblem, StateS
     window_m = (scenario.cost.r_min_m, scenario.cost.r_fit_m)
     mission = scenario.mission
     depths = vehicle_depth_offsets_m(scenario.masters, scenario.slaves, mission.steps, mission.dt)
-    sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m, depths)
+    sensing = sensing_model(scenario.noise, scenario.filter, scenario.channel, window_m, depths, scenario.masters)
     problem = planning_problem(scenario.mission, scenario.masters, scenario.slaves, scenario.mdp, sensing)
     spec = state_spec(scenario.mdp, len(scenario.masters), len(scenario.slaves), scenario.mission.steps)
     spec.check()
