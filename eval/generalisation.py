@@ -5,12 +5,17 @@ For every fleet, the best baseline is the hand-made planner (``eval.methods.BASE
 error, once on the fleet mean of the slaves' average errors and once on the worst slave's; a method wins a
 fleet where the paired 95 % bootstrap interval of its difference to that baseline (over the same noise
 seeds) lies below 0, loses where it lies above, and ties otherwise.  Lost tracks are summed over seeds and
-slaves.  Each fleet's results are written as soon as they are measured (``DIR/fleets/NAME.json``, keyed by
-the scenario, the seeds and the methods), so a run that stops resumes from them.
+slaves.  Each method's plan is checked against the range window (``plan_window``): a method *breaks* the
+window on a fleet where it leaves [r_min, r_fit] although ``straight`` or ``zigzag`` keeps every range inside.
+
+Each method's results on a fleet are written as soon as they are measured, one file per (fleet, method,
+the scenario the method sees, seeds) (``run_benchmark``), so a run that stops resumes from them and a rerun
+with other options of one method (``--set planner.fim.penalty=0``) measures that method alone.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -23,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from eval.fleets import FleetRanges, fleet_toml, generate_fleet
-from eval.scenario import Scenario, to_dict
+from eval.scenario import Scenario, to_dict, with_overrides
 from eval.stats import paired_difference_ci
 
 WITH_TRAINING = "ce"
@@ -40,6 +45,8 @@ class Benchmark:
         methods: Methods evaluated (``ce`` is trained first, one default ``cenav train`` per fleet).
         baselines: The hand-made planners among them, the references of the win rates.
         jobs: Local worker processes (``None``: one per core).
+        overrides: Scenario keys set on every fleet (``--set KEY=VALUE``), e.g.
+            ``(("planner.fim.penalty", 0.0),)``.
     """
 
     generator_seed: int
@@ -48,6 +55,7 @@ class Benchmark:
     methods: tuple[str, ...]
     baselines: tuple[str, ...]
     jobs: int | None = None
+    overrides: tuple[tuple[str, Any], ...] = ()
 
 
 def _per_seed(metrics: Mapping[str, Any], method: str) -> tuple[list[float], list[float], int]:
@@ -91,42 +99,105 @@ def train_ce(scenario: Scenario, out: Path, progress: bool) -> tuple[Path, dict[
     return Path(run["directory"]) / "policy.npz", info
 
 
-def fleet_cell(scenario: Scenario, bench: Benchmark, out: Path, progress: bool) -> dict[str, Any]:
-    """Every method of ``bench`` on one fleet: per seed fleet means and worst slaves, lost tracks."""
+def plan_window(scenario: Scenario, method: str) -> dict[str, float]:
+    """The master–slave ranges of ``method``'s plan for the scenario's root seed, against the window
+    [cost.r_min_m, cost.r_fit_m]: pair-cycles outside, metres outside (summed), the least and largest range.
+
+    The plan is the masters' open-loop plan (``agents.cores.mission.mission_plan``) and the slaves' nominal
+    tracks, the geometry an ideal channel and noiseless motion would fly.
+    """
+    from agents.cores.mission import mission_plan, mission_problem
+    from agents.planning.planners import master_tracks_m
+    from eval.methods import make_method
+    from eval.mission import agent_mission
+
+    mission = agent_mission(scenario)
+    problem = mission_problem(mission)
+    plan = mission_plan(mission, make_method(method, scenario), scenario.seed)
+    tracks, _ = master_tracks_m(problem, plan)
+    low_m, high_m = mission.range_window_m
+    slaves = np.asarray(problem.slave_nodes_m)[:, 1:]  # (S, N, 2)
+    ranges = np.linalg.norm(tracks[:, None, 1:] - slaves[None], axis=-1)  # (M, S, N)
+    excess = np.clip(low_m - ranges, 0.0, None) + np.clip(ranges - high_m, 0.0, None)
+    return {
+        "outside": int((excess > 0).sum()),
+        "outside_m": float(excess.sum()),
+        "min_range_m": float(ranges.min()),
+        "max_range_m": float(ranges.max()),
+    }
+
+
+def measure_methods(
+    scenario: Scenario, methods: Sequence[str], bench: Benchmark, out: Path
+) -> tuple[dict[str, dict[str, Any]], dict[str, Any] | None]:
+    """``methods`` on one fleet: per method its per-seed fleet means and worst slaves, lost tracks and plan
+    window (``plan_window``); and ``ce``'s training when ``ce`` is among them (else ``None``)."""
     from eval.montecarlo import evaluate, seed_list
 
     policy, training = None, None
-    if WITH_TRAINING in bench.methods:
+    if WITH_TRAINING in methods:
         policy, training = train_ce(scenario, out / "training" / scenario.name, progress=False)
-    metrics = evaluate(scenario, list(bench.methods), seed_list(scenario, bench.seeds), policy, bench.jobs, progress=False)
-    methods = {}
-    for name in bench.methods:
+    metrics = evaluate(scenario, list(methods), seed_list(scenario, bench.seeds), policy, bench.jobs, progress=False)
+    measured = {}
+    for name in methods:
         fleet, worst, lost = _per_seed(metrics, name)
-        methods[name] = {"fleet_mean_m": fleet, "worst_slave_m": worst, "lost_tracks": lost}
-    return {"name": scenario.name, "fleet": describe(scenario), "training": training, "methods": methods}
+        window = plan_window(scenario, name) if name != WITH_TRAINING else None
+        measured[name] = {"fleet_mean_m": fleet, "worst_slave_m": worst, "lost_tracks": lost, "window": window}
+    return measured, training
 
 
-def _key(scenario: Scenario, bench: Benchmark) -> dict[str, Any]:
-    return json.loads(json.dumps({"scenario": to_dict(scenario), "seeds": bench.seeds, "methods": list(bench.methods)}))
+def method_key(scenario: Scenario, method: str, seeds: int) -> dict[str, Any]:
+    """What one method's results on one fleet depend on: the scenario without the other planners' own
+    tables (``[planner.<other>]``), the method and the noise seeds.  A ``--set planner.fim.penalty=0``
+    changes ``fim``'s key alone, so the baselines measured before are kept."""
+    data = to_dict(scenario)
+    planner = data.get("planner", {})
+    data["planner"] = {k: v for k, v in planner.items() if not isinstance(v, dict) or k == method}
+    return json.loads(json.dumps({"scenario": data, "method": method, "seeds": seeds}))
+
+
+def _digest(key: Mapping[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def fleet_scenario(bench: Benchmark, index: int) -> Scenario:
+    """Fleet ``index`` of the benchmark's generator seed, with its overrides (``--set``) applied."""
+    scenario = generate_fleet(bench.generator_seed, index, FleetRanges())
+    return with_overrides(scenario, bench.overrides) if bench.overrides else scenario
 
 
 def run_benchmark(bench: Benchmark, out: Path, progress: bool = True) -> list[dict[str, Any]]:
-    """Measure every fleet of ``bench`` not already measured in ``out``; return every fleet's cell."""
+    """Measure every (fleet, method) of ``bench`` not already measured in ``out``; return every fleet's cell.
+
+    Each method's results on a fleet are a file of their own, ``DIR/fleets/NAME/METHOD-DIGEST.json``, the
+    digest that of ``method_key``: a rerun with other ``fim`` options measures ``fim`` alone, and one that
+    stopped resumes from what it wrote.
+    """
     cells_dir, scenarios_dir = out / "fleets", out / "scenarios"
-    cells_dir.mkdir(parents=True, exist_ok=True)
     scenarios_dir.mkdir(parents=True, exist_ok=True)
     cells = []
     with tqdm(total=bench.count, desc="generalise", unit="fleet", disable=not progress) as bar:
         for index in range(bench.count):
-            scenario = generate_fleet(bench.generator_seed, index, FleetRanges())
-            path = cells_dir / f"{scenario.name}.json"
-            key = _key(scenario, bench)
-            cell = _read(path)
-            if cell is None or cell.get("key") != key:
-                (scenarios_dir / f"{scenario.name}.toml").write_text(fleet_toml(bench.generator_seed, index), encoding="utf-8")
-                cell = {"key": key, **fleet_cell(scenario, bench, out, progress)}
-                _write(path, cell)
-            cells.append(cell)
+            scenario = fleet_scenario(bench, index)
+            fleet_dir = cells_dir / scenario.name
+            fleet_dir.mkdir(parents=True, exist_ok=True)
+            keys = {m: method_key(scenario, m, bench.seeds) for m in bench.methods}
+            paths = {m: fleet_dir / f"{m}-{_digest(k)}.json" for m, k in keys.items()}
+            found = {m: _read(p) for m, p in paths.items()}
+            cached = {m: e for m, e in found.items() if e is not None and e.get("key") == keys[m]}
+            missing = [m for m in bench.methods if m not in cached]
+            if missing:
+                (scenarios_dir / f"{scenario.name}.toml").write_text(
+                    fleet_toml(bench.generator_seed, index), encoding="utf-8"
+                )
+                measured, training = measure_methods(scenario, missing, bench, out)
+                for m in missing:
+                    entry = {"key": keys[m], "result": measured[m], "training": training if m == WITH_TRAINING else None}
+                    _write(paths[m], entry)
+                    cached[m] = entry
+            training = cached[WITH_TRAINING]["training"] if WITH_TRAINING in cached else None
+            methods = {m: cached[m]["result"] for m in bench.methods}
+            cells.append({"name": scenario.name, "fleet": describe(scenario), "training": training, "methods": methods})
             bar.update(1)
     return cells
 
@@ -168,6 +239,20 @@ def compare(cell: Mapping[str, Any], method: str, baselines: Sequence[str], fiel
     }
 
 
+WINDOW_REFERENCES = ("straight", "zigzag")  # the planners a leader must keep the window where they do
+
+
+def breaks_window(cell: Mapping[str, Any], method: str) -> bool:
+    """Whether ``method``'s plan leaves the window on a fleet where ``straight`` or ``zigzag`` keeps it
+    (only the references measured on that fleet count; a method measured without its window never breaks)."""
+    runs = cell["methods"]
+    window = runs[method].get("window")
+    if not window or window["outside"] == 0:
+        return False
+    kept = [(runs.get(r) or {}).get("window") for r in WINDOW_REFERENCES]
+    return any(w is not None and w["outside"] == 0 for w in kept)
+
+
 def summarise(cells: Sequence[Mapping[str, Any]], bench: Benchmark) -> dict[str, Any]:
     """Per method (every method that is not a baseline): win, tie and loss counts on the fleet mean and the
     worst slave, lost tracks against the best baseline's, and infeasible trainings."""
@@ -192,6 +277,9 @@ def summarise(cells: Sequence[Mapping[str, Any]], bench: Benchmark) -> dict[str,
             lost += int(cell["methods"][method]["lost_tracks"])
             lost_best += int(cell["methods"][fleet["best"]]["lost_tracks"])
         row["lost_tracks"], row["best_baseline_lost_tracks"] = lost, lost_best
+        breaks = [c["name"] for c in cells if breaks_window(c, method)]
+        row["window_breaks"] = {"ideal": sum(1 for c in cells if c["name"] in breaks and c["fleet"]["channel"] == "ideal"),
+                                "all": len(breaks), "fleets": breaks}
         n = max(1, len(cells))
         row["fleet_mean_win_rate"] = row["fleet_mean"]["win"] / n
         row["worst_slave_win_rate"] = row["worst_slave"]["win"] / n
@@ -217,15 +305,17 @@ def markdown(summary: Mapping[str, Any]) -> str:
         f"baselines {', '.join(summary['baselines'])}. A win: the paired 95 % interval of the method minus the "
         "fleet's best baseline (average error, metres) lies below 0; a loss: above 0.",
         "",
-        "| method | fleet mean: win / tie / loss | win rate | worst slave: win / tie / loss | win rate | lost tracks (best baseline's) |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| method | fleet mean: win / tie / loss | win rate | worst slave: win / tie / loss | win rate | "
+        "lost tracks (best baseline's) | window broken (ideal / all fleets) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for method, row in summary["per_method"].items():
         f, w = row["fleet_mean"], row["worst_slave"]
         lines.append(
             f"| {method} | {f['win']} / {f['tie']} / {f['loss']} | {100 * row['fleet_mean_win_rate']:.0f} % | "
             f"{w['win']} / {w['tie']} / {w['loss']} | {100 * row['worst_slave_win_rate']:.0f} % | "
-            f"{row['lost_tracks']} ({row['best_baseline_lost_tracks']}) |"
+            f"{row['lost_tracks']} ({row['best_baseline_lost_tracks']}) | "
+            f"{row['window_breaks']['ideal']} / {row['window_breaks']['all']} |"
         )
     studied = list(summary["per_method"])
     lines += ["", "| fleet | masters | slaves | channel | spread (m) | paths | " + " | ".join(

@@ -41,28 +41,85 @@ def test_a_fleet_is_won_lost_or_tied_against_its_best_baseline() -> None:
     assert "fim" in g.markdown(summary) and list(summary["per_method"]) == ["fim"]
 
 
-def test_a_stopped_benchmark_resumes_from_the_fleets_it_measured(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    measured: list[str] = []
+def test_a_stopped_benchmark_resumes_and_a_variant_measures_only_its_own_method(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    measured: list[tuple[str, tuple[str, ...]]] = []
+    errors = {"straight": [1.0, 2.0], "zigzag": [2.0, 3.0], "fim": [0.5, 1.5]}
 
-    def fake(scenario: Any, bench: g.Benchmark, out: Path, progress: bool) -> dict[str, Any]:
-        measured.append(scenario.name)
-        return _cell(scenario.name, [1.0, 2.0], [2.0, 3.0], [0.5, 1.5])
+    def fake(scenario: Any, methods: Any, bench: g.Benchmark, out: Path) -> tuple[dict[str, Any], None]:
+        measured.append((scenario.name, tuple(methods)))
+        window = {"outside": 0, "outside_m": 0.0, "min_range_m": 100.0, "max_range_m": 200.0}
+        runs = {m: {"fleet_mean_m": errors[m], "worst_slave_m": errors[m], "lost_tracks": 0, "window": window}
+                for m in methods}  # fmt: skip
+        return runs, None
 
-    monkeypatch.setattr(g, "fleet_cell", fake)
+    monkeypatch.setattr(g, "measure_methods", fake)
+    every = ("straight", "zigzag", "fim")
     first = g.run_benchmark(g.Benchmark(4, 2, 6, BENCH.methods, BENCH.baselines), tmp_path, progress=False)
-    assert measured == ["fleet-4-000", "fleet-4-001"]
+    assert measured == [("fleet-4-000", every), ("fleet-4-001", every)]
     again = g.run_benchmark(g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines), tmp_path, progress=False)
-    assert measured == ["fleet-4-000", "fleet-4-001", "fleet-4-002"]  # only the new fleet
+    assert measured[2:] == [("fleet-4-002", every)]  # only the new fleet
     assert again[:2] == first
+    variant = g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines, overrides=(("planner.fim.penalty", 0.0),))
+    g.run_benchmark(variant, tmp_path, progress=False)
+    assert measured[3:] == [(f"fleet-4-00{i}", ("fim",)) for i in range(3)]  # the baselines are kept
+    g.run_benchmark(g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines), tmp_path, progress=False)
+    assert len(measured) == 6  # the default fim is still there beside the variant
     g.run_benchmark(g.Benchmark(4, 1, 7, BENCH.methods, BENCH.baselines), tmp_path, progress=False)
-    assert measured[-1] == "fleet-4-000"  # other seeds: measured again
+    assert measured[-1] == ("fleet-4-000", every)  # other seeds: measured again
     assert (tmp_path / "scenarios" / "fleet-4-002.toml").is_file()
     paths = g.write_outputs(g.summarise(again, BENCH), tmp_path)
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
 
 
+def test_a_methods_key_holds_its_own_planner_table_only() -> None:
+    from eval.fleets import FleetRanges, generate_fleet
+    from eval.scenario import with_overrides
+
+    fleet = generate_fleet(3, 0, FleetRanges())
+    varied = with_overrides(fleet, [("planner.fim.penalty", 0.0)])
+    assert g.method_key(fleet, "straight", 10) == g.method_key(varied, "straight", 10)
+    assert g.method_key(fleet, "fim", 10) != g.method_key(varied, "fim", 10)
+    assert g.method_key(fleet, "fim", 10) != g.method_key(fleet, "fim", 11)
+    assert g.method_key(varied, "fim", 10)["scenario"]["planner"]["fim"]["penalty"] == 0.0
+    assert "fim" not in g.method_key(varied, "zigzag", 10)["scenario"]["planner"]
+    noisier = with_overrides(fleet, [("noise.range_std_m", 20.0)])
+    assert g.method_key(fleet, "straight", 10) != g.method_key(noisier, "straight", 10)
+
+
+def test_a_method_breaks_the_window_only_where_straight_or_zigzag_keeps_it() -> None:
+    def cell(fim: int, straight: int, zigzag: int | None) -> dict[str, Any]:
+        runs = {"fim": {"window": {"outside": fim}}, "straight": {"window": {"outside": straight}}}
+        if zigzag is not None:
+            runs["zigzag"] = {"window": {"outside": zigzag}}
+        return {"methods": runs}
+
+    assert g.breaks_window(cell(3, 0, 5), "fim")
+    assert g.breaks_window(cell(3, 4, 0), "fim")
+    assert not g.breaks_window(cell(3, 4, 5), "fim")  # no reference keeps it: the fleet outgrew the window
+    assert not g.breaks_window(cell(0, 0, 0), "fim")
+    assert not g.breaks_window(cell(2, 1, None), "fim")
+
+
+def test_plan_window_counts_the_ranges_outside() -> None:
+    from eval.fleets import FleetRanges, generate_fleet
+    from eval.scenario import with_overrides
+
+    fleet = generate_fleet(3, 0, FleetRanges())
+    wide = with_overrides(fleet, [("cost.r_min_m", 0.0), ("cost.r_fit_m", 1e6)])
+    window = g.plan_window(wide, "straight")
+    assert window["outside"] == 0 and window["outside_m"] == 0.0
+    assert 0.0 < window["min_range_m"] <= window["max_range_m"]
+    low = window["min_range_m"] + 0.5 * (window["max_range_m"] - window["min_range_m"])
+    narrow = with_overrides(fleet, [("cost.r_min_m", 0.0), ("cost.r_fit_m", low)])
+    cut = g.plan_window(narrow, "straight")
+    assert cut["outside"] > 0 and cut["outside_m"] > 0.0 and cut["max_range_m"] == window["max_range_m"]
+
+
 def test_bad_options_are_one_line(tmp_path: Path) -> None:
-    for args in (["--seeds", "1"], ["--count", "0"], ["--methods", "straight,zigzag"]):
+    for args in (["--seeds", "1"], ["--count", "0"], ["--methods", "straight,zigzag"], ["--set", "planner.fim.penalty"],
+                 ["--set", "planner.fim.penalty=1,2"], ["--set", "planner.fim.nonsense=1", "--count", "1"]):  # fmt: skip
         done = run_cli("generalise", "--generator-seed", "1", *args, "--out", str(tmp_path))
         lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
         assert done.returncode == 2 and len(lines) == 1 and "Traceback" not in done.stderr, done.stderr

@@ -1,4 +1,4 @@
-"""``cenav generalise --generator-seed S --count N [--seeds K] [--methods ...] [--jobs J] --out DIR``."""
+"""``cenav generalise --generator-seed S --count N [--seeds K] [--methods ...] [--set KEY=VALUE] [--jobs J] --out DIR``."""
 
 from __future__ import annotations
 
@@ -22,15 +22,41 @@ def register(sub: Any) -> None:
         help="comma-separated methods (default: dr,straight,zigzag,random,fim; add ce to train one default "
         "cenav train per fleet)",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a scenario key set on every fleet, e.g. planner.fim.penalty=0 (repeatable); only the methods "
+        "it concerns are measured again",
+    )
     p.add_argument("--jobs", type=int, help="local worker processes (default: one per core)")
     p.add_argument("--out", required=True, help="output directory (resumes from what it holds)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
+def parse_set_value(text: str) -> tuple[str, Any]:
+    """``"planner.fim.penalty=0"`` → ``("planner.fim.penalty", 0)`` (the value a TOML literal, or a word).
+
+    Raises:
+        BadInput: no ``=``, no key, or not exactly one value.
+    """
+    from eval.scenario import parse_override_values
+
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise BadInput(f"--set {text!r}: expected KEY=VALUE")
+    values = parse_override_values(value)
+    if len(values) != 1:
+        raise BadInput(f"--set {key}: expected one value, got {value.strip()!r}")
+    return key, values[0]
+
+
 def run(args: argparse.Namespace) -> int:
     """Measure every fleet not yet measured in ``--out``, then write the summary, table and figure."""
-    from eval.generalisation import Benchmark, run_benchmark, summarise, write_outputs
+    from eval.generalisation import Benchmark, fleet_scenario, run_benchmark, summarise, write_outputs
     from eval.methods import BASELINES, DEFAULT_EVAL, parse_methods
 
     if not 1 <= args.count <= 10_000:
@@ -41,7 +67,9 @@ def run(args: argparse.Namespace) -> int:
     baselines = tuple(m for m in methods if m in BASELINES)
     if not baselines or len(baselines) == len(methods):
         raise BadInput(f"--methods: {','.join(methods)}: name at least one baseline ({', '.join(BASELINES)}) and one other method")
-    bench = Benchmark(args.generator_seed, args.count, args.seeds, methods, baselines, args.jobs)
+    overrides = tuple(parse_set_value(text) for text in args.set)
+    bench = Benchmark(args.generator_seed, args.count, args.seeds, methods, baselines, args.jobs, overrides)
+    fleet_scenario(bench, 0)  # a bad --set fails here, before any fleet is measured
     out = Path(args.out)
     cells = run_benchmark(bench, out, progress=not args.no_progress)
     summary = summarise(cells, bench)
@@ -51,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
             f"{method}: beats the best baseline on the fleet mean in {row['fleet_mean']['win']}/{len(cells)} fleets "
             f"(loses {row['fleet_mean']['loss']}), on the worst slave in {row['worst_slave']['win']}/{len(cells)} "
             f"(loses {row['worst_slave']['loss']}); lost tracks {row['lost_tracks']} "
-            f"(best baseline {row['best_baseline_lost_tracks']})"
+            f"(best baseline {row['best_baseline_lost_tracks']}); leaves the window where straight or zigzag "
+            f"keeps it on {row['window_breaks']['ideal']} ideal-channel fleets ({row['window_breaks']['all']} in all)"
         )
     print("wrote " + ", ".join(str(p) for p in paths))
     return 0
