@@ -10,7 +10,7 @@ import numpy as np
 from agents.estimation import information as info
 from agents.models.kinematics import advance_pose
 from agents.planning.fim.mission import Mission
-from agents.planning.fim.search import TreeSearch
+from agents.planning.fim.search import DecisionNode, TreeSearch
 
 
 class GuardedSearch(TreeSearch):
@@ -38,12 +38,17 @@ class GuardedSearch(TreeSearch):
         shifted = replace(mission, slave_nodes_m=mission.slave_nodes_m + offsets_m[:, None, :])
         cycles = self.level_cycles(mission.steps - step)
         width = mission.actions**mission.masters
-        if not self.options.guard or mission.incumbent is None or width ** len(cycles) > self.options.max_leaves:
+        if (
+            not self.options.guard
+            or mission.incumbent is None
+            or width ** len(cycles) > self.options.max_leaves
+        ):
             mission.committed.clear()
             return self.decide(shifted, step, x_m, y_m, heading_rad, information)[0]
-        per_slave, total, roots, violation = self.leaf_scores(shifted, step, x_m, y_m, heading_rad, information)
-        hard = violation if self.options.window == "hard" else None
-        leaf = guarded_leaf(per_slave, total, roots, self.incumbent_leaf(mission, step), hard)
+        per_slave, total, roots, violation = self.leaf_scores(
+            shifted, step, x_m, y_m, heading_rad, information
+        )
+        leaf = guarded_leaf(per_slave, total, roots, self.incumbent_leaf(mission, step), violation)
         mission.committed.clear()
         node = step
         for count in cycles:  # the leaf's joint action of each level, over the cycles it is held
@@ -101,12 +106,13 @@ class GuardedSearch(TreeSearch):
         Returns:
             The criterion of every slave summed over the tree's cycles and the continuation's, (S, L) (the
             tree's alone with ``guard_cycles`` 0); every leaf's cost as ``decide`` scores it (the criterion
-            summed over slaves and the tree's cycles plus the weighted window excess; with the hard window
-            the criterion alone), (L,); every leaf's first joint action, (L,); every leaf's window
-            violation over the tree (metres outside the window summed over pairs and cycles), (L,).
+            summed over slaves and the tree's cycles, the criterion of ``TreeSearch.scored``: with the soft
+            window plus the weighted window excess), (L,); every leaf's first joint action, (L,); every
+            leaf's violation as ``scored`` orders it (the hard window: metres outside the window summed over
+            pairs and cycles; soft: 0), (L,).
         """
         mission = self.referenced(mission, step, information)
-        tree = self.tree(mission, step, x_m, y_m, heading_rad, information)
+        tree = self.tree(DecisionNode(mission, step, x_m, y_m, heading_rad, information))
         per_slave, total, roots, last, seqs, levels, violation = tree
         node = step + sum(self.level_cycles(mission.steps - step))
         end = min(mission.steps, node + self.options.guard_cycles)
@@ -155,6 +161,7 @@ class GuardedSearch(TreeSearch):
             j = mission.predicted(n, j) + info.Sym2(*added)
             summed = summed + self.criterion_value(j)
         return summed[:, grid]
+
 
 def guarded_leaf(
     per_slave: np.ndarray,

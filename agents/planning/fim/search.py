@@ -3,7 +3,7 @@ information, exhaustively, by a beam, or by exact branch and bound on the last l
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -15,8 +15,34 @@ BOUND_ABOVE_LEAVES = 16384  # fewer leaves than this are all scored (no branch a
 LEAF_CHUNK = 2048  # leaves scored per chunk (the chunk's arrays stay in cache)
 
 
+@dataclass(frozen=True)
+class DecisionNode:
+    """One decision of the search: the mission, the node k it is taken at, the masters' poses there and
+    what the slaves know there.
+
+    Attributes:
+        mission: The mission's precomputed data.
+        step: The node k.
+        x_m, y_m, heading_rad: The masters' planned poses at node k, shape (M,).
+        information: Every slave's J_k, components of shape (S,).
+    """
+
+    mission: Mission
+    step: int
+    x_m: np.ndarray
+    y_m: np.ndarray
+    heading_rad: np.ndarray
+    information: info.Sym2
+
+
 class TreeSearch:
     """The receding-horizon search of ``fim`` with its options (``agents.planning.fim``'s docstring).
+
+    Every node of the tree is scored by a pair (violation, criterion), compared lexicographically
+    (``scored``): with ``window = "hard"`` the violation is the metres outside the range window and the
+    criterion the slaves' information alone; with ``"soft"`` the violation is 0 and the criterion carries
+    ``penalty`` per metre outside.  The beam, the branch and bound, the final choice and the guard all
+    order nodes by that pair.
 
     Args:
         options: ``[planner.fim]``, validated here.
@@ -25,25 +51,29 @@ class TreeSearch:
     def __init__(self, options: FimOptions) -> None:
         self.options = checked(options)
 
+    def scored(self, criterion: np.ndarray, excess_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (violation, criterion) pair of nodes of criterion ``criterion`` and ``excess_m`` metres
+        outside the range window (same shapes): hard, (excess, criterion); soft, (0, criterion + penalty ·
+        excess)."""
+        if self.options.window == "hard":
+            return excess_m, criterion
+        return np.zeros_like(excess_m), criterion + self.options.penalty * excess_m
+
     def tree(
-        self,
-        mission: Mission,
-        step: int,
-        x_m: np.ndarray,
-        y_m: np.ndarray,
-        heading_rad: np.ndarray,
-        information: info.Sym2,
+        self, node: DecisionNode
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, info.Sym2, np.ndarray, Levels, np.ndarray]:
-        """``leaf_costs``' three values, then every leaf's J at the tree's last node (S, L), its own
-        sequence index per master (L, M), the tree's levels and every leaf's window violation (L,), m
-        (with ``window = "hard"`` the cost holds the criterion alone)."""
+        """Every leaf of the tree at ``node``, exhaustively: each slave's criterion (S, L), every leaf's cost
+        (the criterion of ``scored``, (L,)) and first joint action (L,), its J at the tree's last node (S,
+        L), its own sequence index per master (L, M), the tree's levels and its violation (``scored``, (L,),
+        m)."""
+        mission, step = node.mission, node.step
         cycles = self.level_cycles(mission.steps - step)
-        levels = mission.levels(step, cycles, self.options.hold_cycles, x_m, y_m, heading_rad)
+        levels = mission.levels(step, cycles, self.options.hold_cycles, node.x_m, node.y_m, node.heading_rad)
         m, a = mission.masters, mission.actions
         width = a**m
         digits = np.array(np.unravel_index(np.arange(width), (a,) * m), dtype=np.int64).T  # (Aᴹ, M)
         seqs = np.zeros((1, m), dtype=np.int64)
-        j = info.Sym2(*(c[:, None] for c in information))
+        j = info.Sym2(*(c[:, None] for c in node.information))
         slaves = j[0].shape[0]
         per_slave = np.zeros((slaves, 1))
         penalty = np.zeros(1)
@@ -60,14 +90,14 @@ class TreeSearch:
             excess = np.zeros((a,) * m + (n,))
             for i in range(m):
                 excess = excess + own(levels.penalty[level][i][None, :], seqs[:, i], m, i, a)[0]
-            penalty = (self.options.penalty * excess.reshape(width, n) + penalty[None, :]).reshape(-1)
-            violation = (excess.reshape(width, n) + violation[None, :]).reshape(-1)
+            excess = excess.reshape(width, n)
+            level_violation, level_penalty = self.scored(np.zeros_like(excess), excess)
+            penalty = (level_penalty + penalty[None, :]).reshape(-1)
+            violation = (level_violation + violation[None, :]).reshape(-1)
             seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
             roots = np.arange(width) if level == 0 else np.tile(roots, width)
             j = js[-1]
             cycle += len(levels.terms[level])
-        if self.options.window == "hard":
-            return per_slave, per_slave.sum(axis=0), roots, j, seqs, levels, violation
         return per_slave, per_slave.sum(axis=0) + penalty, roots, j, seqs, levels, violation
 
     # -- one decision ---------------------------------------------------------------------------------
@@ -81,84 +111,41 @@ class TreeSearch:
         heading_rad: np.ndarray,
         information: info.Sym2,
     ) -> tuple[np.ndarray, info.Sym2]:
-        """The joint action (M,) to take at node ``step`` and the slaves' information after it (S,).
+        """The joint action (M,) to take at node ``step`` and the slaves' information after it (S,)
+        (``DecisionNode``'s fields, ``search``)."""
+        return self.search(DecisionNode(mission, step, x_m, y_m, heading_rad, information))
 
-        Args:
-            mission: The mission's precomputed data.
-            step: The node k the action is taken at.
-            x_m, y_m, heading_rad: The masters' planned poses at node k, shape (M,).
-            information: Every slave's J_k, components of shape (S,).
-        """
-        mission = self.referenced(mission, step, information)
-        if self.options.window == "hard":
-            return self.decide_hard(mission, step, x_m, y_m, heading_rad, information)
+    def search(self, node: DecisionNode) -> tuple[np.ndarray, info.Sym2]:
+        """The joint action (M,) to take at ``node`` and the slaves' information after it (S,): the first
+        action of the leaf first in (violation, criterion) order (``scored``; ties: the lowest first joint
+        action), found exhaustively, by the beam and by branch and bound on the last level."""
+        mission = self.referenced(node.mission, node.step, node.information)
+        step = node.step
         cycles = self.level_cycles(mission.steps - step)
         depth = len(cycles)
-        levels = mission.levels(step, cycles, self.options.hold_cycles, x_m, y_m, heading_rad)
+        levels = mission.levels(step, cycles, self.options.hold_cycles, node.x_m, node.y_m, node.heading_rad)
         m, a = mission.masters, mission.actions
         width = a**m  # joint actions per node
         digits = np.array(np.unravel_index(np.arange(width), (a,) * m), dtype=np.int64).T  # (Aᴹ, M)
         seqs = np.zeros((1, m), dtype=np.int64)  # each node's own sequence index per master (root: empty)
         cost = np.zeros(1)
-        roots = np.zeros(1, dtype=np.int64)
-        j = info.Sym2(*(c[:, None] for c in information))  # nodes on the last axis: (S, n)
-        first = j
-        cycle = step  # the node the current level starts from
-        for level in range(depth):
-            if level:
-                keep = self.beam(cost, width)
-                seqs, cost, roots = seqs[keep], cost[keep], roots[keep]
-                j = info.Sym2(*(c[:, keep] for c in j))
-            if level and level + 1 == depth:  # the leaves: bounded, scored by chunks, J never stored
-                best = self.best_leaf_root(mission, cycle, j, levels, level, seqs, cost, roots)
-                return digits[best], info.Sym2(*(c[:, best] for c in first))
-            js = children(mission, cycle, j, levels.terms[level], seqs, a)
-            cost = (self.score(js, levels.penalty[level], seqs, a) + cost[None, :]).reshape(-1)
-            seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
-            roots = np.arange(width) if level == 0 else np.tile(roots, width)
-            if level == 0:
-                first = js[0]
-            j = js[-1]
-            cycle += len(levels.terms[level])
-        best = int(roots[cost == cost.min()].min())  # ties: the lowest first joint action
-        return digits[best], info.Sym2(*(c[:, best] for c in first))
-
-    def decide_hard(
-        self,
-        mission: Mission,
-        step: int,
-        x_m: np.ndarray,
-        y_m: np.ndarray,
-        heading_rad: np.ndarray,
-        information: info.Sym2,
-    ) -> tuple[np.ndarray, info.Sym2]:
-        """``decide`` with the hard window: every node carries its violation (metres outside the window
-        summed over pairs and cycles) beside its criterion, and nodes compare lexicographically, the
-        violation first (the beam, the branch and bound and the final choice alike)."""
-        cycles = self.level_cycles(mission.steps - step)
-        depth = len(cycles)
-        levels = mission.levels(step, cycles, self.options.hold_cycles, x_m, y_m, heading_rad)
-        m, a = mission.masters, mission.actions
-        width = a**m
-        digits = np.array(np.unravel_index(np.arange(width), (a,) * m), dtype=np.int64).T  # (Aᴹ, M)
-        seqs = np.zeros((1, m), dtype=np.int64)
-        cost = np.zeros(1)
         violation = np.zeros(1)
         roots = np.zeros(1, dtype=np.int64)
-        j = info.Sym2(*(c[:, None] for c in information))
+        j = info.Sym2(*(c[:, None] for c in node.information))  # nodes on the last axis: (S, n)
         first = j
-        cycle = step
+        cycle = step  # the node the current level starts from
         for level in range(depth):
             if level:
                 keep = self.beam_hard(violation, cost, width)
                 seqs, cost, violation, roots = seqs[keep], cost[keep], violation[keep], roots[keep]
                 j = info.Sym2(*(c[:, keep] for c in j))
-            if level and level + 1 == depth:
-                best = self.best_leaf_root_hard(mission, cycle, j, levels, level, seqs, cost, violation, roots)
+            if level and level + 1 == depth:  # the leaves: bounded, scored by chunks, J never stored
+                best = self.best_leaf_root(mission, cycle, j, levels, level, seqs, cost, violation, roots)
                 return digits[best], info.Sym2(*(c[:, best] for c in first))
             js = children(mission, cycle, j, levels.terms[level], seqs, a)
-            cost = (self.criterion_sum(js, seqs, a) + cost[None, :]).reshape(-1)
-            violation = (window_excess(levels.penalty[level], seqs, a) + violation[None, :]).reshape(-1)
+            level_violation, level_cost = self.score(js, levels.penalty[level], seqs, a)
+            cost = (level_cost + cost[None, :]).reshape(-1)
+            violation = (level_violation + violation[None, :]).reshape(-1)
             seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
             roots = np.arange(width) if level == 0 else np.tile(roots, width)
             if level == 0:
@@ -168,14 +155,25 @@ class TreeSearch:
         best = lexicographic_best(violation, cost, roots)
         return digits[best], info.Sym2(*(c[:, best] for c in first))
 
+    def beam(self, cost: np.ndarray, width: int) -> np.ndarray:
+        """Indices (ascending) of the parents kept for the next level by cost alone: all, or the cheapest
+        that fit ``max_leaves`` (ties: the lower index)."""
+        budget = max(1, self.options.max_leaves // width)
+        if len(cost) <= budget:
+            return np.arange(len(cost))
+        return np.sort(np.argsort(cost, kind="stable")[:budget])
+
     def beam_hard(self, violation: np.ndarray, cost: np.ndarray, width: int) -> np.ndarray:
-        """``beam`` with the hard window: the parents kept are the first in (violation, cost) order."""
+        """Indices (ascending) of the parents kept for the next level in (violation, cost) order (ties: the
+        lower index); where no parent violates (always with the soft window) that is ``beam``'s."""
+        if not violation.any():
+            return self.beam(cost, width)
         budget = max(1, self.options.max_leaves // width)
         if len(cost) <= budget:
             return np.arange(len(cost))
         return np.sort(np.lexsort((cost, violation))[:budget])
 
-    def best_leaf_root_hard(
+    def best_leaf_root(
         self,
         mission: Mission,
         cycle: int,
@@ -187,29 +185,32 @@ class TreeSearch:
         violation: np.ndarray,
         roots: np.ndarray,
     ) -> int:
-        """``best_leaf_root`` with the hard window: the first joint action of the leaf first in (violation,
-        criterion) order below ``parents``.
+        """The first joint action of the leaf first in (violation, criterion) order (``scored``) below
+        ``parents`` (J at node ``cycle``, (S, n)) of score (``violation``, ``cost``) (n,).
 
-        Every parent's leaves violate at least its violation plus each master's least excess of the last
-        level (added in the order the leaves' own excess is, so the floor is exact) and cost at least the
-        criterion floor of ``best_leaf_root``; parents are scored in (violation floor, criterion floor)
-        order, in chunks, until the next floor comes after the best leaf found.
+        Exact branch and bound: at every cycle c of the last level a parent's children hold J ≤ B_c, with
+        B_0 = pred + Σ_i U_i,0 and B_c = (Q + B_{c−1}⁻¹)⁻¹ + Σ_i U_i,c (the prediction is monotone in the
+        Loewner order), so they all cost at least ``cost`` + Σ_c criterion(B_c) (every criterion falls as J
+        grows) and exceed the window by at least each master's least excess of the last level, the two
+        floors taken through ``scored``.  Parents are scored in (violation floor, criterion floor) order, in
+        chunks, until the next floor comes after the best leaf found.
         """
         n, m = seqs.shape
         a = actions_of(levels)
         width = a**m
         chunk = max(1, LEAF_CHUNK // width)
         terms = levels.terms[level]
-        if n * width <= BOUND_ABOVE_LEAVES:
+        if n * width <= BOUND_ABOVE_LEAVES:  # a small tree: score every leaf at once
             js = children(mission, cycle, parents, terms, seqs, a)
-            leaf = (self.criterion_sum(js, seqs, a) + cost[None, :]).reshape(-1)
-            excess = (window_excess(levels.penalty[level], seqs, a) + violation[None, :]).reshape(-1)
+            level_violation, level_cost = self.score(js, levels.penalty[level], seqs, a)
+            leaf = (level_cost + cost[None, :]).reshape(-1)
+            excess = (level_violation + violation[None, :]).reshape(-1)
             return lexicographic_best(excess, leaf, np.tile(roots, width))
         least = np.zeros(n)
         for i in range(m):
             least = least + levels.least_penalty[0][i][seqs[:, i]]
-        floor_violation = least + violation
-        floor = cost.copy()
+        floor_violation, floor = self.scored(cost.copy(), least)
+        floor_violation = floor_violation + violation
         ceiling = parents
         for c, bound in enumerate(levels.ceiling):
             ceiling = mission.predicted(cycle + c, ceiling)
@@ -227,8 +228,9 @@ class TreeSearch:
                 break  # every parent left comes after the best leaf
             part = info.Sym2(*(c[:, idx] for c in parents))
             js = children(mission, cycle, part, terms, seqs[idx], a)
-            leaf = (self.criterion_sum(js, seqs[idx], a) + cost[None, idx]).reshape(-1)
-            excess = (window_excess(levels.penalty[level], seqs[idx], a) + violation[None, idx]).reshape(-1)
+            level_violation, level_cost = self.score(js, levels.penalty[level], seqs[idx], a)
+            leaf = (level_cost + cost[None, idx]).reshape(-1)
+            excess = (level_violation + violation[None, idx]).reshape(-1)
             tiled = np.tile(roots[idx], width)
             at = lexicographic_best(excess, leaf, tiled, index=True)
             low_violation, low = float(excess[at]), float(leaf[at])
@@ -238,14 +240,17 @@ class TreeSearch:
                 best_root = min(best_root, int(tiled[at]))
         return best_root
 
-    def criterion_sum(self, js: list[info.Sym2], seqs: np.ndarray, actions: int) -> np.ndarray:
-        """The criterion of every child (Aᴹ, n) summed over slaves and the level's cycles (J of each cycle
-        in ``js``), no window term."""
+    def score(
+        self, js: list[info.Sym2], penalty_m: np.ndarray, seqs: np.ndarray, actions: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The (violation, criterion) pair (``scored``) of every child (Aᴹ, n) over a level: the criterion
+        summed over slaves and the level's cycles (J of each cycle in ``js``), the metres outside the
+        window summed over the masters (``window_excess``)."""
         n, m = seqs.shape
         summed = self.criterion_value(js[0]).sum(axis=0)
         for j in js[1:]:
             summed = summed + self.criterion_value(j).sum(axis=0)
-        return summed.reshape(actions**m, n)
+        return self.scored(summed.reshape(actions**m, n), window_excess(penalty_m, seqs, actions))
 
     def referenced(self, mission: Mission, step: int, information: info.Sym2) -> Mission:
         """``mission`` with κ² J_k⁻¹ (S,) at decision node ``step`` as the reference covariance of the
@@ -268,67 +273,6 @@ class TreeSearch:
             cycles[-1] += min(self.options.tail_cycles, left)
         return cycles
 
-    def beam(self, cost: np.ndarray, width: int) -> np.ndarray:
-        """Indices (ascending) of the parents kept for the next level: all, or the cheapest that fit."""
-        budget = max(1, self.options.max_leaves // width)
-        if len(cost) <= budget:
-            return np.arange(len(cost))
-        return np.sort(np.argsort(cost, kind="stable")[:budget])
-
-    def best_leaf_root(
-        self,
-        mission: Mission,
-        cycle: int,
-        parents: info.Sym2,
-        levels: Levels,
-        level: int,
-        seqs: np.ndarray,
-        cost: np.ndarray,
-        roots: np.ndarray,
-    ) -> int:
-        """The first joint action of the cheapest leaf below ``parents`` (J at node ``cycle``, (S, n)) of
-        cost ``cost`` (n,).
-
-        Exact branch and bound: at every cycle c of the last level a parent's children hold J ≤ B_c, with
-        B_0 = pred + Σ_i U_i,0 and B_c = (Q + B_{c−1}⁻¹)⁻¹ + Σ_i U_i,c (the prediction is monotone in the
-        Loewner order), so they all cost at least ``cost`` + Σ_c criterion(B_c) + Σ_i least penalty (every
-        criterion falls as J grows).  Parents are scored cheapest bound first, in chunks, until the next
-        bound exceeds the best leaf found.
-        """
-        n, m = seqs.shape
-        a = actions_of(levels)
-        width = a**m
-        chunk = max(1, LEAF_CHUNK // width)
-        terms = levels.terms[level]
-        if n * width <= BOUND_ABOVE_LEAVES:  # a small tree: score every leaf at once
-            js = children(mission, cycle, parents, terms, seqs, a)
-            leaf = self.score(js, levels.penalty[level], seqs, a) + cost[None, :]
-            return int(roots[(leaf == leaf.min()).any(axis=0)].min())
-        floor = cost.copy()
-        for i in range(m):
-            floor += self.options.penalty * levels.least_penalty[0][i][seqs[:, i]]
-        ceiling = parents
-        for c, bound in enumerate(levels.ceiling):
-            ceiling = mission.predicted(cycle + c, ceiling)
-            for i in range(m):
-                ceiling = ceiling + info.Sym2(*(part[i][:, seqs[:, i]] for part in bound))
-            floor += self.criterion_value(ceiling).sum(axis=0)
-        order = np.argsort(floor, kind="stable")
-        best_cost, best_root = np.inf, -1
-        for lo in range(0, n, chunk):
-            idx = order[lo : lo + chunk]
-            if floor[idx[0]] > best_cost + 1e-9 * abs(best_cost):
-                break  # every parent left is bounded above the best leaf
-            part = info.Sym2(*(c[:, idx] for c in parents))
-            js = children(mission, cycle, part, terms, seqs[idx], a)
-            leaf = self.score(js, levels.penalty[level], seqs[idx], a) + cost[None, idx]
-            low = float(leaf.min())
-            if low <= best_cost:
-                root = int(roots[idx][(leaf == low).any(axis=0)].min())
-                best_root = root if low < best_cost else min(best_root, root)
-                best_cost = low
-        return best_root
-
     def criterion_value(self, j: info.Sym2) -> np.ndarray:
         """trace J⁻¹, −log det J, λ_max(J⁻¹) or trace J⁻¹ · trace J⁻¹ / scale of every matrix of the batch."""
         criterion = self.options.criterion
@@ -341,22 +285,6 @@ class TreeSearch:
             return t * (t / self.options.criterion_scale_m2)
         return info.largest_eigenvalue_of_inverse_m2(j)
 
-    def score(
-        self, js: list[info.Sym2], penalty_m: np.ndarray, seqs: np.ndarray, actions: int
-    ) -> np.ndarray:
-        """Cost of every child (Aᴹ, n): the criterion summed over slaves and the level's cycles (J of each
-        cycle in ``js``) plus the weighted window excess."""
-        n, m = seqs.shape
-        summed = self.criterion_value(js[0]).sum(axis=0)
-        for j in js[1:]:
-            summed = summed + self.criterion_value(j).sum(axis=0)
-        total = summed.reshape((actions,) * m + (n,))
-        if self.options.penalty > 0.0:
-            for i in range(m):
-                total = total + self.options.penalty * own(penalty_m[i][None, :], seqs[:, i], m, i, actions)[0]
-        return total.reshape(actions**m, n)
-
-
 
 def window_excess(penalty_m: np.ndarray, seqs: np.ndarray, actions: int) -> np.ndarray:
     """Metres outside the range window of every child (Aᴹ, n) over a level: each master's own excess
@@ -368,7 +296,9 @@ def window_excess(penalty_m: np.ndarray, seqs: np.ndarray, actions: int) -> np.n
     return total.reshape(actions**m, n)
 
 
-def lexicographic_best(violation: np.ndarray, cost: np.ndarray, roots: np.ndarray, *, index: bool = False) -> int:
+def lexicographic_best(
+    violation: np.ndarray, cost: np.ndarray, roots: np.ndarray, *, index: bool = False
+) -> int:
     """The first joint action (``roots``) of the node first in (violation, cost) order; ties: the lowest
     first joint action.  ``index``: the node's own index instead (the lowest root's lowest node)."""
     feasible = violation == violation.min()
