@@ -253,6 +253,28 @@ def breaks_window(cell: Mapping[str, Any], method: str) -> bool:
     return any(w is not None and w["outside"] == 0 for w in kept)
 
 
+def fleet_kind(fleet: Mapping[str, Any]) -> str:
+    """A fleet's kind in the tables: its channel and one or several masters (``ideal, 2-4 masters``)."""
+    return f"{fleet['channel']}, {'1 master' if fleet['masters'] == 1 else '2-4 masters'}"
+
+
+def by_kind(per_fleet: Sequence[Mapping[str, Any]], method: str) -> dict[str, dict[str, Any]]:
+    """Per kind of fleet (``fleet_kind``): ``method``'s win / tie / loss counts on the fleet mean and the
+    worst slave, and the median of its fleet-mean difference to the best baseline, metres."""
+    kinds: dict[str, dict[str, Any]] = {}
+    for entry in sorted(per_fleet, key=lambda e: fleet_kind(e["fleet"])):
+        row = kinds.setdefault(
+            fleet_kind(entry["fleet"]),
+            {"fleet_mean": {"win": 0, "tie": 0, "loss": 0}, "worst_slave": {"win": 0, "tie": 0, "loss": 0}, "d": []},
+        )
+        for field in ("fleet_mean", "worst_slave"):
+            row[field][entry[method][field]["verdict"]] += 1
+        row["d"].append(entry[method]["fleet_mean"]["difference_m"][0])
+    for row in kinds.values():
+        row["median_difference_m"] = float(np.median(row.pop("d")))
+    return kinds
+
+
 def summarise(cells: Sequence[Mapping[str, Any]], bench: Benchmark) -> dict[str, Any]:
     """Per method (every method that is not a baseline): win, tie and loss counts on the fleet mean and the
     worst slave, lost tracks against the best baseline's, and infeasible trainings."""
@@ -294,6 +316,8 @@ def summarise(cells: Sequence[Mapping[str, Any]], bench: Benchmark) -> dict[str,
                 "worst_slave": compare(cell, method, bench.baselines, "worst_slave_m"),
             }
         summary["per_fleet"].append(entry)
+    for method in studied:
+        summary["per_method"][method]["by_kind"] = by_kind(summary["per_fleet"], method)
     return summary
 
 
@@ -318,6 +342,13 @@ def markdown(summary: Mapping[str, Any]) -> str:
             f"{row['window_breaks']['ideal']} / {row['window_breaks']['all']} |"
         )
     studied = list(summary["per_method"])
+    for method in studied:
+        lines += ["", f"| {method} by kind of fleet | fleet mean: win / tie / loss | worst slave: win / tie / loss | "
+                  "median difference, fleet mean (m) |", "| --- | --- | --- | --- |"]  # fmt: skip
+        for kind, row in summary["per_method"][method].get("by_kind", {}).items():
+            f, w = row["fleet_mean"], row["worst_slave"]
+            lines.append(f"| {kind} | {f['win']} / {f['tie']} / {f['loss']} | {w['win']} / {w['tie']} / {w['loss']} | "
+                         f"{row['median_difference_m']:+.2f} |")  # fmt: skip
     lines += ["", "| fleet | masters | slaves | channel | spread (m) | paths | " + " | ".join(
         f"{m} − best (fleet mean, m) | {m} − best (worst slave, m)" for m in studied) + " | lost tracks |"]
     lines.append("| --- " * (6 + 2 * len(studied) + 1) + "|")

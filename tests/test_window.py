@@ -23,12 +23,11 @@ def _windowed(problem: PlanningProblem, window_m: tuple[float, float]) -> Planni
     return dataclasses.replace(problem, sensing=dataclasses.replace(problem.sensing, range_window_m=window_m))
 
 
-def _lexicographic_decision(
+def _sequences(
     problem: PlanningProblem, step: int, poses: np.ndarray, information: list[np.ndarray], horizon: int, criterion: str
-) -> tuple[tuple[int, ...], float]:
-    """Every joint sequence by itertools.product: the first action of the sequence of least window violation
-    (metres outside the window summed over pairs and cycles), the least criterion among those, the lowest
-    first action on ties; and that sequence's violation."""
+) -> list[tuple[float, float, tuple[int, ...]]]:
+    """Every joint sequence by itertools.product: (window violation, criterion, first joint action), the
+    violation the metres outside the window summed over pairs and cycles."""
     sensing = problem.sensing
     assert sensing is not None
     lo, hi = sensing.range_window_m
@@ -59,6 +58,15 @@ def _lexicographic_decision(
                 inv = np.linalg.inv(j)
                 criterion_total += float(np.trace(inv)) if criterion == "trace" else -math.log(np.linalg.det(j))
         scored.append((violation, criterion_total, seq[0]))
+    return scored
+
+
+def _lexicographic_decision(
+    problem: PlanningProblem, step: int, poses: np.ndarray, information: list[np.ndarray], horizon: int, criterion: str
+) -> tuple[tuple[int, ...], float]:
+    """The first action of the sequence of least window violation, the least criterion among those, the
+    lowest first action on ties; and that sequence's violation."""
+    scored = _sequences(problem, step, poses, information, horizon, criterion)
     least = min(v for v, _, _ in scored)
     feasible = [(c, first) for v, c, first in scored if v <= least + 1e-9 * max(1.0, least)]
     best_c = min(c for c, _ in feasible)
@@ -142,3 +150,73 @@ def test_window_is_an_option_and_soft_is_the_default() -> None:
 
     with pytest.raises(BadInput, match=r"planner\.fim\.window"):
         FimPlanner(window="firm")  # type: ignore[arg-type]
+
+
+def _penalised_decision(scored: list[tuple[float, float, tuple[int, ...]]], penalty: float) -> tuple[int, ...]:
+    """The first action of the sequence of least criterion + penalty · violation (the lowest on ties)."""
+    costs = [(c + penalty * v, first) for v, c, first in scored]
+    best = min(c for c, _ in costs)
+    return min(f for c, f in costs if c <= best + 1e-9 * abs(best))
+
+
+@pytest.mark.parametrize(
+    ("masters", "slaves", "horizon", "window_m", "penalty"),
+    [
+        (2, 2, 2, (100.0, 700.0), 0.0),
+        (2, 3, 2, (300.0, 450.0), 0.0),
+        (3, 1, 2, (100.0, 400.0), 0.0),
+        (2, 2, 2, (50.0, 250.0), 0.0),  # infeasible: the information alone
+        (2, 2, 2, (50.0, 250.0), 5.0),  # infeasible: the soft fallback's penalty
+        (2, 3, 1, (20.0, 60.0), 0.0),
+    ],
+)
+@pytest.mark.parametrize("bounded", [False, True])
+def test_a_feasible_window_decision_is_hard_where_a_leaf_keeps_the_window_and_soft_elsewhere(
+    masters: int,
+    slaves: int,
+    horizon: int,
+    window_m: tuple[float, float],
+    penalty: float,
+    bounded: bool,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    if bounded:
+        monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
+        monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
+    problem = _windowed(_problem(masters, slaves, steps=6), window_m)
+    planner = FimPlanner(horizon=horizon, window="feasible", infeasible_penalty=penalty)
+    poses, js = _start(problem)
+    mission = Mission.of(problem)
+    kinds = set()
+    for step in (0, 4):
+        scored = _sequences(problem, step, poses, js, horizon, "trace")
+        hard, least = _lexicographic_decision(problem, step, poses, js, horizon, "trace")
+        expected = hard if least == 0.0 else _penalised_decision(scored, penalty)
+        kinds.add(least == 0.0)
+        joint, _ = planner.decide(
+            mission, step, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js))
+        )
+        assert tuple(int(v) for v in joint) == expected
+    if window_m == (50.0, 250.0):
+        assert kinds == {False}  # the case meant to test the fallback does
+    if window_m == (100.0, 700.0):
+        assert kinds == {True}
+
+
+def test_the_feasible_guard_falls_back_to_the_soft_total_where_no_leaf_keeps_the_window() -> None:
+    problem = _windowed(_problem(2, 2, steps=6), (50.0, 250.0))
+    poses, js = _start(problem)
+    mission = Mission.of(problem)
+    args = (mission, 0, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js)))
+    hard = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
+    feasible = FimPlanner(horizon=2, window="feasible", infeasible_penalty=3.0, guard_cycles=0).leaf_scores(*args)
+    assert hard[3].min() > 0.0 and not feasible[3].any()
+    np.testing.assert_allclose(feasible[1], hard[1] + 3.0 * hard[3], rtol=1e-12)
+    inside = _windowed(_problem(2, 2, steps=6), (100.0, 700.0))
+    poses, js = _start(inside)
+    args = (Mission.of(inside), 0, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js)))
+    hard = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
+    feasible = FimPlanner(horizon=2, window="feasible", guard_cycles=0).leaf_scores(*args)
+    assert hard[3].min() == 0.0
+    np.testing.assert_array_equal(feasible[1], hard[1])
+    np.testing.assert_array_equal(feasible[3], hard[3])

@@ -9,7 +9,7 @@ import msgspec
 from common.errors import BadInput
 
 Criterion = Literal["trace", "logdet", "max-eig", "trace-squared"]
-Window = Literal["hard", "soft"]
+Window = Literal["hard", "soft", "feasible"]
 CRITERIA: tuple[Criterion, ...] = ("trace", "logdet", "max-eig", "trace-squared")
 GUARD_CYCLES = 12  # cycles after the tree over which the guarded replanning compares each slave (docs/closed_loop.md)
 SECTION = "planner.fim"
@@ -30,9 +30,13 @@ class FimOptions(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
             cycles) first and the criterion second, so that a plan keeping the window is always preferred
             to one that leaves it, and where none keeps it the least violation is chosen
             (``docs/planning.md``, "The range window"); ``"soft"``: the criterion plus ``penalty`` per metre
-            outside.
+            outside; ``"feasible"``: hard at every decision where some leaf searched keeps every range
+            inside, and where none does (the fleet has outgrown the window) soft with
+            ``infeasible_penalty``, so that an unreachable window is not chased at the information's cost.
         penalty: ``window = "soft"``: weight of one metre of master–slave range outside [cost.r_min_m,
             cost.r_fit_m], per pair and cycle, in the criterion's units per metre (unused when hard).
+        infeasible_penalty: ``window = "feasible"``: the soft penalty (criterion units per metre outside)
+            of a decision where no leaf keeps the window.
         max_leaves: Largest tree searched exhaustively; a larger one keeps, level by level, only the
             cheapest nodes that fit (a beam).
         hold_cycles: Cycles each looked-ahead joint action is held (a level of the tree spans this many
@@ -56,6 +60,7 @@ class FimOptions(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     criterion_scale_m2: Annotated[float, msgspec.Meta(gt=0.0, le=1e9)] = 200.0
     window: Window = "soft"
     penalty: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)] = 10.0
+    infeasible_penalty: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)] = 0.0
     max_leaves: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] = 250_000
     hold_cycles: Annotated[int, msgspec.Meta(ge=1, le=100)] = 1
     tail_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 0

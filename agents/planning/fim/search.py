@@ -4,6 +4,7 @@ information, exhaustively, by a beam, or by exact branch and bound on the last l
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -13,6 +14,14 @@ from agents.planning.fim.options import FimOptions, checked
 
 BOUND_ABOVE_LEAVES = 16384  # fewer leaves than this are all scored (no branch and bound)
 LEAF_CHUNK = 2048  # leaves scored per chunk (the chunk's arrays stay in cache)
+
+
+class Rule(NamedTuple):
+    """How a search orders its nodes: ``hard`` (the violation first, then the criterion) or soft (the
+    criterion plus ``penalty`` per metre outside the window, the violation 0)."""
+
+    hard: bool
+    penalty: float
 
 
 @dataclass(frozen=True)
@@ -51,13 +60,24 @@ class TreeSearch:
     def __init__(self, options: FimOptions) -> None:
         self.options = checked(options)
 
-    def scored(self, criterion: np.ndarray, excess_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def rule(self) -> Rule:
+        """How this search orders nodes first: ``"hard"`` and ``"feasible"`` (whose fallback is ``search``'s)
+        by the violation, ``"soft"`` by the criterion plus ``penalty`` per metre outside."""
+        if self.options.window == "soft":
+            return Rule(hard=False, penalty=self.options.penalty)
+        return Rule(hard=True, penalty=0.0)
+
+    def scored(
+        self, criterion: np.ndarray, excess_m: np.ndarray, rule: Rule | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The (violation, criterion) pair of nodes of criterion ``criterion`` and ``excess_m`` metres
-        outside the range window (same shapes): hard, (excess, criterion); soft, (0, criterion + penalty ·
-        excess)."""
-        if self.options.window == "hard":
+        outside the range window (same shapes) under ``rule`` (default ``self.rule``): hard, (excess,
+        criterion); soft, (0, criterion + penalty · excess)."""
+        rule = self.rule if rule is None else rule
+        if rule.hard:
             return excess_m, criterion
-        return np.zeros_like(excess_m), criterion + self.options.penalty * excess_m
+        return np.zeros_like(excess_m), criterion + rule.penalty * excess_m
 
     def tree(
         self, node: DecisionNode
@@ -98,7 +118,10 @@ class TreeSearch:
             roots = np.arange(width) if level == 0 else np.tile(roots, width)
             j = js[-1]
             cycle += len(levels.terms[level])
-        return per_slave, per_slave.sum(axis=0) + penalty, roots, j, seqs, levels, violation
+        total = per_slave.sum(axis=0) + penalty
+        if self.options.window == "feasible" and violation.min() > 0.0:  # no leaf keeps the window
+            total, violation = total + self.options.infeasible_penalty * violation, np.zeros_like(violation)
+        return per_slave, total, roots, j, seqs, levels, violation
 
     # -- one decision ---------------------------------------------------------------------------------
 
@@ -118,7 +141,22 @@ class TreeSearch:
     def search(self, node: DecisionNode) -> tuple[np.ndarray, info.Sym2]:
         """The joint action (M,) to take at ``node`` and the slaves' information after it (S,): the first
         action of the leaf first in (violation, criterion) order (``scored``; ties: the lowest first joint
-        action), found exhaustively, by the beam and by branch and bound on the last level."""
+        action), found exhaustively, by the beam and by branch and bound on the last level.
+
+        ``window = "feasible"``: the hard search, kept where its leaf keeps every range inside the window;
+        where none of the leaves searched does (the fleet has outgrown the window over the look-ahead), the
+        soft search with ``infeasible_penalty`` instead, which does not chase the violation.
+        """
+        if self.options.window != "feasible":
+            return self.search_by(node, self.rule)[:2]
+        joint, j, least_m = self.search_by(node, Rule(hard=True, penalty=0.0))
+        if least_m == 0.0:
+            return joint, j
+        joint, j, _ = self.search_by(node, Rule(hard=False, penalty=self.options.infeasible_penalty))
+        return joint, j
+
+    def search_by(self, node: DecisionNode, rule: Rule) -> tuple[np.ndarray, info.Sym2, float]:
+        """``search`` under ``rule``, and the chosen leaf's violation (metres; 0 under a soft rule)."""
         mission = self.referenced(node.mission, node.step, node.information)
         step = node.step
         cycles = self.level_cycles(mission.steps - step)
@@ -140,10 +178,12 @@ class TreeSearch:
                 seqs, cost, violation, roots = seqs[keep], cost[keep], violation[keep], roots[keep]
                 j = info.Sym2(*(c[:, keep] for c in j))
             if level and level + 1 == depth:  # the leaves: bounded, scored by chunks, J never stored
-                best = self.best_leaf_root(mission, cycle, j, levels, level, seqs, cost, violation, roots)
-                return digits[best], info.Sym2(*(c[:, best] for c in first))
+                best, least_m = self.best_leaf_root(
+                    mission, cycle, j, levels, level, seqs, cost, violation, roots, rule
+                )
+                return digits[best], info.Sym2(*(c[:, best] for c in first)), least_m
             js = children(mission, cycle, j, levels.terms[level], seqs, a)
-            level_violation, level_cost = self.score(js, levels.penalty[level], seqs, a)
+            level_violation, level_cost = self.score(js, levels.penalty[level], seqs, a, rule)
             cost = (level_cost + cost[None, :]).reshape(-1)
             violation = (level_violation + violation[None, :]).reshape(-1)
             seqs = (digits[:, None, :] + a * seqs[None, :, :]).reshape(-1, m)
@@ -153,7 +193,7 @@ class TreeSearch:
             j = js[-1]
             cycle += len(levels.terms[level])
         best = lexicographic_best(violation, cost, roots)
-        return digits[best], info.Sym2(*(c[:, best] for c in first))
+        return digits[best], info.Sym2(*(c[:, best] for c in first)), float(violation.min())
 
     def beam(self, cost: np.ndarray, width: int) -> np.ndarray:
         """Indices (ascending) of the parents kept for the next level by cost alone: all, or the cheapest
@@ -184,7 +224,8 @@ class TreeSearch:
         cost: np.ndarray,
         violation: np.ndarray,
         roots: np.ndarray,
-    ) -> int:
+        rule: Rule | None = None,
+    ) -> tuple[int, float]:
         """The first joint action of the leaf first in (violation, criterion) order (``scored``) below
         ``parents`` (J at node ``cycle``, (S, n)) of score (``violation``, ``cost``) (n,).
 
@@ -193,7 +234,7 @@ class TreeSearch:
         Loewner order), so they all cost at least ``cost`` + Σ_c criterion(B_c) (every criterion falls as J
         grows) and exceed the window by at least each master's least excess of the last level, the two
         floors taken through ``scored``.  Parents are scored in (violation floor, criterion floor) order, in
-        chunks, until the next floor comes after the best leaf found.
+        chunks, until the next floor comes after the best leaf found.  Also that leaf's violation (m).
         """
         n, m = seqs.shape
         a = actions_of(levels)
@@ -202,14 +243,14 @@ class TreeSearch:
         terms = levels.terms[level]
         if n * width <= BOUND_ABOVE_LEAVES:  # a small tree: score every leaf at once
             js = children(mission, cycle, parents, terms, seqs, a)
-            level_violation, level_cost = self.score(js, levels.penalty[level], seqs, a)
+            level_violation, level_cost = self.score(js, levels.penalty[level], seqs, a, rule)
             leaf = (level_cost + cost[None, :]).reshape(-1)
             excess = (level_violation + violation[None, :]).reshape(-1)
-            return lexicographic_best(excess, leaf, np.tile(roots, width))
+            return lexicographic_best(excess, leaf, np.tile(roots, width)), float(excess.min())
         least = np.zeros(n)
         for i in range(m):
             least = least + levels.least_penalty[0][i][seqs[:, i]]
-        floor_violation, floor = self.scored(cost.copy(), least)
+        floor_violation, floor = self.scored(cost.copy(), least, rule)
         floor_violation = floor_violation + violation
         ceiling = parents
         for c, bound in enumerate(levels.ceiling):
@@ -228,7 +269,7 @@ class TreeSearch:
                 break  # every parent left comes after the best leaf
             part = info.Sym2(*(c[:, idx] for c in parents))
             js = children(mission, cycle, part, terms, seqs[idx], a)
-            level_violation, level_cost = self.score(js, levels.penalty[level], seqs[idx], a)
+            level_violation, level_cost = self.score(js, levels.penalty[level], seqs[idx], a, rule)
             leaf = (level_cost + cost[None, idx]).reshape(-1)
             excess = (level_violation + violation[None, idx]).reshape(-1)
             tiled = np.tile(roots[idx], width)
@@ -238,10 +279,15 @@ class TreeSearch:
                 best_violation, best_cost, best_root = low_violation, low, int(tiled[at])
             elif low_violation == best_violation and low == best_cost:
                 best_root = min(best_root, int(tiled[at]))
-        return best_root
+        return best_root, float(best_violation)
 
     def score(
-        self, js: list[info.Sym2], penalty_m: np.ndarray, seqs: np.ndarray, actions: int
+        self,
+        js: list[info.Sym2],
+        penalty_m: np.ndarray,
+        seqs: np.ndarray,
+        actions: int,
+        rule: Rule | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """The (violation, criterion) pair (``scored``) of every child (Aᴹ, n) over a level: the criterion
         summed over slaves and the level's cycles (J of each cycle in ``js``), the metres outside the
@@ -250,7 +296,7 @@ class TreeSearch:
         summed = self.criterion_value(js[0]).sum(axis=0)
         for j in js[1:]:
             summed = summed + self.criterion_value(j).sum(axis=0)
-        return self.scored(summed.reshape(actions**m, n), window_excess(penalty_m, seqs, actions))
+        return self.scored(summed.reshape(actions**m, n), window_excess(penalty_m, seqs, actions), rule)
 
     def referenced(self, mission: Mission, step: int, information: info.Sym2) -> Mission:
         """``mission`` with κ² J_k⁻¹ (S,) at decision node ``step`` as the reference covariance of the
