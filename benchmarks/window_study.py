@@ -1,11 +1,12 @@
-"""``planner.fim.window``: the hard window against the soft penalty on embedded scenarios.
+"""``planner.fim.window``: the soft penalty, the hard window and the feasible window on embedded scenarios.
 
 For every scenario: each method's open-loop plan (root seed of the scenario) and the master–slave ranges
 it leaves outside [r_min, r_fit] (pairs × cycles outside, metres outside summed, the largest range), and
-the slaves' average error over common noise seeds: ``fim`` hard − ``fim`` soft and hard − the best
-baseline on the fleet mean (paired 95 % bootstrap intervals).
+the slaves' average error over common noise seeds: each window − soft and − the best baseline on the fleet
+mean (paired 95 % bootstrap intervals).
 
     python benchmarks/window_study.py --seeds 30 paper one-master six-slaves
+    python benchmarks/window_study.py --seeds 10 --windows soft,feasible wide-start lawnmower
 """
 
 from __future__ import annotations
@@ -49,30 +50,30 @@ def fleet(metrics: dict[str, Any], method: str) -> tuple[np.ndarray, np.ndarray,
     return errors.mean(axis=0), errors.max(axis=0), int(sum(lost.values()) if isinstance(lost, dict) else lost)
 
 
-def study(name: str, seeds: int) -> dict[str, Any]:
-    soft = load_scenario(name)
-    hard = with_override(soft, "planner.fim.window", "hard")
-    seed_ids = seed_list(soft, seeds)
-    base = evaluate(soft, ["fim", *BASELINES], seed_ids, progress=False)
-    with_hard = evaluate(hard, ["fim"], seed_ids, progress=False)
-    row: dict[str, Any] = {"scenario": name, "seeds": seeds, "window_m": agent_mission(soft).range_window_m}
-    row["violation"] = {
-        "fim-soft": plan_violation(soft, "fim"),
-        "fim-hard": plan_violation(hard, "fim"),
-        **{b: plan_violation(soft, b) for b in BASELINES},
-    }
-    soft_mean, soft_worst, soft_lost = fleet(base, "fim")
-    hard_mean, hard_worst, hard_lost = fleet(with_hard, "fim")
-    baselines = {b: fleet(base, b) for b in BASELINES}
-    best = min(BASELINES, key=lambda b: float(np.mean(baselines[b][0])))
-    row["fleet_mean_m"] = {"fim-soft": float(soft_mean.mean()), "fim-hard": float(hard_mean.mean())}
-    row["fleet_mean_m"].update({b: float(v[0].mean()) for b, v in baselines.items()})
-    row["lost"] = {"fim-soft": soft_lost, "fim-hard": hard_lost, **{b: v[2] for b, v in baselines.items()}}
-    row["hard_minus_soft"] = paired_difference_ci(hard_mean, soft_mean)
-    row["hard_minus_soft_worst"] = paired_difference_ci(hard_worst, soft_worst)
+WINDOWS = ("soft", "hard", "feasible")
+
+
+def study(name: str, seeds: int, windows: tuple[str, ...] = WINDOWS) -> dict[str, Any]:
+    """One scenario: every window's plan violation, fleet mean, lost tracks, and each window minus soft and
+    minus the best baseline (paired 95 % intervals over common seeds)."""
+    base = load_scenario(name)
+    seed_ids = seed_list(base, seeds)
+    variants = {w: with_override(base, "planner.fim.window", w) for w in windows}
+    baselines = evaluate(base, list(BASELINES), seed_ids, progress=False)
+    row: dict[str, Any] = {"scenario": name, "seeds": seeds, "window_m": agent_mission(base).range_window_m}
+    row["violation"] = {f"fim-{w}": plan_violation(v, "fim") for w, v in variants.items()}
+    row["violation"].update({b: plan_violation(base, b) for b in BASELINES})
+    runs = {f"fim-{w}": fleet(evaluate(v, ["fim"], seed_ids, progress=False), "fim") for w, v in variants.items()}
+    runs.update({b: fleet(baselines, b) for b in BASELINES})
+    best = min(BASELINES, key=lambda b: float(np.mean(runs[b][0])))
+    row["fleet_mean_m"] = {k: float(v[0].mean()) for k, v in runs.items()}
+    row["lost"] = {k: v[2] for k, v in runs.items()}
     row["best_baseline"] = best
-    row["hard_minus_best"] = paired_difference_ci(hard_mean, baselines[best][0])
-    row["soft_minus_best"] = paired_difference_ci(soft_mean, baselines[best][0])
+    for w in windows:
+        mean = runs[f"fim-{w}"][0]
+        row[f"{w}_minus_best"] = paired_difference_ci(mean, runs[best][0])
+        if w != "soft" and "soft" in windows:
+            row[f"{w}_minus_soft"] = paired_difference_ci(mean, runs["fim-soft"][0])
     return row
 
 
@@ -80,9 +81,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenarios", nargs="+")
     parser.add_argument("--seeds", type=int, default=30)
+    parser.add_argument("--windows", default=",".join(WINDOWS), help="comma-separated planner.fim.window values")
     args = parser.parse_args()
     for name in args.scenarios:
-        row = study(name, args.seeds)
+        row = study(name, args.seeds, tuple(args.windows.split(",")))
         print(json.dumps(row, default=lambda v: None if isinstance(v, float) and math.isnan(v) else v), flush=True)
 
 

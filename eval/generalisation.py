@@ -10,7 +10,7 @@ window on a fleet where it leaves [r_min, r_fit] although ``straight`` or ``zigz
 
 Each method's results on a fleet are written as soon as they are measured, one file per (fleet, method,
 the scenario the method sees, seeds) (``run_benchmark``), so a run that stops resumes from them and a rerun
-with other options of one method (``--set planner.fim.penalty=0``) measures that method alone.
+with other options of one method (``--set planner.fim.horizon=3``) measures that method alone.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class Benchmark:
         baselines: The hand-made planners among them, the references of the win rates.
         jobs: Local worker processes (``None``: one per core).
         overrides: Scenario keys set on every fleet (``--set KEY=VALUE``), e.g.
-            ``(("planner.fim.penalty", 0.0),)``.
+            ``(("planner.fim.horizon", 3),)``.
     """
 
     generator_seed: int
@@ -148,7 +148,7 @@ def measure_methods(
 
 def method_key(scenario: Scenario, method: str, seeds: int) -> dict[str, Any]:
     """What one method's results on one fleet depend on: the scenario without the other planners' own
-    tables (``[planner.<other>]``), the method and the noise seeds.  A ``--set planner.fim.penalty=0``
+    tables (``[planner.<other>]``), the method and the noise seeds.  A ``--set planner.fim.horizon=3``
     changes ``fim``'s key alone, so the baselines measured before are kept."""
     data = to_dict(scenario)
     planner = data.get("planner", {})

@@ -58,7 +58,9 @@ CASES: list[tuple[Scenario, dict[str, Any], str, Any, dict[str, Any]]] = [
     (TWO, {}, "reports.period_cycles", 2, {**ACOUSTIC, "reports.enabled": True}),
     (TWO, ACOUSTIC, "channel.loss.report_probability", 0.3, {**ACOUSTIC, "reports.enabled": True}),
     (TWO, {}, "planner.fim.guard_cycles", 5, {"reports.enabled": True, "planner.state_from": "reports"}),
-    (TWO, {"planner.fim.window": "hard"}, "planner.fim.penalty", 5.0, {}),
+    (TWO, {"planner.fim.window": "hard"}, "planner.fim.penalty", 5.0, {"planner.fim.window": "soft"}),
+    (TWO, {}, "planner.fim.penalty", 5.0, {"planner.fim.window": "soft"}),  # the default window is "feasible"
+    (TWO, {"planner.fim.window": "soft"}, "planner.fim.infeasible_penalty", 5.0, {}),
     (TWO, {}, "planner.fim.guard", False, {"reports.enabled": True, "planner.state_from": "reports"}),
     (TWO, {}, "planner.belief_mean", "planned", {"reports.enabled": True, "planner.state_from": "reports"}),
     (TWO, {}, "planner.ping_credit", False, {"reports.enabled": True, "planner.state_from": "reports"}),

@@ -189,7 +189,7 @@ def test_a_decision_equals_the_exhaustive_search(
         monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
         monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 4 * len(range(3)) ** masters)
     problem = _problem(masters, slaves, steps=6)
-    planner = FimPlanner(horizon=horizon, criterion=criterion, penalty=penalty)  # type: ignore[arg-type]
+    planner = FimPlanner(horizon=horizon, criterion=criterion, penalty=penalty, window="soft")  # type: ignore[arg-type]
     poses, js = _start(problem)
     for step in (0, 4):  # step 4: the horizon is cut at the mission's end for horizon 3
         expected, after = _brute_decision(problem, step, poses, js, horizon, criterion, penalty, None)
@@ -212,7 +212,7 @@ def test_held_actions_and_a_tail_equal_the_exhaustive_search(
         monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
         monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
     problem = _problem(masters, 2, steps=8)
-    planner = FimPlanner(horizon=horizon, penalty=10.0, hold_cycles=hold, tail_cycles=tail)
+    planner = FimPlanner(horizon=horizon, window="soft", penalty=10.0, hold_cycles=hold, tail_cycles=tail)
     poses, js = _start(problem)
     for step in (0, 3, 5, 7):
         expected, after = _brute_decision(problem, step, poses, js, horizon, "trace", 10.0, None, hold, tail)
@@ -230,7 +230,7 @@ def test_the_e_optimal_criterion_with_a_held_look_ahead_equals_the_exhaustive_se
         monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
         monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3)
     problem = _problem(1, 3, steps=8)
-    planner = FimPlanner(horizon=3, criterion="max-eig", penalty=1.0, hold_cycles=2, tail_cycles=2)
+    planner = FimPlanner(horizon=3, criterion="max-eig", window="soft", penalty=1.0, hold_cycles=2, tail_cycles=2)
     poses, js = _start(problem)
     for step in (0, 3, 7):
         expected, after = _brute_decision(problem, step, poses, js, 3, "max-eig", 1.0, None, 2, 2)
@@ -342,7 +342,7 @@ def test_the_window_penalty_counts_metres_and_steers_back_into_the_window() -> N
     excess = {}
     for weight in (0.0, 10.0):
         pos = master_tracks_m(
-            problem, FimPlanner(horizon=2, penalty=weight).plan(problem, np.random.default_rng(0))
+            problem, FimPlanner(horizon=2, penalty=weight, window="soft").plan(problem, np.random.default_rng(0))
         )[0]
         r = np.hypot(*(pos[0, 1:] - nodes[0, 1:]).T)
         excess[weight] = np.clip(r - 700.0, 0.0, None)
@@ -531,8 +531,8 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
     from agents.estimation import information as info
 
     problem = _problem(2, 3, steps=8)
-    planner = FimPlanner(horizon=2, penalty=1.0, guard_cycles=guard_cycles)
-    tree_only = FimPlanner(horizon=2, penalty=1.0, guard_cycles=0)  # the tree's own costs
+    planner = FimPlanner(horizon=2, window="soft", penalty=1.0, guard_cycles=guard_cycles)
+    tree_only = FimPlanner(horizon=2, window="soft", penalty=1.0, guard_cycles=0)  # the tree's own costs
     mission = planner.prepare(problem)
     assert mission.incumbent is not None
     assert np.array_equal(mission.incumbent, planner.plan(problem, np.random.default_rng(0)))
@@ -611,8 +611,8 @@ def test_range_curvature_decisions_equal_the_exhaustive_search(
     problem = _problem(masters, 3, steps=8)
     near = problem.slave_nodes_m[:masters, 0] + np.array([[90.0, -40.0], [-70.0, 60.0]])[:masters]
     problem = dataclasses.replace(problem, master_starts_m=near)  # masters close to uncertain slaves
-    plain = FimPlanner(horizon=horizon, penalty=1.0, hold_cycles=hold, tail_cycles=tail)
-    curved = FimPlanner(horizon=horizon, penalty=1.0, hold_cycles=hold, tail_cycles=tail, range_curvature=kappa)
+    plain = FimPlanner(horizon=horizon, window="soft", penalty=1.0, hold_cycles=hold, tail_cycles=tail)
+    curved = FimPlanner(horizon=horizon, window="soft", penalty=1.0, hold_cycles=hold, tail_cycles=tail, range_curvature=kappa)
     poses, _ = _start(problem)
     uncertain = [np.eye(2) / 60.0**2 for _ in problem.slave_names]
     changed = 0
@@ -632,7 +632,7 @@ def test_range_curvature_reaches_the_guarded_costs() -> None:
     from agents.estimation import information as info
 
     problem = _problem(2, 3, steps=8)
-    planner = FimPlanner(horizon=2, penalty=1.0, guard_cycles=3, range_curvature=1.2)
+    planner = FimPlanner(horizon=2, window="soft", penalty=1.0, guard_cycles=3, range_curvature=1.2)
     mission = planner.prepare(problem)
     assert mission.incumbent is not None
     poses, _ = _start(problem)

@@ -61,7 +61,7 @@ def test_a_stopped_benchmark_resumes_and_a_variant_measures_only_its_own_method(
     again = g.run_benchmark(g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines), tmp_path, progress=False)
     assert measured[2:] == [("fleet-4-002", every)]  # only the new fleet
     assert again[:2] == first
-    variant = g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines, overrides=(("planner.fim.penalty", 0.0),))
+    variant = g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines, overrides=(("planner.fim.horizon", 1),))
     g.run_benchmark(variant, tmp_path, progress=False)
     assert measured[3:] == [(f"fleet-4-00{i}", ("fim",)) for i in range(3)]  # the baselines are kept
     g.run_benchmark(g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines), tmp_path, progress=False)
@@ -78,11 +78,11 @@ def test_a_methods_key_holds_its_own_planner_table_only() -> None:
     from eval.scenario import with_overrides
 
     fleet = generate_fleet(3, 0, FleetRanges())
-    varied = with_overrides(fleet, [("planner.fim.penalty", 0.0)])
+    varied = with_overrides(fleet, [("planner.fim.horizon", 1)])
     assert g.method_key(fleet, "straight", 10) == g.method_key(varied, "straight", 10)
     assert g.method_key(fleet, "fim", 10) != g.method_key(varied, "fim", 10)
     assert g.method_key(fleet, "fim", 10) != g.method_key(fleet, "fim", 11)
-    assert g.method_key(varied, "fim", 10)["scenario"]["planner"]["fim"]["penalty"] == 0.0
+    assert g.method_key(varied, "fim", 10)["scenario"]["planner"]["fim"]["horizon"] == 1
     assert "fim" not in g.method_key(varied, "zigzag", 10)["scenario"]["planner"]
     noisier = with_overrides(fleet, [("noise.range_std_m", 20.0)])
     assert g.method_key(fleet, "straight", 10) != g.method_key(noisier, "straight", 10)

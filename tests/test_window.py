@@ -144,8 +144,8 @@ def test_the_hard_guard_puts_the_window_before_the_incumbent() -> None:
     assert guarded_leaf(per_slave, total, roots, 0, np.array([4.0, 1.0, 5.0, 0.0])) == 3
 
 
-def test_window_is_an_option_and_soft_is_the_default() -> None:
-    assert FimOptions().window == "soft"
+def test_window_is_an_option_and_feasible_is_the_default() -> None:
+    assert FimOptions().window == "feasible" and FimOptions().infeasible_penalty == 0.0
     from common.errors import BadInput
 
     with pytest.raises(BadInput, match=r"planner\.fim\.window"):

@@ -27,7 +27,7 @@ def register(sub: Any) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="a scenario key set on every fleet, e.g. planner.fim.penalty=0 (repeatable); only the methods "
+        help="a scenario key set on every fleet, e.g. planner.fim.horizon=3 (repeatable); only the methods "
         "it concerns are measured again",
     )
     p.add_argument("--jobs", type=int, help="local worker processes (default: one per core)")
@@ -37,7 +37,7 @@ def register(sub: Any) -> None:
 
 
 def parse_set_value(text: str) -> tuple[str, Any]:
-    """``"planner.fim.penalty=0"`` → ``("planner.fim.penalty", 0)`` (the value a TOML literal, or a word).
+    """``"planner.fim.horizon=3"`` → ``("planner.fim.horizon", 3)`` (the value a TOML literal, or a word).
 
     Raises:
         BadInput: no ``=``, no key, or not exactly one value.

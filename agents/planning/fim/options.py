@@ -58,7 +58,7 @@ class FimOptions(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     horizon: Annotated[int, msgspec.Meta(ge=1, le=8)] = 2
     criterion: Criterion = "trace"
     criterion_scale_m2: Annotated[float, msgspec.Meta(gt=0.0, le=1e9)] = 200.0
-    window: Window = "soft"
+    window: Window = "feasible"
     penalty: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)] = 10.0
     infeasible_penalty: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)] = 0.0
     max_leaves: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] = 250_000
