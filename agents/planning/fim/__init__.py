@@ -13,8 +13,11 @@ master i's ping reaches the slave) and scores a candidate sequence by
     Σ_{h=1..H} Σ_slaves −log det J_{k+h}  (criterion "logdet", D-optimal)
     Σ_{h=1..H} Σ_slaves λ_max(J_{k+h}⁻¹)  (criterion "max-eig", m², E-optimal: the worst direction)
 
-plus ``penalty`` × the metres by which every master–slave range falls outside [r_min, r_fit] (eq. 18's
-window measured in metres, so that an infeasible geometry still points back to the window).  It executes
+with the range window [r_min, r_fit] of eq. (18) kept as ``window`` says: ``"feasible"`` (the default)
+takes, among the sequences that keep every master–slave range inside over the look-ahead, the best one,
+and where none does, the best by the criterion alone (plus ``infeasible_penalty`` × the metres outside);
+``"hard"`` always puts the metres outside first (lexicographically); ``"soft"`` adds ``penalty`` × those
+metres to the criterion (so that an infeasible geometry still points back to the window).  It executes
 the first joint action of the cheapest sequence, carries the J of that action forward and plans again.
 Like the paper's policy it plans from planned (noise-free) positions, so the plan is a deterministic
 function of the planning problem.
