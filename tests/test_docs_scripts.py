@@ -29,8 +29,8 @@ def test_the_scripts_tested_here_are_every_script_under_docs() -> None:
         "docs/closed_loop/analyse.py",
         "docs/closed_loop/departure.py",
         "docs/closed_loop/paired.py",
-        "docs/ocean/mismatch.py",
         "docs/ocean/clock_study.py",
+        "docs/ocean/mismatch.py",
     ]
 
 
