@@ -18,9 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.cores.mission import mission_plan, mission_problem
-from agents.planning.planners import master_tracks_m
-from eval.methods import make_method
+from eval.generalisation import plan_window
 from eval.mission import agent_mission
 from eval.montecarlo import evaluate, seed_list
 from eval.scenario import Scenario, load_scenario, with_override
@@ -30,16 +28,10 @@ BASELINES = ("zigzag", "straight", "random")
 
 
 def plan_violation(scenario: Scenario, method: str) -> dict[str, float]:
-    """The ranges of ``method``'s open-loop plan outside the window: count, metres summed, largest range."""
-    mission = agent_mission(scenario)
-    problem = mission_problem(mission)
-    plan = mission_plan(mission, make_method(method, scenario), scenario.seed)
-    tracks, _ = master_tracks_m(problem, plan)
-    lo, hi = mission.range_window_m
-    slaves = np.asarray(problem.slave_nodes_m)[:, 1:]  # (S, N, 2)
-    ranges = np.linalg.norm(tracks[:, None, 1:] - slaves[None], axis=-1)  # (M, S, N)
-    excess = np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)
-    return {"outside": int((excess > 0).sum()), "metres": float(excess.sum()), "max_range_m": float(ranges.max())}
+    """The ranges of ``method``'s open-loop plan outside the window: count, metres summed, largest range
+    (``eval.generalisation.plan_window``, the one place that measures a plan's window)."""
+    window = plan_window(scenario, method)
+    return {"outside": window["outside"], "metres": window["outside_m"], "max_range_m": window["max_range_m"]}
 
 
 def fleet(metrics: dict[str, Any], method: str) -> tuple[np.ndarray, np.ndarray, int]:
