@@ -202,6 +202,12 @@ class NoiseConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
             if 0.0 < getattr(self, key) < MIN_STD:  # its square underflows: 0 (noise off) or at least MIN_STD
                 raise ValueError(f"{key} = {getattr(self, key)!r}: give 0 (no noise) or at least {MIN_STD:g}")
 
+    def gps_std_m(self, master_depth_m: float) -> float:
+        """σ of a master's GPS fixes, metres per axis: ``master_gps_std_m`` for a master at the surface, 0
+        for a submerged one (or without GPS noise).  Every part that asks which masters navigate by GPS
+        (their cores, the bound's master error, the planners' sensing model) asks here."""
+        return self.master_gps_std_m if master_depth_m == 0.0 else 0.0
+
 
 class FilterConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     """``[filter]``: the slave's on-board estimator.

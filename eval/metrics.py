@@ -238,8 +238,9 @@ def master_error_m2(name: str, rows: Sequence[NodeRecord], scenario: Scenario) -
     ``None`` for a master that broadcasts the truth."""
     n = scenario.noise
     depth_m = next((m.depth_m for m in scenario.masters if m.name == name), 0.0)
-    if n.master_gps_std_m > 0.0 and depth_m == 0.0:
-        return np.broadcast_to(np.eye(2) * n.master_gps_std_m**2, (len(rows), 2, 2))
+    gps_std_m = n.gps_std_m(depth_m)
+    if gps_std_m > 0.0:
+        return np.broadcast_to(np.eye(2) * gps_std_m**2, (len(rows), 2, 2))
     if not n.masters_dead_reckon or (n.master_distance_std_m == 0.0 and n.master_heading_std_rad == 0.0):
         return None
     odometry = OdometryModel(n.master_distance_std_m, n.master_heading_std_rad)

@@ -228,9 +228,10 @@ def build_master(
             gaussian(True, noise.master_heading_std_rad, (steps,), rng),
         ]
     )
-    gps = noise.master_gps_std_m > 0.0 and master.depth_m == 0.0
+    gps_std_m = noise.gps_std_m(master.depth_m)
+    gps = gps_std_m > 0.0
     gps_noise = (
-        gaussian(True, noise.master_gps_std_m, (steps + 1, 2), child_rng(seed, "master", master.name, "gps"))
+        gaussian(True, gps_std_m, (steps + 1, 2), child_rng(seed, "master", master.name, "gps"))
         if gps
         else None
     )
@@ -240,7 +241,7 @@ def build_master(
         distance_std_m=noise.master_distance_std_m,
         heading_std_rad=noise.master_heading_std_rad,
         gps_noise_m=gps_noise,
-        gps_std_m=noise.master_gps_std_m if gps else 0.0,
+        gps_std_m=gps_std_m,
     )
     offset_s = transmit_offset_s(mission.channel, index, plan.shape[1], mission.mission.dt)
     return MasterCore(

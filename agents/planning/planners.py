@@ -75,9 +75,8 @@ def sensing_model(
 def master_gps_var_m2(noise: NoiseConfig, masters: list[MasterConfig]) -> tuple[float, ...]:
     """Each master's broadcast-position variance per axis, m²: σ_gps² at the surface with GPS, else 0
     (empty where no master has GPS noise).  A dead-reckoning master's growing error is left out."""
-    if noise.master_gps_std_m <= 0.0 or all(m.depth_m != 0.0 for m in masters):
-        return ()
-    return tuple(noise.master_gps_std_m**2 if m.depth_m == 0.0 else 0.0 for m in masters)
+    stds_m = [noise.gps_std_m(m.depth_m) for m in masters]
+    return tuple(s**2 for s in stds_m) if any(stds_m) else ()
 
 
 def vehicle_depth_offsets_m(
