@@ -493,30 +493,17 @@ class SlaveCore:
         return var_m2
 
     def _fuse_now(self, delivery: Delivery) -> None:
-        """The range of a delivery taken at the current node: fuse it into the current estimate."""
-        if self._clocked:
-            measurement = self._measurement(delivery, self.clock_s)
-            update_with(self.filter, measurement, self._range_var_m2, self._depth_var_m2, clocked=True)
-            if self.history:
-                self.history[-1].ranges.append(measurement)
-            self.applied_from.append(delivery.ping.sender)
-            return
-        ping = delivery.ping
-        range_m = self.measured_range_m(delivery)
-        beacon = (float(ping.position_m[0]), float(ping.position_m[1]))
-        dz_m = self.depth_offset_m(delivery)
-        var_m2 = self.range_variance_m2(ping, range_m, beacon)
-        measurement = RangeMeasurement(self.clock_s, ping.sender, ping.cycle, range_m, beacon, dz_m, var_m2)
+        """The range of a delivery taken at the current node: fuse it into the current estimate (by the
+        filter's float fast path where it has one and the range is horizontal and untimed)."""
+        measurement = self._measurement(delivery, self.clock_s)
         update_floats = self._update_floats
-        if dz_m != 0.0:
-            update_with(self.filter, measurement, var_m2, self._depth_var_m2)
-        elif update_floats is not None:
-            update_floats(range_m, beacon, var_m2)
+        if update_floats is not None and not self._clocked and measurement.depth_offset_m == 0.0:
+            update_floats(measurement.range_m, measurement.beacon_m, measurement.range_var_m2)
         else:
-            self.filter.update_range(range_m, np.asarray(beacon, dtype=float), var_m2)
+            update_with(self.filter, measurement, self._range_var_m2, self._depth_var_m2, self._clocked)
         if self.history:
             self.history[-1].ranges.append(measurement)
-        self.applied_from.append(ping.sender)
+        self.applied_from.append(delivery.ping.sender)
 
     def _fuse_late(self, late: list[RangeMeasurement]) -> None:
         """Ranges taken in closed cycles: put them into the history and re-run the filter from the earliest
