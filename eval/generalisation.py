@@ -15,6 +15,7 @@ with other options of one method (``--set planner.fim.horizon=3``) measures that
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -27,6 +28,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from common.errors import Interrupted, RunFailed
+from eval.executor import LOCAL_EXECUTOR, ExecutorSpec, TaskPool, open_pool
 from eval.fleets import FleetRanges, fleet_toml, generate_fleet
 from eval.scenario import Scenario, to_dict, with_overrides
 from eval.stats import paired_difference_ci
@@ -104,7 +107,9 @@ def plan_window(scenario: Scenario, method: str) -> dict[str, float]:
     [cost.r_min_m, cost.r_fit_m]: pair-cycles outside, metres outside (summed), the least and largest range.
 
     The plan is the masters' open-loop plan (``agents.cores.mission.mission_plan``) and the slaves' nominal
-    tracks, the geometry an ideal channel and noiseless motion would fly.
+    tracks, the geometry an ideal channel and noiseless motion would fly.  Where the vehicles' depths differ
+    (``docs/ocean.md``) the ranges are slant ranges, as the planners hold them against the window; where every
+    vehicle is at the surface they are the horizontal ones.
     """
     from agents.cores.mission import mission_plan, mission_problem
     from agents.planning.planners import master_tracks_m
@@ -117,7 +122,10 @@ def plan_window(scenario: Scenario, method: str) -> dict[str, float]:
     tracks, _ = master_tracks_m(problem, plan)
     low_m, high_m = mission.range_window_m
     slaves = np.asarray(problem.slave_nodes_m)[:, 1:]  # (S, N, 2)
-    ranges = np.linalg.norm(tracks[:, None, 1:] - slaves[None], axis=-1)  # (M, S, N)
+    ranges = np.linalg.norm(tracks[:, None, 1:] - slaves[None], axis=-1)  # (M, S, N), horizontal
+    depths_m = problem.sensing.depth_offsets_m if problem.sensing is not None else ()
+    if depths_m:  # slave − master depth (M, S, N+1): the slant range of every pair-cycle
+        ranges = np.hypot(ranges, np.asarray(depths_m, dtype=float)[:, :, 1:])
     excess = np.clip(low_m - ranges, 0.0, None) + np.clip(ranges - high_m, 0.0, None)
     return {
         "outside": int((excess > 0).sum()),
@@ -128,16 +136,29 @@ def plan_window(scenario: Scenario, method: str) -> dict[str, float]:
 
 
 def measure_methods(
-    scenario: Scenario, methods: Sequence[str], bench: Benchmark, out: Path
+    scenario: Scenario,
+    methods: Sequence[str],
+    bench: Benchmark,
+    out: Path,
+    executor: ExecutorSpec | TaskPool = LOCAL_EXECUTOR,
 ) -> tuple[dict[str, dict[str, Any]], dict[str, Any] | None]:
     """``methods`` on one fleet: per method its per-seed fleet means and worst slaves, lost tracks and plan
-    window (``plan_window``); and ``ce``'s training when ``ce`` is among them (else ``None``)."""
+    window (``plan_window``); and ``ce``'s training when ``ce`` is among them (else ``None``).
+
+    The seeds run on ``executor`` (a spec to open, or an open pool: ``run_benchmark`` runs every fleet on
+    one); ``ce``'s training and the plan windows run in this process.
+
+    Raises:
+        Interrupted: Ctrl-C (nothing of this fleet is kept).
+        RunFailed: the pool could not run the seeds (a Dask cluster gone).
+    """
     from eval.montecarlo import evaluate, seed_list
 
     policy, training = None, None
     if WITH_TRAINING in methods:
         policy, training = train_ce(scenario, out / "training" / scenario.name, progress=False)
-    metrics = evaluate(scenario, list(methods), seed_list(scenario, bench.seeds), policy, bench.jobs, progress=False)
+    seeds = seed_list(scenario, bench.seeds)
+    metrics = evaluate(scenario, list(methods), seeds, policy, bench.jobs, progress=False, executor=executor)
     measured = {}
     for name in methods:
         fleet, worst, lost = _per_seed(metrics, name)
@@ -146,14 +167,29 @@ def measure_methods(
     return measured, training
 
 
+def has_depths(scenario: Scenario) -> bool:
+    """Whether some vehicle is below the surface (then ranges are slant ranges; ``docs/ocean.md``)."""
+    from agents.planning.planners import vehicle_depth_offsets_m
+
+    return bool(vehicle_depth_offsets_m(scenario.masters, scenario.slaves, 0, scenario.mission.dt))
+
+
 def method_key(scenario: Scenario, method: str, seeds: int) -> dict[str, Any]:
     """What one method's results on one fleet depend on: the scenario without the other planners' own
     tables (``[planner.<other>]``), the method and the noise seeds.  A ``--set planner.fim.horizon=3``
-    changes ``fim``'s key alone, so the baselines measured before are kept."""
+    changes ``fim``'s key alone, so the baselines measured before are kept.
+
+    A scenario with depths also holds ``"window_ranges": "slant"`` (its plan window is checked on slant
+    ranges, ``plan_window``): results measured when that window held horizontal ranges are measured again,
+    while a flat fleet's key, and so its cached results, are those of before.
+    """
     data = to_dict(scenario)
     planner = data.get("planner", {})
     data["planner"] = {k: v for k, v in planner.items() if not isinstance(v, dict) or k == method}
-    return json.loads(json.dumps({"scenario": data, "method": method, "seeds": seeds}))
+    key: dict[str, Any] = {"scenario": data, "method": method, "seeds": seeds}
+    if has_depths(scenario):
+        key["window_ranges"] = "slant"
+    return json.loads(json.dumps(key))
 
 
 def _digest(key: Mapping[str, Any]) -> str:
@@ -166,40 +202,66 @@ def fleet_scenario(bench: Benchmark, index: int) -> Scenario:
     return with_overrides(scenario, bench.overrides) if bench.overrides else scenario
 
 
-def run_benchmark(bench: Benchmark, out: Path, progress: bool = True) -> list[dict[str, Any]]:
+def run_benchmark(
+    bench: Benchmark, out: Path, progress: bool = True, executor: ExecutorSpec = LOCAL_EXECUTOR
+) -> list[dict[str, Any]]:
     """Measure every (fleet, method) of ``bench`` not already measured in ``out``; return every fleet's cell.
 
     Each method's results on a fleet are a file of their own, ``DIR/fleets/NAME/METHOD-DIGEST.json``, the
     digest that of ``method_key``: a rerun with other ``fim`` options measures ``fim`` alone, and one that
-    stopped resumes from what it wrote.
+    stopped resumes from what it wrote.  Every fleet's seeds run on one pool of ``executor`` (``bench.jobs``
+    local processes, or a Dask cluster), opened at the first fleet that is not measured yet (a run that
+    finds every fleet measured opens none); ``ce``'s trainings run in this process.
+
+    Raises:
+        Interrupted: Ctrl-C; ``partial`` is the number of fleets measured (in ``out``) before it.
+        RunFailed: the pool could not run a fleet's seeds (a Dask cluster gone); the message names the fleet
+            and how many fleets before it are measured.
     """
     cells_dir, scenarios_dir = out / "fleets", out / "scenarios"
     scenarios_dir.mkdir(parents=True, exist_ok=True)
-    cells = []
-    with tqdm(total=bench.count, desc="generalise", unit="fleet", disable=not progress) as bar:
-        for index in range(bench.count):
-            scenario = fleet_scenario(bench, index)
-            fleet_dir = cells_dir / scenario.name
-            fleet_dir.mkdir(parents=True, exist_ok=True)
-            keys = {m: method_key(scenario, m, bench.seeds) for m in bench.methods}
-            paths = {m: fleet_dir / f"{m}-{_digest(k)}.json" for m, k in keys.items()}
-            found = {m: _read(p) for m, p in paths.items()}
-            cached = {m: e for m, e in found.items() if e is not None and e.get("key") == keys[m]}
-            missing = [m for m in bench.methods if m not in cached]
-            if missing:
-                (scenarios_dir / f"{scenario.name}.toml").write_text(
-                    fleet_toml(bench.generator_seed, index), encoding="utf-8"
-                )
-                measured, training = measure_methods(scenario, missing, bench, out)
-                for m in missing:
-                    entry = {"key": keys[m], "result": measured[m], "training": training if m == WITH_TRAINING else None}
-                    _write(paths[m], entry)
-                    cached[m] = entry
-            training = cached[WITH_TRAINING]["training"] if WITH_TRAINING in cached else None
-            methods = {m: cached[m]["result"] for m in bench.methods}
-            cells.append({"name": scenario.name, "fleet": describe(scenario), "training": training, "methods": methods})
-            bar.update(1)
+    cells: list[dict[str, Any]] = []
+    try:
+        with (
+            contextlib.ExitStack() as stack,
+            tqdm(total=bench.count, desc="generalise", unit="fleet", disable=not progress) as bar,
+        ):
+            pool: TaskPool | None = None
+            for index in range(bench.count):
+                scenario = fleet_scenario(bench, index)
+                fleet_dir = cells_dir / scenario.name
+                fleet_dir.mkdir(parents=True, exist_ok=True)
+                keys = {m: method_key(scenario, m, bench.seeds) for m in bench.methods}
+                paths = {m: fleet_dir / f"{m}-{_digest(k)}.json" for m, k in keys.items()}
+                found = {m: _read(p) for m, p in paths.items()}
+                cached = {m: e for m, e in found.items() if e is not None and e.get("key") == keys[m]}
+                missing = [m for m in bench.methods if m not in cached]
+                if missing:
+                    (scenarios_dir / f"{scenario.name}.toml").write_text(
+                        fleet_toml(bench.generator_seed, index), encoding="utf-8"
+                    )
+                    bar.set_postfix_str(scenario.name)
+                    pool = pool or stack.enter_context(open_pool(executor, bench.jobs, bench.seeds))
+                    try:
+                        measured, training = measure_methods(scenario, missing, bench, out, pool)
+                    except RunFailed as exc:
+                        raise RunFailed(f"{scenario.name}: {exc}; {kept_message(len(cells), out)}") from None
+                    for m in missing:
+                        entry = {"key": keys[m], "result": measured[m], "training": training if m == WITH_TRAINING else None}
+                        _write(paths[m], entry)
+                        cached[m] = entry
+                training = cached[WITH_TRAINING]["training"] if WITH_TRAINING in cached else None
+                methods = {m: cached[m]["result"] for m in bench.methods}
+                cells.append({"name": scenario.name, "fleet": describe(scenario), "training": training, "methods": methods})
+                bar.update(1)
+    except KeyboardInterrupt:  # Ctrl-C (in a fleet's seeds, its training or between fleets)
+        raise Interrupted(len(cells)) from None
     return cells
+
+
+def kept_message(fleets: int, out: Path) -> str:
+    """What a run that stopped keeps: ``"2 fleets measured, kept in runs/x (the same command resumes)"``."""
+    return f"{fleets} fleet{'' if fleets == 1 else 's'} measured, kept in {out} (the same command resumes)"
 
 
 def _read(path: Path) -> dict[str, Any] | None:

@@ -47,7 +47,7 @@ def test_a_stopped_benchmark_resumes_and_a_variant_measures_only_its_own_method(
     measured: list[tuple[str, tuple[str, ...]]] = []
     errors = {"straight": [1.0, 2.0], "zigzag": [2.0, 3.0], "fim": [0.5, 1.5]}
 
-    def fake(scenario: Any, methods: Any, bench: g.Benchmark, out: Path) -> tuple[dict[str, Any], None]:
+    def fake(scenario: Any, methods: Any, bench: g.Benchmark, out: Path, pool: Any) -> tuple[dict[str, Any], None]:
         measured.append((scenario.name, tuple(methods)))
         window = {"outside": 0, "outside_m": 0.0, "min_range_m": 100.0, "max_range_m": 200.0}
         runs = {m: {"fleet_mean_m": errors[m], "worst_slave_m": errors[m], "lost_tracks": 0, "window": window}

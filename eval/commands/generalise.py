@@ -1,12 +1,15 @@
-"""``cenav generalise --generator-seed S --count N [--seeds K] [--methods ...] [--set KEY=VALUE] [--jobs J] --out DIR``."""
+"""``cenav generalise --generator-seed S --count N [--seeds K] [--methods ...] [--set KEY=VALUE] [--jobs J]
+[--executor local|dask://HOST:PORT] --out DIR``."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Any
 
-from common.errors import BadInput
+from common.errors import BadInput, Interrupted
+from eval.commands.args import add_study_options
 
 
 def register(sub: Any) -> None:
@@ -16,11 +19,10 @@ def register(sub: Any) -> None:
     )
     p.add_argument("--generator-seed", type=int, required=True, help="the fleets' seed (cenav scenario generate --seed)")
     p.add_argument("--count", type=int, default=100, help="number of fleets (default 100)")
-    p.add_argument("--seeds", type=int, default=20, help="noise seeds per fleet (default 20)")
     p.add_argument(
         "--methods",
         help="comma-separated methods (default: dr,straight,zigzag,random,fim; add ce to train one default "
-        "cenav train per fleet)",
+        "cenav train per fleet, on this machine whatever --executor)",
     )
     p.add_argument(
         "--set",
@@ -30,9 +32,12 @@ def register(sub: Any) -> None:
         help="a scenario key set on every fleet, e.g. planner.fim.horizon=3 (repeatable); only the methods "
         "it concerns are measured again",
     )
-    p.add_argument("--jobs", type=int, help="local worker processes (default: one per core)")
-    p.add_argument("--out", required=True, help="output directory (resumes from what it holds)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_study_options(
+        p,
+        20,
+        "noise seeds per fleet, at least 2",
+        "output directory (resumes from what it holds)",
+    )
     p.set_defaults(func=run)
 
 
@@ -56,7 +61,14 @@ def parse_set_value(text: str) -> tuple[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Measure every fleet not yet measured in ``--out``, then write the summary, table and figure."""
-    from eval.generalisation import Benchmark, fleet_scenario, run_benchmark, summarise, write_outputs
+    from eval.generalisation import (
+        Benchmark,
+        fleet_scenario,
+        kept_message,
+        run_benchmark,
+        summarise,
+        write_outputs,
+    )
     from eval.methods import BASELINES, DEFAULT_EVAL, parse_methods
 
     if not 1 <= args.count <= 10_000:
@@ -71,7 +83,12 @@ def run(args: argparse.Namespace) -> int:
     bench = Benchmark(args.generator_seed, args.count, args.seeds, methods, baselines, args.jobs, overrides)
     fleet_scenario(bench, 0)  # a bad --set fails here, before any fleet is measured
     out = Path(args.out)
-    cells = run_benchmark(bench, out, progress=not args.no_progress)
+    try:
+        cells = run_benchmark(bench, out, progress=not args.no_progress, executor=args.executor)
+    except Interrupted as exc:  # Ctrl-C: every fleet measured is in --out already
+        fleets = exc.partial if isinstance(exc.partial, int) else 0
+        print(f"cenav: {kept_message(fleets, out)}", file=sys.stderr)
+        raise
     summary = summarise(cells, bench)
     paths = write_outputs(summary, out)
     for method, row in summary["per_method"].items():
