@@ -123,3 +123,118 @@ def test_bad_options_are_one_line(tmp_path: Path) -> None:
         done = run_cli("generalise", "--generator-seed", "1", *args, "--out", str(tmp_path))
         lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
         assert done.returncode == 2 and len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+
+
+DEPTHS = """
+name = "depths"
+seed = 5
+
+[mission]
+steps = 8
+dt = 10.0
+
+[[slaves]]
+name = "s1"
+start = [300.0, 400.0]
+heading_deg = 30.0
+speed = 2.0
+path = {{ kind = "straight" }}
+depth_m = {s1}
+
+[[slaves]]
+name = "s2"
+start = [-200.0, 150.0]
+heading_deg = 30.0
+speed = 2.0
+path = {{ kind = "straight" }}
+depth_m = {s2}
+
+[[masters]]
+name = "m1"
+start = [0.0, 0.0]
+heading_deg = 30.0
+speed = 2.0
+depth_m = {m1}
+
+[[masters]]
+name = "m2"
+start = [100.0, -100.0]
+heading_deg = 30.0
+speed = 2.0
+depth_m = {m2}
+
+[cost]
+r_min_m = 260.0
+r_fit_m = 540.0
+"""
+
+STARTS_M = {"m1": (0.0, 0.0), "m2": (100.0, -100.0), "s1": (300.0, 400.0), "s2": (-200.0, 150.0)}
+
+
+def _depth_scenario(tmp_path: Path, **depths_m: float) -> Any:
+    from eval.scenario import load_scenario
+
+    path = tmp_path / f"depths-{'-'.join(f'{v:g}' for v in depths_m.values())}.toml"
+    path.write_text(DEPTHS.format(**depths_m), encoding="utf-8")
+    return load_scenario(path)
+
+
+def _expected_window(depths_m: dict[str, float], steps: int, low_m: float, high_m: float) -> dict[str, float]:
+    """Every vehicle on one straight course at one speed: each pair keeps its launch offset, so each of the
+    ``steps`` cycles sees the same (M, S) slant ranges, hypot(launch offset, depth difference)."""
+    ranges = np.array([
+        [np.hypot(np.hypot(STARTS_M[m][0] - STARTS_M[s][0], STARTS_M[m][1] - STARTS_M[s][1]), depths_m[s] - depths_m[m])
+         for s in ("s1", "s2")]
+        for m in ("m1", "m2")
+    ])  # fmt: skip
+    excess = np.clip(low_m - ranges, 0.0, None) + np.clip(ranges - high_m, 0.0, None)
+    return {"outside": steps * int((excess > 0).sum()), "outside_m": steps * float(excess.sum()),
+            "min_range_m": float(ranges.min()), "max_range_m": float(ranges.max())}  # fmt: skip
+
+
+def test_plan_window_holds_slant_ranges_where_depths_differ(tmp_path: Path) -> None:
+    deep = {"s1": 220.0, "s2": 120.0, "m1": 0.0, "m2": 60.0}
+    flat = dict.fromkeys(deep, 0.0)
+    # (m1, m2) x (s1, s2): horizontal ranges 500, 250, 538.5 and 390.5 m, slant 546.3, 277.3, 561.8 and
+    # 395.1 m; of [260, 540], one horizontal range is below (250 m), two slant ranges above (546 and 562 m)
+    for depths in (deep, flat):
+        scenario = _depth_scenario(tmp_path, **depths)
+        expected = _expected_window(depths, 8, 260.0, 540.0)
+        window = g.plan_window(scenario, "straight")
+        assert window["outside"] == expected["outside"]
+        for key in ("outside_m", "min_range_m", "max_range_m"):
+            assert window[key] == pytest.approx(expected[key], abs=1e-6), key
+    assert _expected_window(deep, 8, 260.0, 540.0)["outside"] == 16  # m1-s1 and m2-s1, each of 8 cycles
+    assert _expected_window(flat, 8, 260.0, 540.0)["outside"] == 8  # m1-s2
+
+
+def test_a_depth_scenarios_key_says_its_window_is_slant(tmp_path: Path) -> None:
+    from eval.fleets import FleetRanges, generate_fleet
+
+    deep = _depth_scenario(tmp_path, s1=220.0, s2=120.0, m1=0.0, m2=60.0)
+    flat = _depth_scenario(tmp_path, s1=0.0, s2=0.0, m1=0.0, m2=0.0)
+    assert g.method_key(deep, "straight", 4)["window_ranges"] == "slant"
+    assert "window_ranges" not in g.method_key(flat, "straight", 4)
+    fleet = generate_fleet(3, 0, FleetRanges())  # generated fleets are flat: their keys are as before
+    assert set(g.method_key(fleet, "fim", 10)) == {"scenario", "method", "seeds"}
+
+
+def test_plan_window_follows_a_yoyo_slave_cycle_by_cycle(tmp_path: Path) -> None:
+    from eval.scenario import with_overrides
+
+    yoyo = {"kind": "yoyo", "amplitude_m": 40.0, "period_s": 80.0}  # 2 m/s down first, turning every 20 s
+    scenario = with_overrides(
+        _depth_scenario(tmp_path, s1=220.0, s2=120.0, m1=0.0, m2=60.0),
+        [("mission.steps", 6), ("slaves.1.depth_profile", yoyo), ("cost.r_min_m", 265.0)],
+    )
+    s2_m = [140.0, 160.0, 140.0, 120.0, 100.0, 80.0]  # at the ends of cycles 1..6 (t = 10 .. 60 s)
+    m1_s2 = [np.hypot(250.0, d) for d in s2_m]
+    m2_s2 = [np.hypot(np.hypot(300.0, 250.0), d - 60.0) for d in s2_m]
+    s1 = [np.hypot(500.0, 220.0), np.hypot(np.hypot(200.0, 500.0), 160.0)]  # m1, m2 to s1: 546.3, 561.8 m
+    ranges = np.array([*m1_s2, *m2_s2, *(6 * s1)])
+    window = g.plan_window(scenario, "straight")
+    # the last cycle alone takes s2 within 265 m of m1 (hypot(250, 80) = 262.5 m), s1 is beyond 540 m all along
+    assert window["outside"] == 1 + 12
+    assert window["min_range_m"] == pytest.approx(np.hypot(250.0, 80.0)) and window["max_range_m"] == pytest.approx(s1[1])
+    expected_m = (265.0 - np.hypot(250.0, 80.0)) + 6 * sum(r - 540.0 for r in s1)
+    assert window["outside_m"] == pytest.approx(expected_m) and ranges.min() == pytest.approx(window["min_range_m"])
