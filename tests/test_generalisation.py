@@ -238,3 +238,24 @@ def test_plan_window_follows_a_yoyo_slave_cycle_by_cycle(tmp_path: Path) -> None
     assert window["min_range_m"] == pytest.approx(np.hypot(250.0, 80.0)) and window["max_range_m"] == pytest.approx(s1[1])
     expected_m = (265.0 - np.hypot(250.0, 80.0)) + 6 * sum(r - 540.0 for r in s1)
     assert window["outside_m"] == pytest.approx(expected_m) and ranges.min() == pytest.approx(window["min_range_m"])
+
+
+def test_ctrl_c_keeps_the_measured_fleets_and_a_rerun_reads_them_back(tmp_path: Path) -> None:
+    import re
+
+    from tests.test_interrupt import interrupt_after_first_seed
+
+    out = tmp_path / "gen"
+    tiny = ["--generator-seed", "1", "--seeds", "2", "--methods", "dr,straight", "--set", "mission.steps=10"]
+    status, err = interrupt_after_first_seed("generalise", *tiny, "--count", "40", "--jobs", "2", "--out", str(out))
+    assert status == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("cenav")]
+    found = re.fullmatch(rf"cenav: (\d+) fleets? measured, kept in {re.escape(str(out))} \(the same command resumes\)", lines[0])
+    assert found is not None and lines[1:] == ["cenav: interrupted"], lines
+    kept = int(found.group(1))
+    assert 1 <= kept < 40
+    measured = sorted(p.parent.name for p in (out / "fleets").glob("*/*.json"))
+    assert measured == sorted(2 * [f"fleet-1-{i:03d}" for i in range(kept)])  # the fleet it stopped in: nothing
+    again = run_cli("generalise", *tiny, "--count", str(kept), "--no-progress", "--executor", "dask://127.0.0.1:9",
+                    "--out", str(out))  # fmt: skip
+    assert again.returncode == 0 and f"/{kept} fleets" in again.stdout, again.stderr  # read back: no pool opened

@@ -1,0 +1,123 @@
+"""``cenav generalise --executor dask://HOST:PORT`` with a real ``dask scheduler`` and ``dask worker`` on loopback.
+
+The same benchmark on this machine's cores and on the cluster writes the same files, byte for byte (every
+noise draw is keyed by its seed).  A cluster that loses its last worker ends the run with exit 1 and one
+line; the fleets measured before stay in the output directory, and a rerun reads them back without
+opening any pool (here: with the scheduler gone too).  Each test acts on a signal (the progress bar showing
+a finished fleet), not after a sleep.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import REPO, run_cli
+
+pytest.importorskip("distributed")
+DASK = shutil.which("dask") or str(Path(sys.executable).parent / "dask")
+HANG_S = 300.0  # bounds a hang only
+_FLEET_DONE = re.compile(rb"\b[1-9][0-9]*/[0-9]+ \[")  # the bar with at least one fleet finished
+TINY = ["--generator-seed", "1", "--seeds", "2", "--methods", "dr,straight", "--set", "mission.steps=10"]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _start(args: list[str], log: Path) -> subprocess.Popen[bytes]:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    with log.open("wb") as fh:
+        return subprocess.Popen([DASK, *args], stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO,
+                                start_new_session=True)  # fmt: skip
+
+
+def _kill(proc: subprocess.Popen[bytes]) -> None:
+    """Kill the process and its whole group."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+@pytest.fixture
+def cluster(tmp_path: Path) -> Iterator[tuple[str, subprocess.Popen[bytes], subprocess.Popen[bytes]]]:
+    """A ``dask scheduler`` and one single-thread ``dask worker`` (no nanny); yields the ``dask://``
+    address, the worker and the scheduler."""
+    from distributed import Client
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = _start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], tmp_path / "s.log")
+    worker = _start(["worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"], tmp_path / "w.log")
+    try:
+        with Client(address, timeout=HANG_S) as client:
+            client.wait_for_workers(1, timeout=HANG_S)
+        yield f"dask://127.0.0.1:{port}", worker, scheduler
+    finally:
+        _kill(worker)
+        _kill(scheduler)
+
+
+def _files(out: Path) -> dict[str, bytes]:
+    """Every file a run wrote but the figure (its PNG metadata is matplotlib's), by relative path."""
+    return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file() and p.suffix != ".png"}
+
+
+@pytest.mark.slow
+def test_generalise_on_dask_writes_the_same_bytes_as_local(
+    cluster: tuple[str, subprocess.Popen[bytes], subprocess.Popen[bytes]], tmp_path: Path
+) -> None:
+    address = cluster[0]
+    for name, flags in (("local", ["--jobs", "2"]), ("dask", ["--executor", address])):
+        done = run_cli("generalise", *TINY, "--count", "2", "--no-progress", *flags, "--out", str(tmp_path / name))
+        assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    local, dask = _files(tmp_path / "local"), _files(tmp_path / "dask")
+    cells = [k for k in local if k.startswith("fleets/")]
+    assert len(cells) == 2 * 2 and {Path(k).parent.name for k in cells} == {"fleet-1-000", "fleet-1-001"}
+    assert "generalisation.json" in local and "generalisation.md" in local
+    assert local == dask
+
+
+@pytest.mark.slow
+def test_a_cluster_that_loses_its_worker_keeps_the_measured_fleets(
+    cluster: tuple[str, subprocess.Popen[bytes], subprocess.Popen[bytes]], tmp_path: Path
+) -> None:
+    address, worker, scheduler = cluster
+    out = tmp_path / "o"
+    argv = ["generalise", *TINY, "--count", "40", "--executor", address, "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "eval.cli", *argv], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, cwd=REPO, env=dict(os.environ, PYTHONUNBUFFERED="1"))  # fmt: skip
+    assert proc.stderr is not None
+    seen = b""
+    while not _FLEET_DONE.search(seen):
+        chunk = proc.stderr.read1(4096)
+        assert chunk, seen.decode(errors="replace")
+        seen += chunk
+    _kill(worker)
+    rest = proc.communicate(timeout=HANG_S)[1].decode(errors="replace")
+    lines = [ln for ln in rest.splitlines() if ln.startswith("cenav")]
+    assert proc.returncode == 1 and "Traceback" not in rest, rest
+    assert len(lines) == 1 and "every Dask worker is gone" in lines[0], lines
+    found = re.search(r"run failed: fleet-1-(\d{3}): .*; (\d+) fleets? measured, kept in (\S+) ", lines[0])
+    assert found is not None, lines[0]
+    failed, kept = int(found.group(1)), int(found.group(2))
+    assert 1 <= kept == failed < 40 and found.group(3) == str(out)
+    for index in range(kept):
+        assert len(list((out / "fleets" / f"fleet-1-{index:03d}").glob("*.json"))) == 2
+    before = {k: v for k, v in _files(out).items() if k.startswith("fleets/")}
+    _kill(scheduler)
+    again = run_cli("generalise", *TINY, "--count", str(kept), "--no-progress", "--executor", address, "--out", str(out))
+    assert again.returncode == 0, again.stderr  # every fleet read back: no pool opened, no scheduler asked
+    assert f"/{kept} fleets" in again.stdout
+    assert {k: v for k, v in _files(out).items() if k.startswith("fleets/")} == before
