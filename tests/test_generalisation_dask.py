@@ -101,7 +101,7 @@ def test_a_cluster_that_loses_its_worker_keeps_the_measured_fleets(
     assert proc.stderr is not None
     seen = b""
     while not _FLEET_DONE.search(seen):
-        chunk = proc.stderr.read1(4096)
+        chunk = os.read(proc.stderr.fileno(), 4096)
         assert chunk, seen.decode(errors="replace")
         seen += chunk
     _kill(worker)
