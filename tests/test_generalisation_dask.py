@@ -1,7 +1,7 @@
 """``cenav generalise --executor dask://HOST:PORT`` with a real ``dask scheduler`` and ``dask worker`` on loopback.
 
 The same benchmark on this machine's cores and on the cluster writes the same files, byte for byte (every
-noise draw is keyed by its seed).  A cluster that loses its last worker ends the run with exit 1 and one
+noise draw is keyed by its seed); with ``ce``, trained on this machine, only the training's wall time differs.  A cluster that loses its last worker ends the run with exit 1 and one
 line; the fleets measured before stay in the output directory, and a rerun reads them back without
 opening any pool (here: with the scheduler gone too).  Each test acts on a signal (the progress bar showing
 a finished fleet), not after a sleep.
@@ -9,6 +9,7 @@ a finished fleet), not after a sleep.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -27,7 +28,8 @@ pytest.importorskip("distributed")
 DASK = shutil.which("dask") or str(Path(sys.executable).parent / "dask")
 HANG_S = 300.0  # bounds a hang only
 _FLEET_DONE = re.compile(rb"\b[1-9][0-9]*/[0-9]+ \[")  # the bar with at least one fleet finished
-TINY = ["--generator-seed", "1", "--seeds", "2", "--methods", "dr,straight", "--set", "mission.steps=10"]
+FLEETS = ["--generator-seed", "1", "--seeds", "2", "--set", "mission.steps=10"]  # 100 s missions
+TINY = [*FLEETS, "--methods", "dr,straight"]
 
 
 def _free_port() -> int:
@@ -87,6 +89,26 @@ def test_generalise_on_dask_writes_the_same_bytes_as_local(
     assert len(cells) == 2 * 2 and {Path(k).parent.name for k in cells} == {"fleet-1-000", "fleet-1-001"}
     assert "generalisation.json" in local and "generalisation.md" in local
     assert local == dask
+
+
+@pytest.mark.slow
+def test_ce_trained_here_is_evaluated_on_the_cluster_as_locally(
+    cluster: tuple[str, subprocess.Popen[bytes], subprocess.Popen[bytes]], tmp_path: Path
+) -> None:
+    """The policy trained on this machine travels with the seeds; only the training's wall time differs."""
+    address = cluster[0]
+    short = ["--set", "training.max_iterations=2", "--set", "training.samples=20", "--set", "training.elite=4"]
+    argv = [*FLEETS, "--methods", "ce,straight", *short, "--count", "1", "--no-progress"]
+    cells = {}
+    for name, flags in (("local", ["--jobs", "1"]), ("dask", ["--executor", address])):
+        out = tmp_path / name
+        done = run_cli("generalise", *argv, *flags, "--out", str(out))
+        assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+        assert (out / "training" / "fleet-1-000").is_dir()  # trained here, whatever the executor
+        cells[name] = {k: json.loads(v) for k, v in _files(out).items() if k.startswith("fleets/")}
+    for entry in [e for c in cells.values() for e in c.values() if e["training"] is not None]:
+        assert entry["training"].pop("seconds") > 0.0
+    assert len(cells["local"]) == 2 and cells["local"] == cells["dask"]
 
 
 @pytest.mark.slow
