@@ -20,7 +20,7 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -218,45 +218,57 @@ def run_benchmark(
         RunFailed: the pool could not run a fleet's seeds (a Dask cluster gone); the message names the fleet
             and how many fleets before it are measured.
     """
-    cells_dir, scenarios_dir = out / "fleets", out / "scenarios"
-    scenarios_dir.mkdir(parents=True, exist_ok=True)
+    (out / "scenarios").mkdir(parents=True, exist_ok=True)
     cells: list[dict[str, Any]] = []
     try:
         with (
             contextlib.ExitStack() as stack,
             tqdm(total=bench.count, desc="generalise", unit="fleet", disable=not progress) as bar,
         ):
-            pool: TaskPool | None = None
+            opened: list[TaskPool] = []
+
+            def pool() -> TaskPool:
+                if not opened:
+                    opened.append(stack.enter_context(open_pool(executor, bench.jobs, bench.seeds)))
+                return opened[0]
+
             for index in range(bench.count):
-                scenario = fleet_scenario(bench, index)
-                fleet_dir = cells_dir / scenario.name
-                fleet_dir.mkdir(parents=True, exist_ok=True)
-                keys = {m: method_key(scenario, m, bench.seeds) for m in bench.methods}
-                paths = {m: fleet_dir / f"{m}-{_digest(k)}.json" for m, k in keys.items()}
-                found = {m: _read(p) for m, p in paths.items()}
-                cached = {m: e for m, e in found.items() if e is not None and e.get("key") == keys[m]}
-                missing = [m for m in bench.methods if m not in cached]
-                if missing:
-                    (scenarios_dir / f"{scenario.name}.toml").write_text(
-                        fleet_toml(bench.generator_seed, index), encoding="utf-8"
-                    )
-                    bar.set_postfix_str(scenario.name)
-                    pool = pool or stack.enter_context(open_pool(executor, bench.jobs, bench.seeds))
-                    try:
-                        measured, training = measure_methods(scenario, missing, bench, out, pool)
-                    except RunFailed as exc:
-                        raise RunFailed(f"{scenario.name}: {exc}; {kept_message(len(cells), out)}") from None
-                    for m in missing:
-                        entry = {"key": keys[m], "result": measured[m], "training": training if m == WITH_TRAINING else None}
-                        _write(paths[m], entry)
-                        cached[m] = entry
-                training = cached[WITH_TRAINING]["training"] if WITH_TRAINING in cached else None
-                methods = {m: cached[m]["result"] for m in bench.methods}
-                cells.append({"name": scenario.name, "fleet": describe(scenario), "training": training, "methods": methods})
+                cells.append(fleet_cell(bench, index, out, pool, len(cells)))
                 bar.update(1)
     except KeyboardInterrupt:  # Ctrl-C (in a fleet's seeds, its training or between fleets)
         raise Interrupted(len(cells)) from None
     return cells
+
+
+def fleet_cell(bench: Benchmark, index: int, out: Path, pool: Callable[[], TaskPool], done: int) -> dict[str, Any]:
+    """Fleet ``index``'s cell (its name, ``describe``, ``ce``'s training and every method's results): the
+    methods cached in ``out`` read back, the others measured on ``pool()`` and written at once.
+
+    Raises:
+        RunFailed: the pool could not run the seeds; the message names the fleet and the ``done`` fleets
+            measured before it.
+    """
+    scenario = fleet_scenario(bench, index)
+    fleet_dir = out / "fleets" / scenario.name
+    fleet_dir.mkdir(parents=True, exist_ok=True)
+    keys = {m: method_key(scenario, m, bench.seeds) for m in bench.methods}
+    paths = {m: fleet_dir / f"{m}-{_digest(k)}.json" for m, k in keys.items()}
+    found = {m: _read(p) for m, p in paths.items()}
+    cached = {m: e for m, e in found.items() if e is not None and e.get("key") == keys[m]}
+    missing = [m for m in bench.methods if m not in cached]
+    if missing:
+        toml = fleet_toml(bench.generator_seed, index)
+        (out / "scenarios" / f"{scenario.name}.toml").write_text(toml, encoding="utf-8")
+        try:
+            measured, training = measure_methods(scenario, missing, bench, out, pool())
+        except RunFailed as exc:
+            raise RunFailed(f"{scenario.name}: {exc}; {kept_message(done, out)}") from None
+        for m in missing:
+            cached[m] = {"key": keys[m], "result": measured[m], "training": training if m == WITH_TRAINING else None}
+            _write(paths[m], cached[m])
+    training = cached[WITH_TRAINING]["training"] if WITH_TRAINING in cached else None
+    methods = {m: cached[m]["result"] for m in bench.methods}
+    return {"name": scenario.name, "fleet": describe(scenario), "training": training, "methods": methods}
 
 
 def kept_message(fleets: int, out: Path) -> str:

@@ -259,3 +259,35 @@ def test_ctrl_c_keeps_the_measured_fleets_and_a_rerun_reads_them_back(tmp_path: 
     again = run_cli("generalise", *tiny, "--count", str(kept), "--no-progress", "--executor", "dask://127.0.0.1:9",
                     "--out", str(out))  # fmt: skip
     assert again.returncode == 0 and f"/{kept} fleets" in again.stdout, again.stderr  # read back: no pool opened
+
+
+def test_one_pool_serves_every_fleet_and_a_run_with_all_cached_opens_none(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from collections.abc import Iterator
+    from contextlib import contextmanager
+
+    from eval.executor import ExecutorSpec, TaskPool
+
+    opened: list[tuple[ExecutorSpec, int | None, int | None]] = []
+    used: list[TaskPool] = []
+    real_open_pool = g.open_pool
+
+    @contextmanager
+    def counted(spec: ExecutorSpec, jobs: int | None = None, tasks: int | None = None) -> Iterator[TaskPool]:
+        opened.append((spec, jobs, tasks))
+        with real_open_pool(spec, jobs, tasks) as pool:
+            yield pool
+
+    def fake(scenario: Any, methods: Any, bench: g.Benchmark, out: Path, pool: TaskPool) -> tuple[dict[str, Any], None]:
+        used.append(pool)
+        return {m: {"fleet_mean_m": [1.0, 2.0], "worst_slave_m": [1.0, 2.0], "lost_tracks": 0, "window": None}
+                for m in methods}, None  # fmt: skip
+
+    monkeypatch.setattr(g, "open_pool", counted)
+    monkeypatch.setattr(g, "measure_methods", fake)
+    bench = g.Benchmark(4, 3, 6, BENCH.methods, BENCH.baselines, jobs=1)
+    g.run_benchmark(bench, tmp_path, progress=False)
+    assert len(opened) == 1 and opened[0][1:] == (1, 6) and len(used) == 3 and all(p is used[0] for p in used)
+    g.run_benchmark(bench, tmp_path, progress=False, executor=ExecutorSpec("dask", "tcp://127.0.0.1:9"))
+    assert len(opened) == 1 and len(used) == 3  # every fleet read back: no pool, no scheduler asked
