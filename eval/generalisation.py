@@ -20,7 +20,7 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -210,62 +210,85 @@ def run_benchmark(
     Each method's results on a fleet are a file of their own, ``DIR/fleets/NAME/METHOD-DIGEST.json``, the
     digest that of ``method_key``: a rerun with other ``fim`` options measures ``fim`` alone, and one that
     stopped resumes from what it wrote.  Every fleet's seeds run on one pool of ``executor`` (``bench.jobs``
-    local processes, or a Dask cluster), opened at the first fleet that is not measured yet (a run that
-    finds every fleet measured opens none); ``ce``'s trainings run in this process.
+    local processes, or a Dask cluster), opened before the first fleet where something is left to measure
+    (a run that finds every fleet measured opens none); ``ce``'s trainings run in this process.
 
     Raises:
+        BadInput: the Dask scheduler cannot be reached (before any fleet is measured).
         Interrupted: Ctrl-C; ``partial`` is the number of fleets measured (in ``out``) before it.
         RunFailed: the pool could not run a fleet's seeds (a Dask cluster gone); the message names the fleet
             and how many fleets before it are measured.
     """
     (out / "scenarios").mkdir(parents=True, exist_ok=True)
+    fleets = [lookup_fleet(bench, index, out) for index in range(bench.count)]
     cells: list[dict[str, Any]] = []
     try:
-        with (
-            contextlib.ExitStack() as stack,
-            tqdm(total=bench.count, desc="generalise", unit="fleet", disable=not progress) as bar,
-        ):
-            opened: list[TaskPool] = []
-
-            def pool() -> TaskPool:
-                if not opened:
-                    opened.append(stack.enter_context(open_pool(executor, bench.jobs, bench.seeds)))
-                return opened[0]
-
-            for index in range(bench.count):
-                cells.append(fleet_cell(bench, index, out, pool, len(cells)))
-                bar.update(1)
+        with contextlib.ExitStack() as stack:
+            todo = any(fleet.missing for fleet in fleets)
+            pool = stack.enter_context(open_pool(executor, bench.jobs, bench.seeds)) if todo else None
+            with tqdm(total=bench.count, desc="generalise", unit="fleet", disable=not progress) as bar:
+                for fleet in fleets:
+                    cells.append(fleet_cell(bench, fleet, out, pool, len(cells)))
+                    bar.update(1)
     except KeyboardInterrupt:  # Ctrl-C (in a fleet's seeds, its training or between fleets)
         raise Interrupted(len(cells)) from None
     return cells
 
 
-def fleet_cell(bench: Benchmark, index: int, out: Path, pool: Callable[[], TaskPool], done: int) -> dict[str, Any]:
-    """Fleet ``index``'s cell (its name, ``describe``, ``ce``'s training and every method's results): the
-    methods cached in ``out`` read back, the others measured on ``pool()`` and written at once.
+@dataclass(frozen=True)
+class FleetLookup:
+    """One fleet of a benchmark and what ``out`` already holds of it.
+
+    Attributes:
+        index: The fleet's index under the generator seed.
+        scenario: The fleet, with the benchmark's overrides.
+        keys: Per method, its ``method_key``.
+        paths: Per method, its results' file.
+        cached: Per method found in ``out`` under its key, the file's content.
+        missing: The methods not found, in the benchmark's order.
+    """
+
+    index: int
+    scenario: Scenario
+    keys: dict[str, dict[str, Any]]
+    paths: dict[str, Path]
+    cached: dict[str, dict[str, Any]]
+    missing: list[str]
+
+
+def lookup_fleet(bench: Benchmark, index: int, out: Path) -> FleetLookup:
+    """Fleet ``index`` of ``bench`` and the methods ``out`` holds results of (under their current key)."""
+    scenario = fleet_scenario(bench, index)
+    keys = {m: method_key(scenario, m, bench.seeds) for m in bench.methods}
+    paths = {m: out / "fleets" / scenario.name / f"{m}-{_digest(k)}.json" for m, k in keys.items()}
+    found = {m: _read(p) for m, p in paths.items()}
+    cached = {m: e for m, e in found.items() if e is not None and e.get("key") == keys[m]}
+    return FleetLookup(index, scenario, keys, paths, cached, [m for m in bench.methods if m not in cached])
+
+
+def fleet_cell(
+    bench: Benchmark, fleet: FleetLookup, out: Path, pool: TaskPool | None, done: int
+) -> dict[str, Any]:
+    """The fleet's cell (its name, ``describe``, ``ce``'s training and every method's results): the cached
+    methods read back, the missing ones measured on ``pool`` and written at once.
 
     Raises:
         RunFailed: the pool could not run the seeds; the message names the fleet and the ``done`` fleets
             measured before it.
     """
-    scenario = fleet_scenario(bench, index)
-    fleet_dir = out / "fleets" / scenario.name
-    fleet_dir.mkdir(parents=True, exist_ok=True)
-    keys = {m: method_key(scenario, m, bench.seeds) for m in bench.methods}
-    paths = {m: fleet_dir / f"{m}-{_digest(k)}.json" for m, k in keys.items()}
-    found = {m: _read(p) for m, p in paths.items()}
-    cached = {m: e for m, e in found.items() if e is not None and e.get("key") == keys[m]}
-    missing = [m for m in bench.methods if m not in cached]
-    if missing:
-        toml = fleet_toml(bench.generator_seed, index)
+    scenario, cached = fleet.scenario, dict(fleet.cached)
+    if fleet.missing:
+        assert pool is not None, "a fleet to measure needs a pool"
+        toml = fleet_toml(bench.generator_seed, fleet.index)
         (out / "scenarios" / f"{scenario.name}.toml").write_text(toml, encoding="utf-8")
         try:
-            measured, training = measure_methods(scenario, missing, bench, out, pool())
+            measured, training = measure_methods(scenario, fleet.missing, bench, out, pool)
         except RunFailed as exc:
             raise RunFailed(f"{scenario.name}: {exc}; {kept_message(done, out)}") from None
-        for m in missing:
-            cached[m] = {"key": keys[m], "result": measured[m], "training": training if m == WITH_TRAINING else None}
-            _write(paths[m], cached[m])
+        for m in fleet.missing:
+            cached[m] = {"key": fleet.keys[m], "result": measured[m], "training": training if m == WITH_TRAINING else None}
+            fleet.paths[m].parent.mkdir(parents=True, exist_ok=True)
+            _write(fleet.paths[m], cached[m])
     training = cached[WITH_TRAINING]["training"] if WITH_TRAINING in cached else None
     methods = {m: cached[m]["result"] for m in bench.methods}
     return {"name": scenario.name, "fleet": describe(scenario), "training": training, "methods": methods}

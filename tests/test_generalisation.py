@@ -119,7 +119,8 @@ def test_plan_window_counts_the_ranges_outside() -> None:
 
 def test_bad_options_are_one_line(tmp_path: Path) -> None:
     for args in (["--seeds", "1"], ["--count", "0"], ["--methods", "straight,zigzag"], ["--set", "planner.fim.penalty"],
-                 ["--set", "planner.fim.penalty=1,2"], ["--set", "planner.fim.nonsense=1", "--count", "1"]):  # fmt: skip
+                 ["--set", "planner.fim.penalty=1,2"], ["--set", "planner.fim.nonsense=1", "--count", "1"],
+                 ["--executor", "ray://h:1"], ["--executor", "dask://127.0.0.1:9", "--count", "1"]):  # fmt: skip
         done = run_cli("generalise", "--generator-seed", "1", *args, "--out", str(tmp_path))
         lines = [ln for ln in done.stderr.splitlines() if ln.strip()]
         assert done.returncode == 2 and len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
