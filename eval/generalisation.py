@@ -10,7 +10,9 @@ window on a fleet where it leaves [r_min, r_fit] although ``straight`` or ``zigz
 
 Each method's results on a fleet are written as soon as they are measured, one file per (fleet, method,
 the scenario the method sees, seeds) (``run_benchmark``), so a run that stops resumes from them and a rerun
-with other options of one method (``--set planner.fim.horizon=3``) measures that method alone.
+with other options of one method (``--set planner.fim.horizon=3``) measures that method alone.  The noise
+seeds of every fleet run on one pool (``eval.executor``: this machine's cores or a Dask cluster); ``ce``'s
+training per fleet and the plan windows run in this process.  The results do not depend on the pool.
 """
 
 from __future__ import annotations
