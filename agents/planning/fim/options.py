@@ -37,6 +37,9 @@ class FimOptions(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
             cost.r_fit_m], per pair and cycle, in the criterion's units per metre (unused when hard).
         infeasible_penalty: ``window = "feasible"``: the soft penalty (criterion units per metre outside)
             of a decision where no leaf keeps the window.
+        keep_r_min: ``window = "feasible"``: where no leaf keeps the whole window, give up r_fit alone and
+            keep r_min hard (the metres below ``cost.r_min_m`` first, the criterion second: a master can
+            always turn away from a slave); false: give up r_min together with r_fit.
         max_leaves: Largest tree searched exhaustively; a larger one keeps, level by level, only the
             cheapest nodes that fit (a beam).
         hold_cycles: Cycles each looked-ahead joint action is held (a level of the tree spans this many
@@ -61,6 +64,7 @@ class FimOptions(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     window: Window = "feasible"
     penalty: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)] = 10.0
     infeasible_penalty: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)] = 0.0
+    keep_r_min: bool = False
     max_leaves: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] = 250_000
     hold_cycles: Annotated[int, msgspec.Meta(ge=1, le=100)] = 1
     tail_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 0

@@ -3,6 +3,7 @@ information, exhaustively, by a beam, or by exact branch and bound on the last l
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -152,6 +153,9 @@ class TreeSearch:
         joint, j, least_m = self.search_by(node, Rule(hard=True, penalty=0.0))
         if least_m == 0.0:
             return joint, j
+        if self.options.keep_r_min:
+            floor = replace(node, mission=replace(node.mission, window_m=(node.mission.window_m[0], math.inf)))
+            return self.search_by(floor, Rule(hard=True, penalty=0.0))[:2]
         joint, j, _ = self.search_by(node, Rule(hard=False, penalty=self.options.infeasible_penalty))
         return joint, j
 
