@@ -11,7 +11,7 @@ Zenoh: only the link differs, so both modes give the same trace for the same see
 
 from __future__ import annotations
 
-from collections.abc import Generator, Mapping
+from collections.abc import Callable, Generator, Mapping
 from operator import attrgetter
 from typing import Any, Protocol
 
@@ -54,10 +54,19 @@ class Coordinator:
     """Runs one mission of ``steps`` acoustic cycles of ``dt_s`` seconds over ``link`` and ``channel``.
 
     After ``run`` (or after it raised), ``records``, ``states`` and ``channel.log`` hold what was computed.
+    ``on_tick(time_s)`` (a progress report) hears of every node tick once the agents have answered it.
     """
 
-    def __init__(self, link: AgentLink, channel: Channel, steps: int, dt_s: float) -> None:
+    def __init__(
+        self,
+        link: AgentLink,
+        channel: Channel,
+        steps: int,
+        dt_s: float,
+        on_tick: Callable[[float], None] | None = None,
+    ) -> None:
         self.link, self.channel, self.steps, self.dt_s = link, channel, steps, dt_s
+        self.on_tick = on_tick
         self.records: list[NodeRecord] = []
         self.states: dict[str, KinematicState] = {}
         self.env = simpy.Environment()
@@ -85,6 +94,8 @@ class Coordinator:
                 self._absorb(name, outputs[name], transmit=False)
             for name in sorted(outputs):
                 self._transmit_all(outputs[name])
+            if self.on_tick is not None:
+                self.on_tick(cycle * self.dt_s)
         yield _Scheduled(self.env, 0.0, LATE)
         final = self.link.finish()
         for name in sorted(final):

@@ -3,7 +3,8 @@
 ``run_distributed`` writes the scenario to ``DIR/distributed/``, starts ``cenav channel`` and one
 AUV process per agent as separate processes (each in its own session, so Ctrl-C reaches only the
 launcher, which then stops them), writes ``DIR/processes.json`` (name → pid, coordinator included) as
-soon as every agent has joined, waits for the coordinator's result and stops every process, on success,
+soon as every agent has joined, follows the simulated time the coordinator reports node by node (``on_tick``),
+waits for the coordinator's result and stops every process, on success,
 failure and Ctrl-C alike.  The run secret reaches the children through their environment only.
 
 Each agent is a ``python -P -m agents.process`` process that loads the agents' part of the scenario
@@ -23,6 +24,7 @@ import re
 import secrets
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,6 +59,7 @@ def run_distributed(
     policy: Path | None = None,
     *,
     options: DistributedOptions | None = None,
+    on_tick: Callable[[float], None] | None = None,
 ) -> MissionResult:
     """Run one mission with one process per agent plus the coordinator; return its trace.
 
@@ -70,6 +73,8 @@ def run_distributed(
         out_dir: Where the run's files go.
         policy: The trained policy of a ``ce`` run.
         options: How to launch and bound the run (default ``DistributedOptions()``).
+        on_tick: Hears the simulated time of each node tick as the coordinator passes it, seconds (the
+            coordinator's ``tick`` events; e.g. a progress bar).
 
     Raises:
         BadInput: a bad method, agent name or endpoint (nothing is started).
@@ -87,7 +92,7 @@ def run_distributed(
     for attempt in range(PORT_ATTEMPTS):
         endpoint = opts.listen or loopback_endpoint()
         try:
-            return _Launch(job, opts, run_id, endpoint).run()
+            return _Launch(job, opts, run_id, endpoint, on_tick).run()
         except PortTaken:
             if opts.listen is not None or opts.router is not None or attempt == PORT_ATTEMPTS - 1:
                 raise BadInput(f"listen {endpoint}: address already in use") from None
@@ -118,14 +123,21 @@ class _Job:
 class _Launch:
     """One attempt at a distributed run: start the processes, follow them, collect the result."""
 
-    def __init__(self, job: _Job, opts: DistributedOptions, run_id: str, endpoint: str) -> None:
+    def __init__(
+        self,
+        job: _Job,
+        opts: DistributedOptions,
+        run_id: str,
+        endpoint: str,
+        on_tick: Callable[[float], None] | None = None,
+    ) -> None:
         self.job, self.opts, self.run_id, self.endpoint = job, opts, run_id, endpoint
         self.result_file = job.work / "result.msgpack"
         self.commands = ChildCommands(opts, run_id, endpoint, job.work)
         env = dict(os.environ, PYTHONUNBUFFERED="1", **{SECRET_ENV: opts.token or secrets.token_hex(32)})
         self.children = Children(job.work / "logs", env)
         self.events = CoordinatorEvents()
-        self.monitor = RunMonitor(self.children, self.events, opts, self.result_file, self._partial)
+        self.monitor = RunMonitor(self.children, self.events, opts, self.result_file, self._partial, on_tick)
 
     def run(self) -> MissionResult:
         """Start, follow and stop every process; the mission, or ``RunFailed`` / ``Interrupted``."""

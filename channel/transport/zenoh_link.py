@@ -321,6 +321,9 @@ def run_coordinator(
 ) -> CoordinatorResult:
     """Open the coordinator's endpoint, wait for every agent, run the mission, stop the agents.
 
+    ``on_event(event, data)`` hears of ``listening``, each ``joined`` agent, ``ready`` and, once every agent
+    has answered a node tick, ``tick`` with its simulated time ``time_s`` (a launcher's progress bar).
+
     Raises:
         BadInput: the listen endpoint is in use or bad, a connect endpoint unreachable.
     """
@@ -336,7 +339,8 @@ def run_coordinator(
         link.join(spec, settings.startup_timeout_s, lambda name, ack: emit("joined", {"name": name, "pid": ack.pid}))
         timing[0] = time.monotonic() - started
         emit("ready", {"processes": _processes(link)})
-        coordinator = Coordinator(link, channel, spec.steps, spec.dt_s)
+        on_tick = lambda time_s: emit("tick", {"time_s": time_s})  # noqa: E731
+        coordinator = Coordinator(link, channel, spec.steps, spec.dt_s, on_tick)
         cpu0, wall0 = time.process_time(), time.monotonic()
         try:
             coordinator.run()

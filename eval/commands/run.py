@@ -55,7 +55,9 @@ def register(sub: Any) -> None:
         metavar="FILE.mcap",
         help="also write the mission as MCAP (extra cenav[ros])",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar (shown on stderr for long missions)")
+    p.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (shown on stderr for long missions)"
+    )
     from eval.interop.ros2_options import add_ros2_options
 
     add_ros2_options(p)
@@ -151,7 +153,10 @@ def _run(args: argparse.Namespace, scenario: Any, method: Any, name: str, seed: 
 
         options = DistributedOptions(listen=args.listen, run_id=args.run_id)
         try:
-            result = run_distributed(scenario, name, seed, args.out, policy=args.policy, options=options)
+            with mission_bar(scenario, not args.no_progress) as on_tick:
+                result = run_distributed(
+                    scenario, name, seed, args.out, args.policy, options=options, on_tick=on_tick
+                )
         except RunFailed as exc:
             if exc.partial is not None:
                 _write(exc.partial, args.out, method.uses_ranges, figure=False)
@@ -166,7 +171,8 @@ def _run(args: argparse.Namespace, scenario: Any, method: Any, name: str, seed: 
     elif ros2 is not None:
         from eval.interop.live import run_inproc_live
 
-        result = run_inproc_live(scenario, method, seed, ros2)
+        with mission_bar(scenario, not args.no_progress) as on_tick:
+            result = run_inproc_live(scenario, method, seed, ros2, on_tick)
     else:
         with mission_bar(scenario, not args.no_progress) as on_tick:
             result = run_inproc(scenario, method, seed, on_tick)
@@ -205,7 +211,12 @@ def _run(args: argparse.Namespace, scenario: Any, method: Any, name: str, seed: 
 @contextmanager
 def mission_bar(scenario: Any, enabled: bool) -> Iterator[Callable[[float], None]]:
     """A progress bar on stderr in simulated seconds (t = k·Δt up to N·Δt), shown once the mission has run
-    ``PROGRESS_DELAY_S``; yields what to call at each node tick with its simulated time."""
+    ``PROGRESS_DELAY_S``; yields what to call at each node tick with its simulated time.
+
+    The same bar follows every mode: in process (``run_inproc`` and ``--ros2``'s ``run_inproc_live`` call it
+    at each tick), and distributed, where the launcher calls it at each ``tick`` event of the coordinator,
+    the process that owns simulated time (the bar's clock then includes the processes' start-up).
+    """
     from tqdm import tqdm
 
     total_s = scenario.mission.steps * scenario.mission.dt

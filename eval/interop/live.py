@@ -107,9 +107,16 @@ class _TappedLink:
 
 
 def run_inproc_live(
-    scenario: Scenario, method: Method, seed: int, sink: Callable[[Sequence[Stamped]], None]
+    scenario: Scenario,
+    method: Method,
+    seed: int,
+    sink: Callable[[Sequence[Stamped]], None],
+    on_tick: Callable[[float], None] | None = None,
 ) -> MissionResult:
-    """``eval.mission.run_inproc``, with every node's messages handed to ``sink`` as the mission runs."""
+    """``eval.mission.run_inproc``, with every node's messages handed to ``sink`` as the mission runs.
+
+    ``on_tick(time_s)`` (e.g. a progress bar) hears of every node tick, at simulated time ``time_s``.
+    """
     mission = agent_mission(scenario)
     plan = plan_for(mission, method, seed)
     cores = build_mission_cores(mission, method, seed, plan)
@@ -120,6 +127,7 @@ def run_inproc_live(
         make_channel(scenario.channel, seed, scenario.environment.sound_speed),
         scenario.mission.steps,
         scenario.mission.dt,
+        on_tick,
     )
     link.coordinator = coordinator
     records = coordinator.run()

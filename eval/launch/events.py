@@ -1,7 +1,7 @@
 """Following a distributed run: the coordinator's events, the children's exits, and failing fast.
 
-The coordinator prints one JSON line per event (``listening``, ``joined``, ``ready``, ``done``); a reader
-thread queues them, with ``eof`` when its stdout closes.  ``RunMonitor`` waits for the event a stage needs
+The coordinator prints one JSON line per event (``listening``, ``joined``, ``ready``, one ``tick`` per node
+with its simulated time, ``done``); a reader thread queues them, with ``eof`` when its stdout closes.  ``RunMonitor`` waits for the event a stage needs
 while watching the children, and ends the run with one message naming who failed: an agent that ended
 before it joined, a coordinator its agents lost (hung or killed), agents that all left, or a stage past
 its deadline.
@@ -61,6 +61,7 @@ class RunMonitor:
         opts: The launcher's options (lease, stop timeout).
         result_file: Where the coordinator writes its result.
         partial: What the run computed so far, for a ``RunFailed``.
+        on_tick: Hears the simulated time of each node tick of the mission, seconds (a progress bar).
     """
 
     def __init__(
@@ -70,9 +71,10 @@ class RunMonitor:
         opts: DistributedOptions,
         result_file: Path,
         partial: Callable[[], object | None],
+        on_tick: Callable[[float], None] | None = None,
     ) -> None:
         self.children, self.events, self.opts = children, events, opts
-        self.result_file, self.partial = result_file, partial
+        self.result_file, self.partial, self.on_tick = result_file, partial, on_tick
         self._joined: set[str] = set()
         self._orphaned_since: float | None = None
 
@@ -104,12 +106,16 @@ class RunMonitor:
                 return False
 
     def wait_coordinator(self, deadline: float) -> None:
-        """Wait for the end of the mission: the coordinator's stdout closes, then it exits."""
+        """Wait for the end of the mission (the coordinator's stdout closes, then it exits), passing on
+        each node tick's simulated time to ``on_tick``."""
         while True:
             event = self.next_event(deadline, "the mission")
             if event.get("event") == "eof":
                 self.children.wait_exit(COORDINATOR, deadline - time.monotonic())
                 return
+            time_s = event.get("time_s")
+            if event.get("event") == "tick" and self.on_tick is not None and isinstance(time_s, int | float):
+                self.on_tick(float(time_s))
 
     def check_starting(self, event: Event) -> None:
         """Fail at once when an agent process ends before it joined (instead of at the start-up timeout)."""
