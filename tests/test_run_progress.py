@@ -46,7 +46,11 @@ def _run(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[str, str]
 
 
 def _shown_and_quiet(
-    small: Path, tmp_path: Path, extra: list[str], capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+    small: Path,
+    tmp_path: Path,
+    extra: list[str],
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """Run ``cenav run small EXTRA`` with the bar and with ``--no-progress``; check both."""
     import eval.commands.run as run_command
