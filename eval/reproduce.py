@@ -163,7 +163,7 @@ def _run_tasks(
     with open_processes(1) as trainer, deferred_interrupt() as interrupted:
         try:
             compiled = options.device == "cpu" and min(options.jobs or cores(), cores()) >= 2
-            seconds = {"compile kernels": compile_ahead(GROUPS, interrupted)} if compiled else {}
+            seconds = {"compile kernels": compile_ahead(GROUPS, interrupted, trainer)} if compiled else {}
         except BaseException:
             trainer.stop()
             raise

@@ -3,19 +3,25 @@
 The reproduction is a handful of tasks.  On a machine whose numba cache is cold, compiling the training
 kernels takes a minute of one core, so:
 
-* two processes compile the kernels at once (``training.warmup``: the rollout, and the rest), and end;
-* then one process of its own trains the default variant, then the ``table2`` reference (the kernels
-  loaded from numba's cache), shipping each chosen run's policy as it finishes, while the evaluation pool
-  runs the methods without a policy (``dr``, ``straight``, ``zigzag``, ``random``) and each shipped policy
-  as soon as it is there.
+* the training process first loads the kernels numba's disk cache holds (``training.warmup.cached_kernels``,
+  which compiles nothing); on a warm cache that is all, and no other process starts;
+* two processes compile the missing kernels at once (``training.warmup``: the rollout, and the rest), and end;
+* then the training process trains the default variant, then the ``table2`` reference (the kernels loaded
+  from numba's cache), shipping each chosen run's policy as it finishes, while the evaluation pool runs the
+  methods without a policy (``dr``, ``straight``, ``zigzag``, ``random``) and each shipped policy as soon
+  as it is there.
 
-The parent imports neither torch nor numba: the training process alone holds them.  Every mission is the
-same as in a serial run (a task is one method group on one seed, and every noise draw is keyed by the seed),
-and so is every training, so the results do not depend on this order.
+The parent imports neither torch nor numba: the training process alone holds them.  Its OpenMP threads
+(numba's parallel loops, torch's) wait for work passively (``OMP_WAIT_POLICY=PASSIVE`` unless the user set
+it): the evaluation workers share the cores with them, and a thread that spins between two parallel loops
+holds a core a worker needs.  Every mission is the same as in a serial run (a task is one method group on
+one seed, and every noise draw is keyed by the seed), and so is every training, so the results do not
+depend on this order.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -71,6 +77,7 @@ def train_and_ship(task: TrainingTask, device: str, progress: bool, threads: int
     with ``chosen_run`` and ``policy`` (the shipped ``.pt``) added."""
     import threading
 
+    passive_waits()
     import torch
 
     from eval.training_runs import choose_run, train_variant
@@ -87,6 +94,24 @@ def train_and_ship(task: TrainingTask, device: str, progress: bool, threads: int
     return summary
 
 
+def passive_waits() -> None:
+    """Let this process's OpenMP threads sleep, not spin, while they wait (unless ``OMP_WAIT_POLICY`` is set).
+
+    Read once, when an OpenMP runtime starts (torch's at import, numba's at its first parallel loop): called
+    first in the training process.  It changes no result, only how idle threads wait.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+def load_cached_kernels(names: Sequence[str]) -> list[str]:
+    """A training-process task: load the kernels of ``names`` that numba's disk cache holds; return the others."""
+    from training.warmup import cached_kernels
+
+    passive_waits()
+    held = set(cached_kernels(names))
+    return [name for name in names if name not in held]
+
+
 def warm_kernels(group: Sequence[str]) -> dict[str, float]:
     """A pool task: compile one group of training kernels into numba's disk cache (``training.warmup``)."""
     from training.warmup import compile_kernels
@@ -94,12 +119,18 @@ def warm_kernels(group: Sequence[str]) -> dict[str, float]:
     return compile_kernels(group)
 
 
-def compile_ahead(groups: Sequence[Sequence[str]], interrupted: Interruption) -> float:
-    """Compile the kernel ``groups`` at once, one process each, and end those processes (what the compiler
-    took stays with them, not with the evaluation workers); return the wall time, seconds."""
+def compile_ahead(groups: Sequence[Sequence[str]], interrupted: Interruption, trainer: TaskPool) -> float:
+    """Load in ``trainer`` the kernels numba's cache holds; compile the others, what is left of each of
+    ``groups`` at once, one process each, and end those processes (what the compiler took stays with them,
+    not with the evaluation workers or the trainer); return the wall time, seconds."""
     from eval.executor import open_processes
 
     start = time.perf_counter()
+    names = [name for group in groups for name in group]
+    missing = set(_waited(trainer.executor.submit(load_cached_kernels, names), interrupted))
+    groups = [left for left in ([n for n in group if n in missing] for group in groups) if left]
+    if not groups:
+        return time.perf_counter() - start
     with open_processes(len(groups)) as pool:
         try:
             pending = {pool.executor.submit(warm_kernels, list(group)) for group in groups}
@@ -110,6 +141,15 @@ def compile_ahead(groups: Sequence[Sequence[str]], interrupted: Interruption) ->
             pool.stop()
             raise
     return time.perf_counter() - start
+
+
+def _waited(future: Future[Any], interrupted: Interruption) -> Any:
+    """``future``'s result, Ctrl-C checked every ``POLL_S`` while waiting."""
+    pending = {future}
+    while pending:
+        _, pending = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+        interrupted.check()
+    return future.result()
 
 
 @dataclass

@@ -7,6 +7,9 @@ training on a machine pays for it (about a minute, one core; ``_rollout_tabular`
 ``GROUPS`` at once, and a training started after them loads every kernel from the cache.  Compiling is all
 it changes; the kernels are the ones a training would compile itself, bit for bit.
 
+``cached_kernels`` asks numba's disk cache, without compiling, which kernels it already holds for these
+signatures (and loads them), so that a run on a warm cache starts no compiling process at all.
+
 ``SIGNATURES`` is written in ``signature_code``'s notation (``float64[2]``: a C-contiguous 2-D array of
 float64); ``tests/test_edges2.py`` checks it against the types a training really passes.  A signature that
 no longer fits its kernel is skipped (the training then compiles that kernel itself, as without this module).
@@ -86,3 +89,27 @@ def compile_kernels(names: Sequence[str]) -> dict[str, float]:
             continue
         seconds[name] = time.perf_counter() - start
     return seconds
+
+
+def cached_kernels(names: Sequence[str]) -> list[str]:
+    """The kernels of ``names`` that numba's disk cache holds for their ``SIGNATURES`` (for this numba, this
+    machine and the kernels' source as it is), each loaded into this process; nothing is compiled.
+
+    A kernel whose cache cannot be read, or whose signature no longer fits, counts as not cached (its
+    compiling is then left to ``compile_kernels``, or to the training).
+    """
+    from training import kernel
+
+    kernel.configure_threading()
+    held: list[str] = []
+    for name in names:
+        dispatcher = getattr(kernel, name)
+        try:
+            signature = numba_types(SIGNATURES[name])
+            if dispatcher._cache.load_overload(signature, dispatcher.targetctx) is None:
+                continue
+            dispatcher.compile(signature)  # registers the cached code (loaded again, in milliseconds)
+        except Exception:
+            continue
+        held.append(name)
+    return held
