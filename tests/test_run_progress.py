@@ -65,6 +65,33 @@ def _shown_and_quiet(
     assert (a / "trace.csv").read_bytes() == (b / "trace.csv").read_bytes()
 
 
+#: A stand-in coordinator: three node ticks and two malformed ones among them, then it ends.
+TICKING_COORDINATOR = (
+    "import json; say = lambda e: print(json.dumps(e), flush=True); "
+    "say({'event': 'tick', 'time_s': 0.0}); say({'event': 'tick', 'time_s': 'soon'}); "
+    "say({'event': 'tick', 'time_s': 10}); say({'event': 'tick'}); say({'event': 'tick', 'time_s': 20.0})"
+)
+
+
+def test_the_monitor_passes_on_each_tick_the_coordinator_reports(tmp_path: Path) -> None:
+    import os
+    import sys
+    import time
+
+    from eval.launch.children import Children
+    from eval.launch.events import CoordinatorEvents, RunMonitor
+
+    children, events = Children(tmp_path, dict(os.environ)), CoordinatorEvents()
+    times_s: list[float] = []
+    monitor = RunMonitor(children, events, BUSY, tmp_path / "result.msgpack", lambda: None, times_s.append)
+    children.spawn("coordinator", [sys.executable, "-c", TICKING_COORDINATOR], read_stdout=events.read)
+    try:
+        monitor.wait_coordinator(time.monotonic() + 120.0)
+    finally:
+        children.stop_all(1.0)
+    assert times_s == [0.0, 10.0, 20.0]  # the malformed ones skipped
+
+
 @pytest.mark.slow
 def test_the_launcher_hears_every_node_tick_of_a_distributed_run(small: Path, tmp_path: Path) -> None:
     scenario = load_scenario(str(small))
