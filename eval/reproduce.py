@@ -11,7 +11,7 @@ Two trainings, batched over the training seeds:
 The evaluated policy is the best converged run of the default variant (lowest greedy cost, distance cost
 0 first).  Every method runs over the same noise seeds (common random numbers).  The trainings run in a
 process of their own, the evaluations on a pool, at once where they can (``eval.reproduce_tasks``); this
-process imports neither torch nor numba, and draws the main training's figures while the reference trains.
+process imports neither torch nor numba.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import math
 import platform
 import resource
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -115,13 +115,8 @@ def reproduce(
         ref_scenario = reference_scenario(base, capped=max_iterations is None)
         ref_task = TrainingTask(ref_scenario, train_list, out / "training_table2", out, "policy_table2", "train table2")
     noise_seeds = seed_list(base, seeds)
-    main, reference, per_seed, stage_seconds, drawn = _run_tasks(
-        base,
-        main_task,
-        ref_task,
-        noise_seeds,
-        RunOptions(jobs, device, progress, threads),
-        lambda summary: _draw_training(out, base, summary, sorted(noise_seeds)),
+    main, reference, per_seed, stage_seconds = _run_tasks(
+        base, main_task, ref_task, noise_seeds, RunOptions(jobs, device, progress, threads)
     )
     metrics = summarize(base, list(METHODS), per_seed["main"])
     if reference is not None:
@@ -133,7 +128,7 @@ def reproduce(
         "command": {"seeds": seeds, "train_seeds": train_seeds, "variant": variant, "compare": compare,
                     "device": device, "jobs": jobs},
     }  # fmt: skip
-    _write_outputs(out, base, trained, chosen_variant, main, run, metrics, stage_seconds, extras, start, drawn)
+    _write_outputs(out, base, trained, chosen_variant, main, run, metrics, stage_seconds, extras, start)
     return metrics
 
 
@@ -147,32 +142,18 @@ class RunOptions:
     threads: int | None
 
 
-@dataclass(frozen=True)
-class TrainingFigures:
-    """What the parent draws of the main training while the reference trains: Figs. 6–14 and the plan
-    the shipped policy's greedy rollout executes."""
-
-    figures: dict[str, Path]
-    greedy_plan: np.ndarray
-
-
 def _run_tasks(
     base: Scenario,
     main_task: TrainingTask,
     ref_task: TrainingTask | None,
     noise_seeds: Sequence[int],
     options: RunOptions,
-    draw: Callable[[Mapping[str, Any]], TrainingFigures],
-) -> tuple[dict[str, Any], dict[str, Any] | None, dict[str, dict[int, Any]], dict[str, float], TrainingFigures]:
+) -> tuple[dict[str, Any], dict[str, Any] | None, dict[str, dict[int, Any]], dict[str, float]]:
     """Compile, train, ship and evaluate (``eval.reproduce_tasks.Overlap``); Ctrl-C stops every process.
-
-    ``draw(main)`` runs in this process once the main training is done, while the reference trains and the
-    pool evaluates (a Ctrl-C is noted meanwhile, and acted on when it returns).
 
     Returns:
         The main training's summary, the reference's (or ``None``), per-seed results by label (``main``:
-        every method of ``METHODS``, ``table2``: ``ce`` with the reference's policy), the stage times and
-        what ``draw`` returned.
+        every method of ``METHODS``, ``table2``: ``ce`` with the reference's policy) and the stage times.
     """
     from eval.executor import LOCAL_EXECUTOR, cores, deferred_interrupt, open_pool, open_processes
     from training.warmup import GROUPS
@@ -194,8 +175,6 @@ def _run_tasks(
                 work.evaluate("main", base, baselines, noise_seeds, None)
                 main = work.result(main_future, main_task.desc)
                 work.evaluate("main", base, ["ce"], noise_seeds, Path(main["policy"]))
-                drawn = draw(main)
-                work.seconds["training figures"] = time.perf_counter() - work.start
                 reference = work.result(ref_future, "train table2") if ref_future is not None else None
                 if reference is not None:
                     work.evaluate("table2", base, ["ce"], noise_seeds, Path(reference["policy"]))
@@ -203,35 +182,7 @@ def _run_tasks(
             except BaseException:  # Ctrl-C, or a task that failed: end every process now, not after the queue
                 work.stop()
                 raise
-    return main, reference, per_seed, work.seconds, drawn
-
-
-def _draw_training(out: Path, base: Scenario, main: Mapping[str, Any], noise_seeds: Sequence[int]) -> TrainingFigures:
-    """Figs. 6–14 of the main training (its shipped ``out/policy.pt``) over ``noise_seeds``, into ``out/figures``."""
-    from agents.planning.planners import planning_problem
-    from agents.planning.policy import load_policy, policy_rollout
-    from eval.figures import FigureData, write_figures
-    from eval.ocean_summary import depth_series
-
-    policy = out / "policy.pt"
-    errors, first = mission_errors(base, policy, noise_seeds)
-    problem = planning_problem(base.mission, base.masters, base.slaves, base.mdp)
-    loaded = load_policy(policy)
-    trace = policy_rollout(problem, loaded)
-    data = FigureData(
-        histories=main["histories"],
-        chosen_seed=main["runs"][int(main["chosen_run"])]["seed"],
-        problem=problem,
-        spec=loaded.spec,
-        trace=trace,
-        records=first.records,
-        record_seed=first.seed,
-        errors_m=errors,
-        slave_names=[s.name for s in base.slaves],
-        master_names=[m.name for m in base.masters],
-        depths=depth_series(base),
-    )
-    return TrainingFigures(write_figures(data, out / "figures"), trace.plan)
+    return main, reference, per_seed, work.seconds
 
 
 def _write_outputs(
@@ -245,17 +196,36 @@ def _write_outputs(
     stage_seconds: dict[str, float],
     extras: Mapping[str, Any],
     start: float,
-    drawn: TrainingFigures,
 ) -> None:
-    """The methods' figure, metrics.json/md, table3.md and report.md (in this process), beside ``drawn``."""
-    from agents.planning.policy import state_spec
-    from eval.figures import fig_methods
+    """The error curves, the figures, metrics.json/md, table3.md and report.md (in this process)."""
+    from agents.planning.planners import planning_problem
+    from agents.planning.policy import load_policy, policy_rollout, state_spec
+    from eval.figures import FigureData, fig_methods, write_figures
     from eval.montecarlo import write_eval_outputs, write_metrics_json
     from eval.ocean_plots import plot_sound_speed
-    from eval.ocean_summary import SOUND_SPEED_FIGURE, has_profile
+    from eval.ocean_summary import SOUND_SPEED_FIGURE, depth_series, has_profile
     from eval.reproduce_report import write_report, write_table3
 
-    figures = dict(drawn.figures)
+    policy = out / "policy.pt"
+    noise_seeds = metrics["seeds"]
+    errors, first = mission_errors(base, policy, noise_seeds)
+    problem = planning_problem(base.mission, base.masters, base.slaves, base.mdp)
+    loaded = load_policy(policy)
+    trace = policy_rollout(problem, loaded)
+    data = FigureData(
+        histories=main["histories"],
+        chosen_seed=main["runs"][run]["seed"],
+        problem=problem,
+        spec=loaded.spec,
+        trace=trace,
+        records=first.records,
+        record_seed=first.seed,
+        errors_m=errors,
+        slave_names=[s.name for s in base.slaves],
+        master_names=[m.name for m in base.masters],
+        depths=depth_series(base),
+    )
+    figures = write_figures(data, out / "figures")
     figures["methods"] = fig_methods(metrics, out / "figures" / "methods.png")
     if has_profile(base):
         figures["sound_speed"] = plot_sound_speed(base, out / "figures" / SOUND_SPEED_FIGURE)
@@ -269,7 +239,7 @@ def _write_outputs(
         "training": _training_block(main, run),
         "reference_table2": extras["reference_table2"],
         "reference_max_iterations": extras["reference_max_iterations"],
-        "greedy_plan_check": bool(np.array_equal(drawn.greedy_plan, main["greedy_plans"][:, run])),
+        "greedy_plan_check": bool(np.array_equal(trace.plan, main["greedy_plans"][:, run])),
         "spec": state_spec(trained.mdp, len(base.masters), len(base.slaves), base.mission.steps).to_dict(),
         "stage_seconds": stage_seconds,
         "total_seconds": time.perf_counter() - start,
