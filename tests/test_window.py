@@ -220,3 +220,72 @@ def test_the_feasible_guard_falls_back_to_the_soft_total_where_no_leaf_keeps_the
     assert hard[3].min() == 0.0
     np.testing.assert_array_equal(feasible[1], hard[1])
     np.testing.assert_array_equal(feasible[3], hard[3])
+
+
+@pytest.mark.parametrize(
+    ("masters", "slaves", "horizon", "window_m"),
+    [
+        (2, 2, 2, (100.0, 700.0)),  # feasible: the hard window
+        (2, 2, 2, (50.0, 250.0)),  # infeasible: r_min alone, hard
+        (2, 3, 1, (20.0, 60.0)),
+        (2, 2, 2, (300.0, 320.0)),  # r_min binds where the whole window cannot be kept
+    ],
+)
+@pytest.mark.parametrize("bounded", [False, True])
+def test_keep_r_min_gives_up_r_fit_alone(
+    masters: int,
+    slaves: int,
+    horizon: int,
+    window_m: tuple[float, float],
+    bounded: bool,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``keep_r_min``: the hard decision where a leaf keeps the window, else the hard decision of the
+    window [r_min, ∞) by the exhaustive search (never the soft fallback's)."""
+    if bounded:
+        monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
+        monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
+    problem = _windowed(_problem(masters, slaves, steps=6), window_m)
+    floor_problem = _windowed(problem, (window_m[0], math.inf))
+    planner = FimPlanner(horizon=horizon, window="feasible", keep_r_min=True)
+    poses, js = _start(problem)
+    mission = Mission.of(problem)
+    for step in (0, 4):
+        hard, least = _lexicographic_decision(problem, step, poses, js, horizon, "trace")
+        floored, _ = _lexicographic_decision(floor_problem, step, poses, js, horizon, "trace")
+        joint, _ = planner.decide(
+            mission, step, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js))
+        )
+        assert tuple(int(v) for v in joint) == (hard if least == 0.0 else floored)
+
+
+def test_keep_r_min_differs_from_the_soft_fallback_where_r_min_binds() -> None:
+    """Where no sequence keeps [300, 320] m, the kept r_min and the soft fallback (information alone)
+    decide differently, and the kept one's best sequence passes fewer metres below r_min than the
+    information's best does."""
+    problem = _windowed(_problem(2, 2, steps=6), (300.0, 320.0))
+    floor_problem = _windowed(problem, (300.0, math.inf))
+    poses, js = _start(problem)
+    scored = _sequences(problem, 0, poses, js, 2, "trace")
+    below = _sequences(floor_problem, 0, poses, js, 2, "trace")  # the same sequences, in the same order
+    _, least = _lexicographic_decision(problem, 0, poses, js, 2, "trace")
+    floored, least_below = _lexicographic_decision(floor_problem, 0, poses, js, 2, "trace")
+    informed = min(range(len(scored)), key=lambda k: scored[k][1])
+    assert least > 0.0
+    assert floored != _penalised_decision(scored, 0.0)
+    assert least_below < below[informed][0]
+
+
+def test_the_feasible_guard_keeps_r_min_where_no_leaf_keeps_the_window() -> None:
+    """The guard's leaves (``leaf_scores``) under ``keep_r_min``: those of the hard window [r_min, ∞)."""
+    problem = _windowed(_problem(2, 2, steps=6), (50.0, 250.0))
+    floor_problem = _windowed(problem, (50.0, math.inf))
+    poses, js = _start(problem)
+    args = (Mission.of(problem), 0, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js)))
+    floor_args = (Mission.of(floor_problem), *args[1:])
+    kept = FimPlanner(horizon=2, window="feasible", keep_r_min=True, guard_cycles=0).leaf_scores(*args)
+    hard = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*floor_args)
+    full = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
+    assert full[3].min() > 0.0
+    for got, expected in zip(kept, hard, strict=True):
+        np.testing.assert_array_equal(got, expected)

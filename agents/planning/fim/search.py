@@ -45,6 +45,17 @@ class DecisionNode:
     information: info.Sym2
 
 
+def floor(node: DecisionNode) -> DecisionNode:
+    """``node`` with its window reduced to its lower bound, [r_min, ∞) (``keep_r_min``)."""
+    mission = node.mission
+    return replace(node, mission=replace(mission, window_m=(mission.window_m[0], math.inf)))
+
+
+def floored(mission: Mission) -> bool:
+    """Whether ``mission``'s window is a lower bound alone (``floor``)."""
+    return math.isinf(mission.window_m[1])
+
+
 class TreeSearch:
     """The receding-horizon search of ``fim`` with its options (``agents.planning.fim``'s docstring).
 
@@ -120,7 +131,9 @@ class TreeSearch:
             j = js[-1]
             cycle += len(levels.terms[level])
         total = per_slave.sum(axis=0) + penalty
-        if self.options.window == "feasible" and violation.min() > 0.0:  # no leaf keeps the window
+        if self.options.window == "feasible" and violation.min() > 0.0 and not floored(mission):
+            if self.options.keep_r_min:  # no leaf keeps the window: r_min alone, hard
+                return self.tree(floor(node))
             total, violation = total + self.options.infeasible_penalty * violation, np.zeros_like(violation)
         return per_slave, total, roots, j, seqs, levels, violation
 
@@ -146,7 +159,8 @@ class TreeSearch:
 
         ``window = "feasible"``: the hard search, kept where its leaf keeps every range inside the window;
         where none of the leaves searched does (the fleet has outgrown the window over the look-ahead), the
-        soft search with ``infeasible_penalty`` instead, which does not chase the violation.
+        soft search with ``infeasible_penalty`` instead, which does not chase the violation; with
+        ``keep_r_min``, the hard search of the window [r_min, ∞) instead (``floor``).
         """
         if self.options.window != "feasible":
             return self.search_by(node, self.rule)[:2]
@@ -154,8 +168,7 @@ class TreeSearch:
         if least_m == 0.0:
             return joint, j
         if self.options.keep_r_min:
-            floor = replace(node, mission=replace(node.mission, window_m=(node.mission.window_m[0], math.inf)))
-            return self.search_by(floor, Rule(hard=True, penalty=0.0))[:2]
+            return self.search_by(floor(node), Rule(hard=True, penalty=0.0))[:2]
         joint, j, _ = self.search_by(node, Rule(hard=False, penalty=self.options.infeasible_penalty))
         return joint, j
 
