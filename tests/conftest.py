@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +13,12 @@ import pytest
 from eval.scenario import Scenario, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
+
+# A suite started in the background by a non-interactive shell (``cmd &``, nohup) inherits SIGINT ignored,
+# and so would every process it starts: they would ignore the Ctrl-C that the interrupt tests send.  A caught
+# signal is reset to its default at exec, so catching it here gives those processes what a terminal gives.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")
