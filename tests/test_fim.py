@@ -189,7 +189,7 @@ def test_a_decision_equals_the_exhaustive_search(
         monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
         monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 4 * len(range(3)) ** masters)
     problem = _problem(masters, slaves, steps=6)
-    planner = FimPlanner(horizon=horizon, criterion=criterion, penalty=penalty, window="soft")  # type: ignore[arg-type]
+    planner = FimPlanner(hold_cycles=1, horizon=horizon, criterion=criterion, penalty=penalty, window="soft")  # type: ignore[arg-type]
     poses, js = _start(problem)
     for step in (0, 4):  # step 4: the horizon is cut at the mission's end for horizon 3
         expected, after = _brute_decision(problem, step, poses, js, horizon, criterion, penalty, None)
@@ -241,7 +241,7 @@ def test_the_e_optimal_criterion_with_a_held_look_ahead_equals_the_exhaustive_se
 
 def test_holding_and_a_tail_change_the_plan_only_when_asked() -> None:
     problem = _problem(1, 3, steps=12)
-    plain = FimPlanner(horizon=2).plan(problem, np.random.default_rng(0))
+    plain = FimPlanner(hold_cycles=1, horizon=2).plan(problem, np.random.default_rng(0))
     assert np.array_equal(
         plain, FimPlanner(horizon=2, hold_cycles=1, tail_cycles=0).plan(problem, np.random.default_rng(0))
     )
@@ -258,7 +258,7 @@ def test_holding_and_a_tail_change_the_plan_only_when_asked() -> None:
 
 def test_the_whole_plan_replans_every_cycle_and_carries_j_forward() -> None:
     problem = _problem(2, 2, steps=5)
-    plan = FimPlanner(horizon=2).plan(problem, np.random.default_rng(0))
+    plan = FimPlanner(hold_cycles=1, horizon=2).plan(problem, np.random.default_rng(0))
     poses, js = _start(problem)
     for k in range(problem.steps):
         joint, js = _brute_decision(problem, k, poses, js, 2, "trace", 10.0, None)
@@ -269,11 +269,11 @@ def test_the_whole_plan_replans_every_cycle_and_carries_j_forward() -> None:
             )
             poses[i] = (x, y, psi)
     assert plan.shape == (5, 2) and plan.dtype == np.int64
-    assert np.array_equal(plan, FimPlanner(horizon=2).plan(problem, np.random.default_rng(9)))  # no rng used
+    assert np.array_equal(plan, FimPlanner(hold_cycles=1, horizon=2).plan(problem, np.random.default_rng(9)))  # no rng used
 
 
 def test_an_equal_problem_is_planned_once(monkeypatch: pytest.MonkeyPatch) -> None:
-    planner = FimPlanner(horizon=1)
+    planner = FimPlanner(hold_cycles=1, horizon=1)
     first = planner.plan(_problem(2, 2, steps=4), np.random.default_rng(0))
     calls: list[int] = []
     original = planner._plan
@@ -307,7 +307,7 @@ def test_under_a_loss_model_ranges_are_weighted_by_their_delivery_probability() 
     assert p[4] == 0.0  # beyond the slot's reach
     poses, js = _start(problem)
     expected, after = _brute_decision(problem, 0, poses, js, 2, "trace", 10.0, delivery)
-    joint, j = _fim_decision(FimPlanner(horizon=2), problem, 0, poses, js)
+    joint, j = _fim_decision(FimPlanner(hold_cycles=1, horizon=2), problem, 0, poses, js)
     assert joint == expected and np.allclose(j, np.stack(after), rtol=1e-10)
 
 
@@ -342,7 +342,7 @@ def test_the_window_penalty_counts_metres_and_steers_back_into_the_window() -> N
     excess = {}
     for weight in (0.0, 10.0):
         pos = master_tracks_m(
-            problem, FimPlanner(horizon=2, penalty=weight, window="soft").plan(problem, np.random.default_rng(0))
+            problem, FimPlanner(hold_cycles=1, horizon=2, penalty=weight, window="soft").plan(problem, np.random.default_rng(0))
         )[0]
         r = np.hypot(*(pos[0, 1:] - nodes[0, 1:]).T)
         excess[weight] = np.clip(r - 700.0, 0.0, None)
@@ -364,11 +364,11 @@ class _BeamRecorder(FimPlanner):
 
 def test_a_beam_is_used_only_beyond_max_leaves() -> None:
     problem = _problem(3, 2, steps=4)
-    exhaustive = FimPlanner(horizon=2).plan(problem, np.random.default_rng(0))
-    fits = _BeamRecorder(horizon=2, max_leaves=27**2)
+    exhaustive = FimPlanner(hold_cycles=1, horizon=2).plan(problem, np.random.default_rng(0))
+    fits = _BeamRecorder(hold_cycles=1, horizon=2, max_leaves=27**2)
     assert np.array_equal(fits.plan(problem, np.random.default_rng(0)), exhaustive)
     assert fits.kept and all(kept == offered for offered, kept in fits.kept)  # the tree fits: no pruning
-    narrow = _BeamRecorder(horizon=3, max_leaves=27 * 5)
+    narrow = _BeamRecorder(hold_cycles=1, horizon=3, max_leaves=27 * 5)
     beam = narrow.plan(problem, np.random.default_rng(0))
     assert beam.shape == (4, 3) and beam.min() >= 0 and beam.max() < 3
     assert (27, 5) in narrow.kept  # 27 parents at the first level, 5 kept: a beam was searched
@@ -378,7 +378,7 @@ def test_options_sensing_and_registry() -> None:
     assert resolve_planner("fim") is FimPlanner
     problem = _problem(2, 1, steps=2)
     with pytest.raises(BadInput, match="no sensing model"):
-        FimPlanner().plan(PlanningProblem(**{**problem.__dict__, "sensing": None}), np.random.default_rng(0))
+        FimPlanner(hold_cycles=1).plan(PlanningProblem(**{**problem.__dict__, "sensing": None}), np.random.default_rng(0))
     for bad, match in (
         ({"horizon": 0}, "planner.fim.horizon"),
         ({"criterion": "volume"}, "planner.fim.criterion"),
@@ -397,7 +397,7 @@ def test_paper_horizon_two_keeps_every_range_in_the_window() -> None:
     sc = load_scenario("paper")
     sensing = sensing_model(sc.noise, sc.filter, sc.channel, (sc.cost.r_min_m, sc.cost.r_fit_m))
     problem = planning_problem(sc.mission, sc.masters, sc.slaves, sc.mdp, sensing=sensing)
-    pos, _ = master_tracks_m(problem, FimPlanner(horizon=2).plan(problem, np.random.default_rng(0)))
+    pos, _ = master_tracks_m(problem, FimPlanner(hold_cycles=1, horizon=2).plan(problem, np.random.default_rng(0)))
     ranges = np.linalg.norm(pos[:, None, 1:] - problem.slave_nodes_m[None, :, 1:], axis=-1)
     assert ranges.min() >= 100.0 and ranges.max() <= 701.0  # a soft penalty: within a metre of r_fit
 
@@ -448,7 +448,7 @@ def test_the_branch_and_bound_scores_few_of_the_paper_leaves(monkeypatch: pytest
 
     monkeypatch.setattr(search_module, "children", counting)
     x, y = problem.master_starts_m.T.copy()
-    FimPlanner(horizon=3).decide(mission, 0, x, y, problem.master_headings_rad.copy(), mission.initial)
+    FimPlanner(hold_cycles=1, horizon=3).decide(mission, 0, x, y, problem.master_headings_rad.copy(), mission.initial)
     leaves = sum(scored[2:])  # after the 49 + 2401 interior nodes
     assert scored[:2] == [49, 49**2] and 0 < leaves < 0.25 * 49**3
 
@@ -531,8 +531,8 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
     from agents.estimation import information as info
 
     problem = _problem(2, 3, steps=8)
-    planner = FimPlanner(horizon=2, window="soft", penalty=1.0, guard_cycles=guard_cycles)
-    tree_only = FimPlanner(horizon=2, window="soft", penalty=1.0, guard_cycles=0)  # the tree's own costs
+    planner = FimPlanner(hold_cycles=1, horizon=2, window="soft", penalty=1.0, guard_cycles=guard_cycles)
+    tree_only = FimPlanner(hold_cycles=1, horizon=2, window="soft", penalty=1.0, guard_cycles=0)  # the tree's own costs
     mission = planner.prepare(problem)
     assert mission.incumbent is not None
     assert np.array_equal(mission.incumbent, planner.plan(problem, np.random.default_rng(0)))
@@ -591,7 +591,7 @@ def test_the_guarded_replanning_never_predicts_a_slave_worse_than_its_incumbent(
     # decides otherwise than the same guard over the tree alone would (never, with no continuation)
     assert (deviated, refused, by_continuation) == counts
     with pytest.raises(BadInput, match=r"planner\.fim\.guard_cycles"):
-        FimPlanner(guard_cycles=-1)
+        FimPlanner(hold_cycles=1, guard_cycles=-1)
 
 
 @pytest.mark.parametrize(
@@ -632,7 +632,7 @@ def test_range_curvature_reaches_the_guarded_costs() -> None:
     from agents.estimation import information as info
 
     problem = _problem(2, 3, steps=8)
-    planner = FimPlanner(horizon=2, window="soft", penalty=1.0, guard_cycles=3, range_curvature=1.2)
+    planner = FimPlanner(hold_cycles=1, horizon=2, window="soft", penalty=1.0, guard_cycles=3, range_curvature=1.2)
     mission = planner.prepare(problem)
     assert mission.incumbent is not None
     poses, _ = _start(problem)

@@ -98,7 +98,7 @@ def test_a_hard_decision_equals_the_lexicographic_exhaustive_search(
         monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
         monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
     problem = _windowed(_problem(masters, slaves, steps=6), window_m)
-    planner = FimPlanner(horizon=horizon, criterion=criterion, window="hard")  # type: ignore[arg-type]
+    planner = FimPlanner(hold_cycles=1, horizon=horizon, criterion=criterion, window="hard")  # type: ignore[arg-type]
     poses, js = _start(problem)
     mission = Mission.of(problem)
     for step in (0, 4):
@@ -117,16 +117,16 @@ def test_the_hard_window_differs_from_the_soft_penalty_where_the_penalty_trades_
     mission = Mission.of(problem)
     j0 = info.sym2(np.stack(js))
     args = (mission, 0, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), j0)
-    hard = [tuple(FimPlanner(horizon=2, window="hard", penalty=p).decide(*args)[0]) for p in (0.0, 1e-6, 1e3)]
+    hard = [tuple(FimPlanner(hold_cycles=1, horizon=2, window="hard", penalty=p).decide(*args)[0]) for p in (0.0, 1e-6, 1e3)]
     assert hard[0] == hard[1] == hard[2]  # the penalty is unused when hard
-    soft_free = tuple(FimPlanner(horizon=2, window="soft", penalty=0.0).decide(*args)[0])
+    soft_free = tuple(FimPlanner(hold_cycles=1, horizon=2, window="soft", penalty=0.0).decide(*args)[0])
     expected, least = _lexicographic_decision(problem, 0, poses, js, 2, "trace")
     assert hard[0] == expected
     assert least > 0.0 or soft_free == expected
 
 
 def test_a_hard_beam_keeps_the_least_violating_parents() -> None:
-    planner = FimPlanner(window="hard", max_leaves=6)
+    planner = FimPlanner(hold_cycles=1, window="hard", max_leaves=6)
     violation = np.array([3.0, 0.0, 0.0, 1.0, 0.0, 2.0])
     cost = np.array([0.0, 5.0, 4.0, 0.0, 6.0, 0.0])
     assert planner.beam_hard(violation, cost, width=3).tolist() == [1, 2]  # two parents fit: (0, 4), (0, 5)
@@ -149,7 +149,7 @@ def test_window_is_an_option_and_feasible_is_the_default() -> None:
     from common.errors import BadInput
 
     with pytest.raises(BadInput, match=r"planner\.fim\.window"):
-        FimPlanner(window="firm")  # type: ignore[arg-type]
+        FimPlanner(hold_cycles=1, window="firm")  # type: ignore[arg-type]
 
 
 def _penalised_decision(scored: list[tuple[float, float, tuple[int, ...]]], penalty: float) -> tuple[int, ...]:
@@ -184,7 +184,7 @@ def test_a_feasible_window_decision_is_hard_where_a_leaf_keeps_the_window_and_so
         monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
         monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
     problem = _windowed(_problem(masters, slaves, steps=6), window_m)
-    planner = FimPlanner(horizon=horizon, window="feasible", infeasible_penalty=penalty)
+    planner = FimPlanner(hold_cycles=1, horizon=horizon, window="feasible", infeasible_penalty=penalty)
     poses, js = _start(problem)
     mission = Mission.of(problem)
     kinds = set()
@@ -208,15 +208,15 @@ def test_the_feasible_guard_falls_back_to_the_soft_total_where_no_leaf_keeps_the
     poses, js = _start(problem)
     mission = Mission.of(problem)
     args = (mission, 0, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js)))
-    hard = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
-    feasible = FimPlanner(horizon=2, window="feasible", infeasible_penalty=3.0, guard_cycles=0).leaf_scores(*args)
+    hard = FimPlanner(hold_cycles=1, horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
+    feasible = FimPlanner(hold_cycles=1, horizon=2, window="feasible", infeasible_penalty=3.0, guard_cycles=0).leaf_scores(*args)
     assert hard[3].min() > 0.0 and not feasible[3].any()
     np.testing.assert_allclose(feasible[1], hard[1] + 3.0 * hard[3], rtol=1e-12)
     inside = _windowed(_problem(2, 2, steps=6), (100.0, 700.0))
     poses, js = _start(inside)
     args = (Mission.of(inside), 0, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js)))
-    hard = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
-    feasible = FimPlanner(horizon=2, window="feasible", guard_cycles=0).leaf_scores(*args)
+    hard = FimPlanner(hold_cycles=1, horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
+    feasible = FimPlanner(hold_cycles=1, horizon=2, window="feasible", guard_cycles=0).leaf_scores(*args)
     assert hard[3].min() == 0.0
     np.testing.assert_array_equal(feasible[1], hard[1])
     np.testing.assert_array_equal(feasible[3], hard[3])
@@ -247,7 +247,7 @@ def test_keep_r_min_gives_up_r_fit_alone(
         monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
     problem = _windowed(_problem(masters, slaves, steps=6), window_m)
     floor_problem = _windowed(problem, (window_m[0], math.inf))
-    planner = FimPlanner(horizon=horizon, window="feasible", keep_r_min=True)
+    planner = FimPlanner(hold_cycles=1, horizon=horizon, window="feasible", keep_r_min=True)
     poses, js = _start(problem)
     mission = Mission.of(problem)
     for step in (0, 4):
@@ -283,9 +283,9 @@ def test_the_feasible_guard_keeps_r_min_where_no_leaf_keeps_the_window() -> None
     poses, js = _start(problem)
     args = (Mission.of(problem), 0, poses[:, 0].copy(), poses[:, 1].copy(), poses[:, 2].copy(), info.sym2(np.stack(js)))
     floor_args = (Mission.of(floor_problem), *args[1:])
-    kept = FimPlanner(horizon=2, window="feasible", keep_r_min=True, guard_cycles=0).leaf_scores(*args)
-    hard = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*floor_args)
-    full = FimPlanner(horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
+    kept = FimPlanner(hold_cycles=1, horizon=2, window="feasible", keep_r_min=True, guard_cycles=0).leaf_scores(*args)
+    hard = FimPlanner(hold_cycles=1, horizon=2, window="hard", guard_cycles=0).leaf_scores(*floor_args)
+    full = FimPlanner(hold_cycles=1, horizon=2, window="hard", guard_cycles=0).leaf_scores(*args)
     assert full[3].min() > 0.0
     for got, expected in zip(kept, hard, strict=True):
         np.testing.assert_array_equal(got, expected)

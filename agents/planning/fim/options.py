@@ -66,7 +66,7 @@ class FimOptions(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     infeasible_penalty: Annotated[float, msgspec.Meta(ge=0.0, le=1e9)] = 0.0
     keep_r_min: bool = False
     max_leaves: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] = 250_000
-    hold_cycles: Annotated[int, msgspec.Meta(ge=1, le=100)] = 1
+    hold_cycles: Annotated[int, msgspec.Meta(ge=1, le=100)] = 3
     tail_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = 0
     guard: bool = True
     guard_cycles: Annotated[int, msgspec.Meta(ge=0, le=1000)] = GUARD_CYCLES
