@@ -12,9 +12,6 @@ from __future__ import annotations
 import json
 import os
 import re
-import shutil
-import signal
-import socket
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -23,52 +20,20 @@ from pathlib import Path
 import pytest
 
 from tests.conftest import REPO, run_cli
+from tests.dask_cluster import HANG_S, kill, local_cluster
 
 pytest.importorskip("distributed")
-DASK = shutil.which("dask") or str(Path(sys.executable).parent / "dask")
-HANG_S = 300.0  # bounds a hang only
 _FLEET_DONE = re.compile(rb"\b[1-9][0-9]*/[0-9]+ \[")  # the bar with at least one fleet finished
 FLEETS = ["--generator-seed", "1", "--seeds", "2", "--set", "mission.steps=10"]  # 100 s missions
 TINY = [*FLEETS, "--methods", "dr,straight"]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _start(args: list[str], log: Path) -> subprocess.Popen[bytes]:
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    with log.open("wb") as fh:
-        return subprocess.Popen([DASK, *args], stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=REPO,
-                                start_new_session=True)  # fmt: skip
-
-
-def _kill(proc: subprocess.Popen[bytes]) -> None:
-    """Kill the process and its whole group."""
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
 
 
 @pytest.fixture
 def cluster(tmp_path: Path) -> Iterator[tuple[str, subprocess.Popen[bytes], subprocess.Popen[bytes]]]:
     """A ``dask scheduler`` and one single-thread ``dask worker`` (no nanny); yields the ``dask://``
     address, the worker and the scheduler."""
-    from distributed import Client
-
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    scheduler = _start(["scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"], tmp_path / "s.log")
-    worker = _start(["worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard"], tmp_path / "w.log")
-    try:
-        with Client(address, timeout=HANG_S) as client:
-            client.wait_for_workers(1, timeout=HANG_S)
-        yield f"dask://127.0.0.1:{port}", worker, scheduler
-    finally:
-        _kill(worker)
-        _kill(scheduler)
+    with local_cluster(tmp_path, 1) as (address, (worker,), scheduler):
+        yield address, worker, scheduler
 
 
 def _files(out: Path) -> dict[str, bytes]:
@@ -126,7 +91,7 @@ def test_a_cluster_that_loses_its_worker_keeps_the_measured_fleets(
         chunk = os.read(proc.stderr.fileno(), 4096)
         assert chunk, seen.decode(errors="replace")
         seen += chunk
-    _kill(worker)
+    kill(worker)
     rest = proc.communicate(timeout=HANG_S)[1].decode(errors="replace")
     lines = [ln for ln in rest.splitlines() if ln.startswith("cenav")]
     assert proc.returncode == 1 and "Traceback" not in rest, rest
@@ -138,7 +103,7 @@ def test_a_cluster_that_loses_its_worker_keeps_the_measured_fleets(
     for index in range(kept):
         assert len(list((out / "fleets" / f"fleet-1-{index:03d}").glob("*.json"))) == 2
     before = {k: v for k, v in _files(out).items() if k.startswith("fleets/")}
-    _kill(scheduler)
+    kill(scheduler)
     again = run_cli("generalise", *TINY, "--count", str(kept), "--no-progress", "--executor", address, "--out", str(out))
     assert again.returncode == 0, again.stderr  # every fleet read back: no pool opened, no scheduler asked
     assert f"/{kept} fleets" in again.stdout
