@@ -12,7 +12,7 @@ generator itself (its state and its spawned children before and after), so no pl
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,8 +24,8 @@ from agents.methods import Method
 from agents.planning.plan_cache import cached_plan, keep_plan
 from agents.planning.planners import Planner, PlanningProblem
 from channel.acoustic.factory import make_channel
-from channel.coordinator import AgentLink, Coordinator
-from channel.messages import AgentOutput, Delivery, DeliveryLogEntry, NodeRecord
+from channel.coordinator import Coordinator
+from channel.messages import DeliveryLogEntry, NodeRecord
 from eval.scenario import Scenario
 
 
@@ -85,27 +85,6 @@ def plan_for(mission: AgentMission, method: Method, seed: int) -> np.ndarray:
     return plan
 
 
-class WatchedLink:
-    """An ``AgentLink`` that tells ``on_tick(time_s)`` of every node tick it passes on (a progress bar)."""
-
-    def __init__(self, link: AgentLink, on_tick: Callable[[float], None]) -> None:
-        self.link, self.on_tick = link, on_tick
-
-    def tick(self, time_s: float, cycle: int) -> Mapping[str, AgentOutput]:
-        """The inner link's tick, then ``on_tick(time_s)``."""
-        outputs = self.link.tick(time_s, cycle)
-        self.on_tick(time_s)
-        return outputs
-
-    def deliver(self, receiver: str, delivery: Delivery) -> AgentOutput:
-        """The inner link's delivery."""
-        return self.link.deliver(receiver, delivery)
-
-    def finish(self) -> Mapping[str, AgentOutput]:
-        """The inner link's finish."""
-        return self.link.finish()
-
-
 def run_inproc(
     scenario: Scenario, method: Method, seed: int, on_tick: Callable[[float], None] | None = None
 ) -> MissionResult:
@@ -116,12 +95,12 @@ def run_inproc(
     mission = agent_mission(scenario)
     plan = plan_for(mission, method, seed)
     cores = build_mission_cores(mission, method, seed, plan)
-    link: AgentLink = InProcessLink(cores)
     coordinator = Coordinator(
-        link if on_tick is None else WatchedLink(link, on_tick),
+        InProcessLink(cores),
         make_channel(scenario.channel, seed, scenario.environment.sound_speed),
         scenario.mission.steps,
         scenario.mission.dt,
+        on_tick,
     )
     records = coordinator.run()
     return MissionResult(scenario, method.name, seed, records, list(coordinator.deliveries), plan)
