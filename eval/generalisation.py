@@ -114,7 +114,7 @@ def plan_window(scenario: Scenario, method: str) -> dict[str, float]:
     vehicle is at the surface they are the horizontal ones.
     """
     from agents.cores.mission import mission_plan, mission_problem
-    from agents.planning.planners import master_tracks_m
+    from agents.planning.planners import master_tracks_m, window_excess_m
     from eval.methods import make_method
     from eval.mission import agent_mission
 
@@ -122,13 +122,12 @@ def plan_window(scenario: Scenario, method: str) -> dict[str, float]:
     problem = mission_problem(mission)
     plan = mission_plan(mission, make_method(method, scenario), scenario.seed)
     tracks, _ = master_tracks_m(problem, plan)
-    low_m, high_m = mission.range_window_m
     slaves = np.asarray(problem.slave_nodes_m)[:, 1:]  # (S, N, 2)
     ranges = np.linalg.norm(tracks[:, None, 1:] - slaves[None], axis=-1)  # (M, S, N), horizontal
     depths_m = problem.sensing.depth_offsets_m if problem.sensing is not None else ()
     if depths_m:  # slave − master depth (M, S, N+1): the slant range of every pair-cycle
         ranges = np.hypot(ranges, np.asarray(depths_m, dtype=float)[:, :, 1:])
-    excess = np.clip(low_m - ranges, 0.0, None) + np.clip(ranges - high_m, 0.0, None)
+    excess = window_excess_m(ranges, mission.range_window_m)
     return {
         "outside": int((excess > 0).sum()),
         "outside_m": float(excess.sum()),

@@ -72,6 +72,12 @@ def sensing_model(
     )
 
 
+def window_excess_m(ranges_m: np.ndarray, window_m: tuple[float, float]) -> np.ndarray:
+    """Metres of each range outside the window [r_min, r_fit] (0 inside), elementwise."""
+    low_m, high_m = window_m
+    return np.clip(low_m - ranges_m, 0.0, None) + np.clip(ranges_m - high_m, 0.0, None)
+
+
 def master_gps_var_m2(noise: NoiseConfig, masters: list[MasterConfig]) -> tuple[float, ...]:
     """Each master's broadcast-position variance per axis, m²: σ_gps² at the surface with GPS, else 0
     (empty where no master has GPS noise).  A dead-reckoning master's growing error is left out."""

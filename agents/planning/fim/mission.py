@@ -10,7 +10,7 @@ import numpy as np
 from agents.estimation import information as info
 from agents.models.kinematics import advance_pose
 from agents.models.odometry import OdometryModel
-from agents.planning.planners import PlanningProblem, SensingModel
+from agents.planning.planners import PlanningProblem, SensingModel, window_excess_m
 from channel.acoustic.delivery import DeliveryFn, delivery_probability
 from channel.acoustic.link_noise import LinkBudget, drawn_budget, range_std_array_m
 from common.errors import BadInput
@@ -231,7 +231,6 @@ class Mission:
         m, a, depth = self.masters, len(self.turn_rates_rps), len(cycles)
         x, y, h = x_m[:, None], y_m[:, None], heading_rad[:, None]  # (M, 1): one own sequence of depth 0
         speed = self.speeds_mps[:, None, None]
-        lo, hi = self.window_m
         node = step
         for level, count in enumerate(cycles):
             leaves = level and level + 1 == depth  # the bounds of the leaves' branch and bound
@@ -256,7 +255,7 @@ class Mission:
                 node += 1
                 cycle_terms, dx, dy, ranges, p = self.sensed(node, x, y)
                 level_terms.append(cycle_terms)
-                excess = (np.clip(lo - ranges, 0.0, None) + np.clip(ranges - hi, 0.0, None)).sum(axis=1)
+                excess = window_excess_m(ranges, self.window_m).sum(axis=1)
                 level_penalty = excess if c == 0 else level_penalty + excess
                 if leaves:
                     var_m2 = info.range_variance_m2(self.range_std_m)
