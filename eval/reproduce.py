@@ -156,14 +156,15 @@ def _run_tasks(
         every method of ``METHODS``, ``table2``: ``ce`` with the reference's policy) and the stage times.
     """
     from eval.executor import LOCAL_EXECUTOR, cores, deferred_interrupt, open_pool, open_processes
-    from training.warmup import GROUPS
+    from training.warmup import groups_for
 
     baselines = [m for m in METHODS if m != "ce"]
     start = time.perf_counter()
     with open_processes(1) as trainer, deferred_interrupt() as interrupted:
         try:
             compiled = options.device == "cpu" and min(options.jobs or cores(), cores()) >= 2
-            seconds = {"compile kernels": compile_ahead(GROUPS, interrupted, trainer)} if compiled else {}
+            groups = groups_for([t.scenario.cost for t in (main_task, ref_task) if t is not None])
+            seconds = {"compile kernels": compile_ahead(groups, interrupted, trainer)} if compiled else {}
         except BaseException:
             trainer.stop()
             raise

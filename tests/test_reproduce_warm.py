@@ -115,3 +115,23 @@ def test_the_training_process_threads_wait_passively_unless_the_user_says(
     monkeypatch.setenv("OMP_WAIT_POLICY", "ACTIVE")
     passive_waits()
     assert os.environ["OMP_WAIT_POLICY"] == "ACTIVE"
+
+
+def test_only_the_windowed_elite_the_trainings_call_is_compiled_ahead() -> None:
+    from eval.scenario import load_scenario
+    from training.config import CostConfig
+    from training.warmup import groups_for
+
+    everything = sorted(n for g in GROUPS for n in g)
+    kept = {
+        "paper": groups_for([load_scenario("paper").cost]),
+        "soft": groups_for([CostConfig(window="soft", kind="information")]),
+        "hard": groups_for([CostConfig(window="hard")]),
+        "auto": groups_for([CostConfig()]),  # the information cost decides per problem: both
+        "mixed": groups_for([CostConfig(window="soft"), CostConfig(window="hard")]),
+    }
+    assert sorted(n for g in kept["paper"] for n in g) == [n for n in everything if n != "window_elite_hard"]
+    assert kept["paper"] == kept["soft"]
+    assert sorted(n for g in kept["hard"] for n in g) == [n for n in everything if n != "window_elite"]
+    assert sorted(n for g in kept["auto"] for n in g) == everything
+    assert kept["mixed"] == [tuple(g) for g in GROUPS]

@@ -27,8 +27,11 @@ The arrays are numpy views of the trainer's torch tensors (no copies).  The loop
 parallel launch then costs ~100 µs instead of ~2 µs; the training chooses it, ``configure_threading``);
 every trajectory and every run is computed by one thread alone, so the results do not depend on the thread
 count (tested).  The compiled code is cached on disk beside this module (``__pycache__``, or numba's cache
-directory where that cannot be written): only the first process after installing compiles (about 20 s on
-a quiet machine, minutes on a busy one); every later one loads the cache.
+directory where that cannot be written): only the first process after installing compiles (about 90 s of
+CPU on a quiet machine, ``training.warmup`` splits it over two processes; minutes on a busy one); every later
+one loads the cache.  The small scalar helpers are inlined into the loops (``inline="always"``); the larger
+ones (``_penalty``, ``_node_cost``, ``_slant``, the information update) are called: inlining them in numba's
+IR made the rollout's compile 55 s instead of 41 s on a quiet machine, for no measurable speed.
 
 Also here:
 
@@ -173,7 +176,7 @@ def _clamp(v: float, lo: float, hi: float) -> float:
     return v
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _penalty(
     r: float, r_min: float, r_fit: float, r_max: float, c1: float, c2: float, clip: float, beyond: float, linear: float
 ) -> float:
@@ -190,7 +193,7 @@ def _penalty(
     return out
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _node_cost(rr: Any, cc: Any, pair_i: Any, pair_j: Any, params: Any, sine: bool) -> tuple[float, float]:
     """``training.cost.node_costs`` of one node: ranges ``rr`` (M, S), |cos| ``cc`` (P, S) → (R¹, R²).
 
@@ -447,7 +450,7 @@ def _rollout_tabular(
                 x[i], y[i], h[i] = _advance(x[i], y[i], h[i], speed[i], rates[act], dt)
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _slant(rr: Any, dz: Any, out: Any) -> None:
     """``training.cost.slant_ranges_m`` of one node: √(r² + dz²) of ranges ``rr`` (M, S) into ``out``."""
     for i in range(rr.shape[0]):

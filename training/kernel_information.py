@@ -45,14 +45,14 @@ def delivery_at(range_m: float, delivery: Any) -> float:
     return delivery[lo] + fraction * (delivery[hi] - delivery[lo])
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def information_start(initial: Any, ja: Any, jb: Any, jc: Any) -> None:
     """Set every slave's information to J_0: ``initial`` (S, 3) into ``ja``, ``jb``, ``jc`` (S,)."""
     for j in range(initial.shape[0]):
         ja[j], jb[j], jc[j] = initial[j, 0], initial[j, 1], initial[j, 2]
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def information_update(
     ja: Any, jb: Any, jc: Any, process: Any, x: Any, y: Any, slave_x: Any, slave_y: Any, weights: Any,
     delivery: Any = None, depth: Any = None,

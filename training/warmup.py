@@ -19,7 +19,10 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from training.config import CostConfig
 
 #: Each kernel's argument types, as the tabular training (``training.rollout``, ``training.ce``) passes them.
 SIGNATURES: dict[str, str] = {
@@ -44,6 +47,17 @@ GROUPS: tuple[tuple[str, ...], ...] = (
     ("_rollout_tabular",),
     ("window_elite", "window_elite_hard", "new_keys", "node_costs", "merge_keys", "counting_update", "build_hash"),
 )
+
+
+def groups_for(costs: Sequence[CostConfig]) -> list[tuple[str, ...]]:
+    """``GROUPS`` less the windowed elite no training of ``costs`` calls: ``window_elite_hard`` where every
+    cost is soft (``window = "soft"``, or ``"auto"`` with ``kind = "paper"``), ``window_elite`` where every one
+    is hard; an ``"auto"`` information cost is decided by the training (``training.job.resolved_window``),
+    so it keeps both."""
+    soft = all(c.window == "soft" or (c.window == "auto" and c.kind == "paper") for c in costs)
+    hard = all(c.window == "hard" for c in costs)
+    unused = {"window_elite_hard"} if soft else {"window_elite"} if hard else set()
+    return [kept for kept in (tuple(n for n in group if n not in unused) for group in GROUPS) if kept]
 
 
 def signature_code(numba_type: Any) -> str:
