@@ -1,7 +1,7 @@
 """Compiling the CPU training kernels ahead of a training, in processes of their own.
 
 numba compiles a kernel at its first call and keeps it in its disk cache (``cache=True``), so only a first
-training on a machine pays for it (about a minute, one core; ``_rollout_tabular`` is two thirds of it).
+training on a machine pays for it (about 85 s of CPU on a quiet machine: ``_rollout_tabular`` 41 s, the others 44 s).
 ``compile_kernels`` compiles a group of kernels for the argument types the tabular training passes
 (``SIGNATURES``), without torch and without running anything: two processes compile the two groups of
 ``GROUPS`` at once, and a training started after them loads every kernel from the cache.  Compiling is all
