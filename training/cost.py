@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.planning.planners import window_excess_m
 from training.config import CostConfig
 
 
@@ -108,10 +109,10 @@ def angle_cost(
 def distance_penalty(ranges_m: Any, cost: CostConfig, xp: Any = np) -> Any:
     """R² of eq. (17) for every range, elementwise, with the exponent clipped at ``cost.exponent_clip``.
 
-    The excess beyond the band is (r_min − r)⁺ + (r − r_fit)⁺ (at most one is positive); NaN stays NaN.
+    The excess beyond the band is ``agents.planning.planners.window_excess_m``; NaN stays NaN.
     With ``cost.linear_penalty`` the penalty is C · excess instead (beyond r_max still the value at the clip).
     """
-    excess = xp.clip(cost.r_min_m - ranges_m, 0.0, None) + xp.clip(ranges_m - cost.r_fit_m, 0.0, None)
+    excess = window_excess_m(ranges_m, (cost.r_min_m, cost.r_fit_m), xp)
     coef: Any = cost.c1
     if cost.c1 != cost.c2:
         coef = xp.where(ranges_m < cost.r_min_m, xp.full_like(ranges_m, cost.c1), xp.full_like(ranges_m, cost.c2))

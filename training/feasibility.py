@@ -23,6 +23,7 @@ from agents.planning.planners import (
     StraightPlanner,
     ZigzagPlanner,
     master_tracks_m,
+    window_excess_m,
 )
 from training.config import CostConfig
 from training.cost import depth_offsets_m, slant_ranges_m
@@ -41,7 +42,7 @@ def window_violation_m(problem: PlanningProblem, plan: np.ndarray, cost: CostCon
     ranges = np.hypot(offsets[..., 0], offsets[..., 1]).transpose(2, 0, 1)
     depth = depth_offsets_m(problem)
     ranges = slant_ranges_m(ranges, None if depth is None else depth[1:])  # slant between depths
-    return np.maximum(np.maximum(cost.r_min_m - ranges, ranges - cost.r_fit_m), 0.0)
+    return window_excess_m(ranges, (cost.r_min_m, cost.r_fit_m))
 
 
 def plan_feasibility(problem: PlanningProblem, plan: np.ndarray, cost: CostConfig) -> dict[str, Any]:

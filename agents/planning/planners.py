@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -72,10 +72,11 @@ def sensing_model(
     )
 
 
-def window_excess_m(ranges_m: np.ndarray, window_m: tuple[float, float]) -> np.ndarray:
-    """Metres of each range outside the window [r_min, r_fit] (0 inside), elementwise."""
+def window_excess_m(ranges_m: Any, window_m: tuple[float, float], xp: Any = np) -> Any:
+    """Metres of each range outside the window [r_min, r_fit] (0 inside), elementwise: (r_min − r)⁺ +
+    (r − r_fit)⁺, at most one of them positive; NaN stays NaN.  ``xp``: numpy, or torch for tensors."""
     low_m, high_m = window_m
-    return np.clip(low_m - ranges_m, 0.0, None) + np.clip(ranges_m - high_m, 0.0, None)
+    return xp.clip(low_m - ranges_m, 0.0, None) + xp.clip(ranges_m - high_m, 0.0, None)
 
 
 def master_gps_var_m2(noise: NoiseConfig, masters: list[MasterConfig]) -> tuple[float, ...]:
