@@ -74,6 +74,12 @@ def _lexicographic_decision(
     return first, least
 
 
+def _through_the_bound(monkeypatch: pytest.MonkeyPatch, masters: int) -> None:
+    """Small leaf chunks, bounded from the first: every leaf goes through the branch and bound."""
+    monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
+    monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
+
+
 @pytest.mark.parametrize(
     ("masters", "slaves", "horizon", "criterion", "window_m"),
     [
@@ -94,9 +100,8 @@ def test_a_hard_decision_equals_the_lexicographic_exhaustive_search(
     bounded: bool,
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    if bounded:  # small chunks: the leaves go through the branch and bound
-        monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
-        monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
+    if bounded:
+        _through_the_bound(monkeypatch, masters)
     problem = _windowed(_problem(masters, slaves, steps=6), window_m)
     planner = FimPlanner(hold_cycles=1, horizon=horizon, criterion=criterion, window="hard")  # type: ignore[arg-type]
     poses, js = _start(problem)
@@ -181,8 +186,7 @@ def test_a_feasible_window_decision_is_hard_where_a_leaf_keeps_the_window_and_so
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     if bounded:
-        monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
-        monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
+        _through_the_bound(monkeypatch, masters)
     problem = _windowed(_problem(masters, slaves, steps=6), window_m)
     planner = FimPlanner(hold_cycles=1, horizon=horizon, window="feasible", infeasible_penalty=penalty)
     poses, js = _start(problem)
@@ -243,8 +247,7 @@ def test_keep_r_min_gives_up_r_fit_alone(
     """``keep_r_min``: the hard decision where a leaf keeps the window, else the hard decision of the
     window [r_min, ∞) by the exhaustive search (never the soft fallback's)."""
     if bounded:
-        monkeypatch.setattr("agents.planning.fim.search.BOUND_ABOVE_LEAVES", 0)
-        monkeypatch.setattr("agents.planning.fim.search.LEAF_CHUNK", 2 * 3**masters)
+        _through_the_bound(monkeypatch, masters)
     problem = _windowed(_problem(masters, slaves, steps=6), window_m)
     floor_problem = _windowed(problem, (window_m[0], math.inf))
     planner = FimPlanner(hold_cycles=1, horizon=horizon, window="feasible", keep_r_min=True)
