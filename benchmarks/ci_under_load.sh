@@ -9,11 +9,15 @@ HOGS="${2:-$(nproc)}"
 SRC="$(cd "$(dirname "$0")/.." && pwd)"
 WORK="$(mktemp -d "${TMPDIR:-/tmp}/cenav-ci-load.XXXXXX")"
 HOG_PIDS=()
-cleanup() {
+CI_PID=""
+cleanup() {  # the hogs, and the CI run's whole process group (pytest and what it started)
+  [ -n "$CI_PID" ] && kill -TERM -- "-$CI_PID" 2>/dev/null
   for pid in "${HOG_PIDS[@]}"; do kill "$pid" 2>/dev/null; done
   wait 2>/dev/null
 }
-trap cleanup EXIT INT TERM
+trap 'exit 130' INT
+trap 'exit 143' TERM
+trap cleanup EXIT
 git clone --quiet "$SRC" "$WORK/cenav"
 for _ in $(seq "$HOGS"); do
   python3 -c 'while True: pass' &
@@ -23,8 +27,12 @@ echo "clone: $WORK/cenav ($(git -C "$WORK/cenav" rev-parse --short HEAD)); $HOGS
 passed=0
 for i in $(seq "$RUNS"); do
   start=$(date +%s)
-  (cd "$WORK/cenav" && CI=true bash .ci/run) >"$WORK/run$i.log" 2>&1
+  # in a session of its own, waited on with `wait` (which a signal interrupts, unlike a foreground child)
+  setsid bash -c 'cd "$1" && CI=true exec bash .ci/run' _ "$WORK/cenav" >"$WORK/run$i.log" 2>&1 &
+  CI_PID=$!
+  wait "$CI_PID"
   rc=$?
+  CI_PID=""
   secs=$(( $(date +%s) - start ))
   closing=$(grep -E '(passed|failed|error)' "$WORK/run$i.log" | tail -1)
   echo "run $i: exit $rc in ${secs} s: $closing"
