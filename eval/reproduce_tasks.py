@@ -21,7 +21,6 @@ depend on this order.
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, wait
@@ -34,6 +33,7 @@ from tqdm import tqdm
 from eval.executor import POLL_S, Interruption, TaskPool
 from eval.montecarlo import RunMetrics, evaluate_seed
 from eval.scenario import Scenario
+from training.warmup import passive_waits
 
 
 def ship_policy(training_dir: Path, summary: Mapping[str, Any], run: int, dest: Path, stem: str) -> Path:
@@ -92,15 +92,6 @@ def train_and_ship(task: TrainingTask, device: str, progress: bool, threads: int
     summary["chosen_run"] = run
     summary["policy"] = ship_policy(task.out_dir, summary, run, task.dest, task.stem)
     return summary
-
-
-def passive_waits() -> None:
-    """Let this process's OpenMP threads sleep, not spin, while they wait (unless ``OMP_WAIT_POLICY`` is set).
-
-    Read once, when an OpenMP runtime starts (torch's at import, numba's at its first parallel loop): called
-    first in the training process.  It changes no result, only how idle threads wait.
-    """
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def load_cached_kernels(names: Sequence[str]) -> list[str]:

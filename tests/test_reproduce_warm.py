@@ -107,7 +107,7 @@ def test_only_the_kernels_the_cache_lacks_are_compiled_ahead(
 def test_the_training_process_threads_wait_passively_unless_the_user_says(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    from eval.reproduce_tasks import passive_waits
+    from training.warmup import passive_waits
 
     monkeypatch.delenv("OMP_WAIT_POLICY", raising=False)
     passive_waits()
@@ -135,3 +135,28 @@ def test_only_the_windowed_elite_the_trainings_call_is_compiled_ahead() -> None:
     assert sorted(n for g in kept["hard"] for n in g) == [n for n in everything if n != "window_elite"]
     assert sorted(n for g in kept["auto"] for n in g) == everything
     assert kept["mixed"] == [tuple(g) for g in GROUPS]
+
+
+#: Runs ``cenav train`` with OMP_WAIT_POLICY unset; prints the variable as torch is first imported.
+_TORCH_SEES = """
+import os, sys
+os.environ.pop("OMP_WAIT_POLICY", None)
+class _Watch:
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" and not getattr(self, "seen", False):
+            self.seen = True
+            print("at torch import:", os.environ.get("OMP_WAIT_POLICY"), flush=True)
+        return None
+sys.meta_path.insert(0, _Watch())
+from eval.cli import main
+sys.exit(main(["train", "paper", "--out", sys.argv[1], "--max-iterations", "1", "--no-progress"]))
+"""
+
+
+def test_cenav_train_lets_its_openmp_threads_sleep_before_torch_starts(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [sys.executable, "-c", _TORCH_SEES, str(tmp_path / "train")],
+        capture_output=True, text=True, check=False, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[0] == "at torch import: PASSIVE"

@@ -17,6 +17,7 @@ no longer fits its kernel is skipped (the training then compiles that kernel its
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -83,6 +84,17 @@ def numba_types(codes: str) -> tuple[Any, ...]:
         scalar = numba.from_dtype(np.dtype(name))
         out.append(types.Array(scalar, int(dims.rstrip("]")), "C") if dims else scalar)
     return tuple(out)
+
+
+def passive_waits() -> None:
+    """Let this process's OpenMP threads sleep, not spin, while they wait (unless ``OMP_WAIT_POLICY`` is set).
+
+    Read once, when an OpenMP runtime starts (torch's at import, numba's at its first parallel loop): called
+    first in a process that trains (``cenav train``, ``generalise``, reproduce's training process), before
+    torch is imported.  It changes no result, only how idle threads wait: spinning threads took a default
+    ``cenav train paper`` 11–14 s of CPU against 7–8 s sleeping, on two cores shared with another job.
+    """
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 def compile_kernels(names: Sequence[str]) -> dict[str, float]:
