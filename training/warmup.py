@@ -9,6 +9,9 @@ it changes; the kernels are the ones a training would compile itself, bit for bi
 
 ``cached_kernels`` asks numba's disk cache, without compiling, which kernels it already holds for these
 signatures (and loads them), so that a run on a warm cache starts no compiling process at all.
+``groups_for`` leaves out of ``GROUPS`` the windowed elite that trainings of given costs never call.
+
+``passive_waits`` makes a training process's OpenMP threads sleep while they wait (set before torch starts).
 
 ``SIGNATURES`` is written in ``signature_code``'s notation (``float64[2]``: a C-contiguous 2-D array of
 float64); ``tests/test_edges2.py`` checks it against the types a training really passes.  A signature that
