@@ -56,9 +56,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     SIGTERM and SIGHUP stop a command as Ctrl-C does (exit 130).  A distributed run's child process
     (``cenav channel`` started by a launcher) ends here with ``os._exit``, so no library thread can hold
     up its exit (``channel.transport.process``).  An ``OSError`` that reaches here (a full disk) is one
-    line and exit 1.
+    line and exit 1.  Every command's OpenMP threads sleep while they wait (``training.warmup.passive_waits``,
+    before any command imports torch), and so do those of the processes it starts.
     """
     from channel.transport.process import finish, interrupt_on_signals
+    from training.warmup import passive_waits
+
+    passive_waits()
 
     if argv is None:
         interrupt_on_signals()

@@ -243,7 +243,8 @@ def test_holding_and_a_tail_change_the_plan_only_when_asked() -> None:
     problem = _problem(1, 3, steps=12)
     plain = FimPlanner(hold_cycles=1, horizon=2).plan(problem, np.random.default_rng(0))
     assert np.array_equal(
-        plain, FimPlanner(horizon=2, hold_cycles=1, tail_cycles=0).plan(problem, np.random.default_rng(0))
+        FimPlanner(horizon=2).plan(problem, np.random.default_rng(0)),
+        FimPlanner(horizon=2, hold_cycles=3, tail_cycles=0).plan(problem, np.random.default_rng(0)),
     )
     assert not np.array_equal(
         plain, FimPlanner(horizon=2, hold_cycles=4, tail_cycles=4).plan(problem, np.random.default_rng(0))

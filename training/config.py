@@ -73,6 +73,11 @@ class CostConfig(msgspec.Struct, **_STRUCT):  # type: ignore[call-arg]
     window_tolerance_m: NonNegative = 0.0
 
     @property
+    def window_by_job(self) -> bool:
+        """Whether a training job decides the window (``window = "auto"`` with the information cost)."""
+        return self.window == "auto" and self.kind == "information"
+
+    @property
     def hard_window(self) -> bool:
         """Whether the elite is ranked violation first (``window``, ``auto`` resolved by ``kind``)."""
         return self.window == "hard" or (self.window == "auto" and self.kind == "information")

@@ -114,7 +114,7 @@ def resolved_window(problem: PlanningProblem, cost: CostConfig) -> CostConfig:
     baseline plan keeps every range in the window (a feasible plan exists, so feasibility comes first),
     ``"soft"`` where none does (every plan leaves the window; the weighted sum keeps the information in play).
     Other settings are returned as they are."""
-    if cost.window != "auto" or cost.kind != "information":
+    if not cost.window_by_job:
         return cost
     from training.feasibility import baseline_feasibility
 

@@ -27,9 +27,8 @@ The arrays are numpy views of the trainer's torch tensors (no copies).  The loop
 parallel launch then costs ~100 µs instead of ~2 µs; the training chooses it, ``configure_threading``);
 every trajectory and every run is computed by one thread alone, so the results do not depend on the thread
 count (tested).  The compiled code is cached on disk beside this module (``__pycache__``, or numba's cache
-directory where that cannot be written): only the first process after installing compiles (about 90 s of
-CPU on a quiet machine, ``training.warmup`` splits it over two processes; minutes on a busy one); every later
-one loads the cache.  The small scalar helpers are inlined into the loops (``inline="always"``); the larger
+directory where that cannot be written): only the first process after installing compiles (its cost:
+``training.warmup``, which splits it over two processes); every later one loads the cache.  The small scalar helpers are inlined into the loops (``inline="always"``); the larger
 ones (``_penalty``, ``_node_cost``, ``_slant``, the information update) are called: inlining them in numba's
 IR made the rollout's compile 55 s instead of 41 s on a quiet machine, for no measurable speed.
 

@@ -55,11 +55,10 @@ GROUPS: tuple[tuple[str, ...], ...] = (
 
 def groups_for(costs: Sequence[CostConfig]) -> list[tuple[str, ...]]:
     """``GROUPS`` less the windowed elite no training of ``costs`` calls: ``window_elite_hard`` where every
-    cost is soft (``window = "soft"``, or ``"auto"`` with ``kind = "paper"``), ``window_elite`` where every one
-    is hard; an ``"auto"`` information cost is decided by the training (``training.job.resolved_window``),
-    so it keeps both."""
-    soft = all(c.window == "soft" or (c.window == "auto" and c.kind == "paper") for c in costs)
-    hard = all(c.window == "hard" for c in costs)
+    cost is soft, ``window_elite`` where every one is hard; a cost whose window the training job decides
+    (``CostConfig.window_by_job``, ``training.job.resolved_window``) keeps both."""
+    soft = all(not c.window_by_job and not c.hard_window for c in costs)
+    hard = all(not c.window_by_job and c.hard_window for c in costs)
     unused = {"window_elite_hard"} if soft else {"window_elite"} if hard else set()
     return [kept for kept in (tuple(n for n in group if n not in unused) for group in GROUPS) if kept]
 
@@ -93,8 +92,8 @@ def passive_waits() -> None:
     """Let this process's OpenMP threads sleep, not spin, while they wait (unless ``OMP_WAIT_POLICY`` is set).
 
     Read once, when an OpenMP runtime starts (torch's at import, numba's at its first parallel loop): called
-    first in a process that trains (``cenav train``, ``generalise``, reproduce's training process), before
-    torch is imported.  It changes no result, only how idle threads wait: spinning threads took a default
+    by ``cenav`` before any command runs (its child processes inherit it) and first in reproduce's training
+    process (for ``eval.reproduce`` called from Python).  It changes no result, only how idle threads wait: spinning threads took a default
     ``cenav train paper`` 11–14 s of CPU against 7–8 s sleeping, on two cores shared with another job.
     """
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

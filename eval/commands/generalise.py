@@ -61,9 +61,6 @@ def parse_set_value(text: str) -> tuple[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """Measure every fleet not yet measured in ``--out``, then write the summary, table and figure."""
-    from training.warmup import passive_waits
-
-    passive_waits()  # ``ce`` trains in this process: before torch starts its OpenMP runtime
     from eval.generalisation import (
         Benchmark,
         fleet_scenario,

@@ -44,9 +44,6 @@ def register(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train, writing the checkpoint, the export and the history; print the outcome."""
-    from training.warmup import passive_waits
-
-    passive_waits()  # before torch starts its OpenMP runtime
     import msgspec
     import torch
 
